@@ -1,0 +1,3 @@
+"""millstab: milling stability prediction, simulation and identification."""
+
+__version__ = "0.1.0"

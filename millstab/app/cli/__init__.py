@@ -1,0 +1,1 @@
+"""The ``millstab`` command line (see ``../shared/spec/cli.md``)."""

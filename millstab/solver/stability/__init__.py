@@ -1,0 +1,120 @@
+"""Stability lobe methods behind one contract and one registry.
+
+Every method is a function::
+
+    lobes_<name>(problem: StabilityProblem, omega_spindle: ndarray, max_depth: float,
+                 options: LobeOptions, progress: Progress | None) -> StabilityLobes
+
+that returns, for each spindle speed [rad/s], the smallest unstable axial depth [m] (NaN where the
+cut is stable up to ``max_depth``), the chatter frequency [Hz] and the kind of bifurcation.
+:data:`METHODS` maps the names of the wire format to these functions; :func:`compute_lobes` picks
+one, and an unknown name raises an error listing the valid ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from ..model import MillingSystem
+from ..results import StabilityLobes
+from .problem import Progress, StabilityProblem, build_problem
+
+#: method name -> "module:function" (imported on first use, so that importing the registry is cheap)
+METHODS: dict[str, str] = {
+    "zoa": "millstab.solver.stability.zoa:lobes_zoa",
+    "multifrequency": "millstab.solver.stability.multifrequency:lobes_multifrequency",
+    "sdm": "millstab.solver.stability.sdm:lobes_sdm",
+    "fdm": "millstab.solver.stability.fdm:lobes_fdm",
+    "krylov": "millstab.solver.stability.krylov:lobes_krylov",
+}
+
+#: above this many modes, ``auto`` picks the matrix-free Floquet method
+KRYLOV_MODES = 24
+
+
+@dataclass(frozen=True)
+class LobeOptions:
+    """Options shared by the lobe methods.
+
+    Parameters
+    ----------
+    discretization : int
+        Time intervals per tooth period (sdm, fdm, krylov).
+    order : int
+        Interpolation order of fdm (1 or 2).
+    axial_slices : int or None
+        Axial slices of a helical cutter; None chooses from the helix.
+    spectral_map_depths : int or None
+        If given, also compute the spectral radius on a speed x depth grid of this many depths.
+    """
+
+    discretization: int = 40
+    order: int = 1
+    axial_slices: int | None = None
+    spectral_map_depths: int | None = None
+
+
+def resolve_method(method: str, problem: StabilityProblem) -> str:
+    """The concrete method for ``method`` (``auto`` chosen from the problem)."""
+    if method == "auto":
+        if problem.modes.count == 0:
+            return "zoa"  # a measured FRF only: frequency domain
+        return "krylov" if problem.modes.count > KRYLOV_MODES else "sdm"
+    if method not in METHODS:
+        raise InvalidInputError("method", method, "one of " + ", ".join([*METHODS, "auto"]))
+    return method
+
+
+def method_function(name: str):
+    """The lobe function registered under ``name``."""
+    module, func = METHODS[name].split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def compute_lobes(
+    system: MillingSystem,
+    omega_spindle: np.ndarray,
+    max_depth: float,
+    method: str = "auto",
+    options: LobeOptions = LobeOptions(),
+    progress: Progress | None = None,
+) -> StabilityLobes:
+    """Stability boundary of ``system`` at spindle speeds ``omega_spindle``.
+
+    Parameters
+    ----------
+    system : MillingSystem
+        The system with its cut.
+    omega_spindle : array_like
+        Spindle speeds [rad/s].
+    max_depth : float
+        Largest axial depth searched [m].
+    method : str
+        A name of :data:`METHODS` or ``"auto"``.
+    options : LobeOptions
+        Discretization and output options.
+    progress : callable, optional
+        Called with the fraction done; may raise :class:`~millstab.solver.errors.Cancelled`.
+
+    Returns
+    -------
+    StabilityLobes
+    """
+    problem = build_problem(system)
+    name = resolve_method(method, problem)
+    omega = np.ascontiguousarray(np.atleast_1d(omega_spindle), dtype=float)
+    return method_function(name)(problem, omega, float(max_depth), options, progress)
+
+
+__all__ = [
+    "METHODS",
+    "LobeOptions",
+    "StabilityProblem",
+    "build_problem",
+    "compute_lobes",
+    "resolve_method",
+]
