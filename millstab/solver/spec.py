@@ -475,3 +475,15 @@ class SimulationRequest(_Model):
     def _pair(self) -> "SimulationRequest":
         _check_pair(self.system, self.operation)
         return self
+
+
+# ------------------------------------------------------------------------------------- schemas
+def schemas() -> dict[str, type[BaseModel]]:
+    """Name -> model of every published JSON Schema (``GET /v1/schemas/{name}``, ``docs/schemas/``)."""
+    return {
+        "system": System,
+        "operation": Operation,
+        "lobe-request": LobeRequest,
+        "lobe-result": LobeResult,
+        "simulation-request": SimulationRequest,
+    }
