@@ -22,8 +22,50 @@ def solve_lobes(request: spec.LobeRequest, progress: Progress | None = None) -> 
         order=request.order,
         axial_slices=request.axial_slices,
         spectral_map_depths=request.spectral_map_depths,
+        harmonics=request.harmonics,
     )
     lobes = compute_lobes(
         system, omega, request.max_axial_depth_mm * 1e-3, request.method, options, progress
     )
     return spec.lobe_result_from(lobes)
+
+
+def solve_identification(campaign, progress: Progress | None = None):
+    """Run an identification on a campaign (``millstab.campaign/1``: loaded data, a folder, a zip
+    path or zip bytes) and return its report (``millstab.identification/1``)."""
+    from .identify.report import solve_identification as _solve
+
+    return _solve(campaign, progress)
+
+
+def solve_simulation(
+    request: spec.SimulationRequest, progress: Progress | None = None
+) -> spec.SimulationResult:
+    """Run a simulation request (``millstab.simulate/1``) and return its result
+    (``millstab.simulation-result/1``)."""
+    from .simulate import SensorModel, simulate_cut
+
+    system = spec.system_to_si(request.system, request.operation)
+    sensor = None
+    if request.sensor is not None:
+        s = request.sensor
+        sensor = SensorModel(
+            resonance=s.resonance_hz, damping_ratio=s.damping_ratio, noise=s.noise_n,
+            full_scale=s.full_scale_n, bits=s.bits, seed=s.seed,
+        )
+    thermal = spec.thermal_to_si(request)
+    result = simulate_cut(
+        system,
+        request.spindle_speed_rpm * 2 * np.pi / 60.0,
+        request.axial_depth_mm * 1e-3,
+        revolutions=request.revolutions,
+        sample_rate=request.sample_rate_hz,
+        surface=request.surface_model,
+        axial_slices=request.axial_slices,
+        steps_per_tooth=request.steps_per_tooth,
+        ramp_revolutions=request.ramp_revolutions,
+        sensor=sensor,
+        thermal=thermal,
+        progress=progress,
+    )
+    return spec.simulation_result_from(result, list(request.record))

@@ -189,10 +189,92 @@ class Machine(_Model):
         return self
 
 
+class TBarGeometry(_Model):
+    """A T-shaped workpiece (seed paper section 2.4): a vertical bar on a flange clamped at its
+    bottom face. Workpiece frame: origin at the centre of the top face of the bar, z up, x along
+    the bar depth, y across the bar width."""
+
+    kind: Literal["t_bar"] = "t_bar"
+    bar_height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        description="Height of the vertical bar above the flange [mm]."
+    )
+    bar_width_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+        description="Width of the bar, its thin dimension (along y of the workpiece) [mm]."
+    )
+    bar_depth_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        100.0, description="Depth of the bar and flange (along x of the workpiece) [mm]."
+    )
+    base_width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        50.0, description="Width of the flange (along y), at least bar_width_mm [mm]."
+    )
+    base_thickness_mm: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = Field(
+        20.0, description="Thickness of the flange [mm]; 0 clamps the root of the bar."
+    )
+    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = Field(
+        None, description="Target edge length of the quadratic hexahedra [mm]; null: 10 mm."
+    )
+
+    @model_validator(mode="after")
+    def _base(self) -> "TBarGeometry":
+        if self.base_thickness_mm > 0 and self.base_width_mm < self.bar_width_mm:
+            raise ValueError(
+                f"base_width_mm: got {self.base_width_mm}, expected at least bar_width_mm "
+                f"({self.bar_width_mm})"
+            )
+        return self
+
+
+class WorkpieceMaterial(_Model):
+    """Isotropic thermo-elastic material of a finite-element workpiece (Rayleigh damping)."""
+
+    youngs_modulus_gpa: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        description="Young's modulus [GPa]."
+    )
+    poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5, allow_inf_nan=False)] = Field(
+        description="Poisson's ratio [-]."
+    )
+    density_kg_per_m3: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)] = Field(
+        description="Mass density [kg/m^3]."
+    )
+    rayleigh_alpha_per_s: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)] = Field(
+        90.0, description="Mass-proportional Rayleigh damping alpha [1/s] (default with beta: about "
+        "2 % from 400 Hz to 4 kHz)."
+    )
+    rayleigh_beta_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+        1.5e-6, description="Stiffness-proportional Rayleigh damping beta [s]."
+    )
+    conductivity_w_per_m_k: Positive = Field(130.0, description="Heat conductivity [W/(m K)].")
+    specific_heat_j_per_kg_k: Positive = Field(960.0, description="Specific heat [J/(kg K)].")
+
+
 class Workpiece(_Model):
-    """Workpiece dynamics at the cut point (null workpiece = rigid)."""
+    """Workpiece dynamics at the cut point (null workpiece = rigid): modes, a finite-element
+    geometry and material reduced to modes at the cut point, or both (all modes act)."""
 
     modes: list[Mode] = Field(default_factory=list, max_length=5000)
+    geometry: TBarGeometry | None = Field(None, description="Finite-element geometry; null: none.")
+    material: WorkpieceMaterial | None = Field(None, description="Material of the geometry.")
+    cut_point_mm: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0],
+        description="Cut point in the workpiece frame [mm] (default: centre of the top face).",
+    )
+    cut_radius_mm: Positive | None = Field(
+        None, description="Radius of the loaded region around the cut point [mm]; null: the tool radius."
+    )
+    feed_angle_deg: FiniteFloat = Field(
+        0.0, description="Angle from the feed (tool x) to the bar depth (workpiece x), about z [deg]; "
+        "0: the feed runs along the bar, 90: across it."
+    )
+    modes_kept: Annotated[int, Field(ge=1, le=200)] = Field(
+        10, description="Lowest finite-element modes computed (modes without motion at the cut "
+        "point are dropped)."
+    )
+
+    @model_validator(mode="after")
+    def _pair(self) -> "Workpiece":
+        if (self.geometry is None) != (self.material is None):
+            raise ValueError("workpiece: expected both geometry and material, or neither")
+        return self
 
 
 class System(_Model):
@@ -279,10 +361,64 @@ def system_to_si(system: System, operation: Operation) -> model.MillingSystem:
         tool=tool,
         law=law,
         machine=modes_to_si(system.machine.modes),
-        workpiece=None if system.workpiece is None else modes_to_si(system.workpiece.modes),
+        workpiece=None if system.workpiece is None else workpiece_to_si(system.workpiece, tool.diameter),
         frf=frfs,
         cut=cut,
     )
+
+
+def workpiece_to_si(wp: Workpiece, tool_diameter: float) -> model.ModalSet:
+    """Modes of a workpiece: its listed modes and those of its finite-element model (reduced at
+    the cut point by :mod:`millstab.solver.dynamics.fe_workpiece`, cached by geometry)."""
+    listed = modes_to_si(wp.modes)
+    if wp.geometry is None or wp.material is None:
+        return listed
+    from .dynamics import fe_workpiece as fe
+
+    geometry, material, point, radius, angle = _fe_inputs(wp, tool_diameter)
+    fe_modes = fe.workpiece_modes(geometry, material, point, wp.modes_kept, radius, angle)
+    return model.ModalSet.concatenate(listed, fe_modes.modes)
+
+
+def _fe_inputs(wp: Workpiece, tool_diameter: float):
+    """SI geometry, material, cut point, cut radius and feed angle of a finite-element workpiece."""
+    from .dynamics import fe_workpiece as fe  # scipy.sparse and scikit-fem only when needed
+
+    g, m = wp.geometry, wp.material
+    geometry = fe.TBar(
+        bar_height=g.bar_height_mm * 1e-3, bar_width=g.bar_width_mm * 1e-3,
+        bar_depth=g.bar_depth_mm * 1e-3, base_width=g.base_width_mm * 1e-3,
+        base_thickness=g.base_thickness_mm * 1e-3,
+        element_size=None if g.element_size_mm is None else g.element_size_mm * 1e-3,
+    )
+    material = fe.Material(
+        youngs_modulus=m.youngs_modulus_gpa * 1e9, poisson_ratio=m.poisson_ratio,
+        density=m.density_kg_per_m3, rayleigh_alpha=m.rayleigh_alpha_per_s,
+        rayleigh_beta=m.rayleigh_beta_s, conductivity=m.conductivity_w_per_m_k,
+        specific_heat=m.specific_heat_j_per_kg_k,
+    )
+    cut_point = tuple(v * 1e-3 for v in wp.cut_point_mm)
+    cut_radius = 0.5 * tool_diameter if wp.cut_radius_mm is None else wp.cut_radius_mm * 1e-3
+    return geometry, material, cut_point, cut_radius, math.radians(wp.feed_angle_deg)
+
+
+def thermal_to_si(request: "SimulationRequest"):
+    """The simulation's lumped heat balance (:class:`~millstab.solver.simulate.ThermalModel`), or
+    None: as given, or, with null capacity and conductance, fitted to the finite-element heat
+    conduction of the workpiece over the length of the run."""
+    from .simulate import ThermalModel
+
+    t = request.thermal
+    if t is None:
+        return None
+    if t.heat_capacity_j_per_k is not None:
+        return ThermalModel(heat_fraction=t.heat_fraction, heat_capacity=t.heat_capacity_j_per_k,
+                            conductance=t.conductance_w_per_k)
+    from .dynamics import fe_thermal
+
+    geometry, material, point, radius, _ = _fe_inputs(request.system.workpiece, request.system.tool.diameter_mm * 1e-3)
+    duration = request.revolutions * 60.0 / request.spindle_speed_rpm
+    return fe_thermal.lumped_thermal_model(geometry, material, t.heat_fraction, point, radius, duration=duration)
 
 
 def modes_to_si(modes: list[Mode]) -> model.ModalSet:
@@ -340,6 +476,11 @@ class LobeRequest(_Model):
         None,
         description="If given, also return the spectral radius on a speed x depth grid with this "
         "many depths (time-domain methods; for charts).",
+    )
+    harmonics: Annotated[int, Field(ge=0, le=200)] | None = Field(
+        None,
+        description="multifrequency: highest Fourier order of the directional matrix kept "
+        "(0 = zero-order solution); null keeps all.",
     )
 
     @model_validator(mode="after")
@@ -449,8 +590,21 @@ class ThermalSpec(_Model):
     heat_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
         0.1, description="Fraction of the cutting power that flows into the workpiece [-]."
     )
-    heat_capacity_j_per_k: Positive = Field(description="Lumped heat capacity of the workpiece [J/K].")
-    conductance_w_per_k: NonNegative = Field(description="Heat conductance to the surroundings [W/K].")
+    heat_capacity_j_per_k: Positive | None = Field(
+        None,
+        description="Lumped heat capacity of the workpiece [J/K]; null (with a null conductance): "
+        "from the heat conduction of the finite-element workpiece."
+    )
+    conductance_w_per_k: NonNegative | None = Field(
+        None,
+        description="Heat conductance to the surroundings [W/K]; null: see heat_capacity_j_per_k."
+    )
+
+    @model_validator(mode="after")
+    def _both(self) -> "ThermalSpec":
+        if (self.heat_capacity_j_per_k is None) != (self.conductance_w_per_k is None):
+            raise ValueError("thermal: expected both heat_capacity_j_per_k and conductance_w_per_k, or neither")
+        return self
 
 
 class SimulationRequest(_Model):
@@ -470,20 +624,219 @@ class SimulationRequest(_Model):
     )
     sensor: SensorSpec | None = None
     thermal: ThermalSpec | None = None
+    ramp_revolutions: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
+        None,
+        description="Revolutions over which the feed builds up from zero (soft entry); default a "
+        "tenth of the run; 0 starts at full feed.",
+    )
 
     @model_validator(mode="after")
     def _pair(self) -> "SimulationRequest":
         _check_pair(self.system, self.operation)
+        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and (
+            self.system.workpiece is None or self.system.workpiece.geometry is None
+        ):
+            raise ValueError(
+                "thermal.heat_capacity_j_per_k: got null, expected a value unless the workpiece has "
+                "a finite-element geometry"
+            )
+        if self.ramp_revolutions is not None and self.ramp_revolutions >= self.revolutions:
+            raise ValueError(
+                f"ramp_revolutions: got {self.ramp_revolutions}, expected less than revolutions "
+                f"({self.revolutions})"
+            )
         return self
+
+
+class SimulationIndicators(_Model):
+    """Chatter indicators of a simulated cut."""
+
+    sims_ratio: float = Field(
+        description="Seed paper's criterion: largest non-forced over largest tooth-harmonic force "
+        "amplitude [-]; above 0.10 is chatter."
+    )
+    once_per_tooth_growth: float = Field(
+        description="Growth of the once-per-period deviations over the last quarter of the run "
+        "relative to the quarter before [-]; above 0.95 (not dying out) is chatter."
+    )
+    once_per_tooth_multiplier: float = Field(
+        description="That growth per forcing period, an estimate of the largest |Floquet "
+        "multiplier| [-]."
+    )
+    force_chatter_frequency_hz: float | None = Field(
+        None, description="Largest non-forced peak of the force spectrum [Hz]; null when stable."
+    )
+
+
+class SpectrumPeakOut(_Model):
+    frequency_hz: float
+    amplitude_n: float
+    kind: Literal["tooth", "chatter"]
+
+
+class ForceSpectrum(_Model):
+    """Amplitude spectrum of the force channel that decides the ratio criterion (after the ramp)."""
+
+    channel: Literal["Fx_N", "Fy_N"]
+    frequency_hz: list[float]
+    amplitude_n: list[float] = Field(description="Peak-preserving decimation of the spectrum [N].")
+    peaks: list[SpectrumPeakOut]
+
+
+class OncePerTooth(_Model):
+    """Relative tool-workpiece displacement sampled once per forcing period."""
+
+    period_s: float = Field(description="Tooth period, or a revolution with uneven pitch or runout [s].")
+    x_m: list[float]
+    y_m: list[float]
+
+
+class SurfaceWallOut(_Model):
+    name: Literal["y_minus", "y_plus"] = Field(
+        description='"y_minus": the wall at y = -R (phi = pi); "y_plus": y = +R (phi = 0).'
+    )
+    deviation_um: list[list[float]] = Field(
+        description="[slice][x] material left on the wall relative to nominal [um]; negative = gouge."
+    )
+
+
+class SurfaceMap(_Model):
+    """The machined walls of the dexel model."""
+
+    x_mm: list[float] = Field(description="Positions along the feed, workpiece frame [mm].")
+    z_mm: list[float] = Field(description="Slice heights above the tool tip [mm].")
+    walls: list[SurfaceWallOut]
+
+
+class MeanForce(_Model):
+    Fx_N: float
+    Fy_N: float
+    Fz_N: float
+
+
+class SimulationResult(_Model):
+    """A simulation result (``millstab.simulation-result/1``)."""
+
+    format: Literal["millstab.simulation-result/1"] = "millstab.simulation-result/1"
+    stable: bool
+    chatter_frequency_hz: float | None = Field(
+        description="Dominant non-forced frequency of the relative vibration [Hz]; null when stable."
+    )
+    indicators: SimulationIndicators
+    sample_rate_hz: float
+    signals: dict[str, list[float]] = Field(
+        description="Recorded channels (forces on the workpiece, as a dynamometer under it measures)."
+    )
+    elapsed_s: float
+    spindle_speed_rpm: float | None = None
+    axial_depth_mm: float | None = None
+    tooth_frequency_hz: float | None = None
+    internal_step_s: float | None = None
+    steps_per_revolution: int | None = None
+    axial_slices: int | None = None
+    mean_force_n: MeanForce | None = Field(None, description="Mean force on the workpiece after the ramp.")
+    chip_thickness_per_flute_mm: list[list[float]] | None = Field(
+        None, description="[flute][sample] uncut chip thickness (largest over the slices) [mm]."
+    )
+    once_per_tooth: OncePerTooth | None = None
+    spectrum: ForceSpectrum | None = None
+    surface: SurfaceMap | None = None
+
+
+#: most points of the spectrum and of the surface map along x in a result
+MAX_SPECTRUM_POINTS = 4000
+MAX_SURFACE_POINTS = 600
+
+
+def _floats(a) -> list[float]:
+    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
+
+
+def _max_pool(freq: np.ndarray, amp: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    if amp.size <= n:
+        return freq, amp
+    k = int(math.ceil(amp.size / n))
+    m = amp.size // k * k
+    blocks = amp[:m].reshape(-1, k)
+    i = np.argmax(blocks, axis=1) + np.arange(blocks.shape[0]) * k
+    return freq[i], amp[i]
+
+
+def simulation_result_from(result, record: list[str]) -> SimulationResult:
+    """Wire form of a :class:`~millstab.solver.simulate.SimulationResult` with the ``record``ed
+    channels."""
+    rel_chip = result.chip_thickness * 1e3
+    channels = {
+        "Fx_N": lambda: result.force[:, 0],
+        "Fy_N": lambda: result.force[:, 1],
+        "Fz_N": lambda: result.force[:, 2],
+        "chip_thickness_mm": lambda: rel_chip.max(axis=1),
+        "x_m": lambda: result.tool_displacement[:, 0],
+        "y_m": lambda: result.tool_displacement[:, 1],
+        "workpiece_x_m": lambda: result.workpiece_displacement[:, 0],
+        "workpiece_y_m": lambda: result.workpiece_displacement[:, 1],
+        "temperature_degc": lambda: result.temperature,
+    }
+    signals = {name: _floats(channels[name]()) for name in dict.fromkeys(record)}
+    f, a = _max_pool(result.spectrum_freq, result.spectrum_amplitude, MAX_SPECTRUM_POINTS)
+    spectrum = ForceSpectrum(
+        channel=f"{result.spectrum_channel}_N",
+        frequency_hz=_floats(f),
+        amplitude_n=_floats(a),
+        peaks=[SpectrumPeakOut(frequency_hz=p.freq, amplitude_n=p.amplitude, kind=p.kind) for p in result.peaks],
+    )
+    surface = None
+    if result.surface is not None:
+        s = result.surface
+        step = max(1, int(math.ceil(s.x.size / MAX_SURFACE_POINTS)))
+        surface = SurfaceMap(
+            x_mm=_floats(s.x[::step] * 1e3),
+            z_mm=_floats(s.z * 1e3),
+            walls=[
+                SurfaceWallOut(name=w.name, deviation_um=[_floats(row[::step] * 1e6) for row in w.deviation])
+                for w in s.walls
+            ],
+        )
+    once = result.once_per_period
+    return SimulationResult(
+        stable=bool(result.stable),
+        chatter_frequency_hz=_opt(result.chatter_freq),
+        indicators=SimulationIndicators(
+            sims_ratio=float(result.sims_ratio),
+            once_per_tooth_growth=float(result.growth),
+            once_per_tooth_multiplier=float(result.multiplier),
+            force_chatter_frequency_hz=_opt(result.force_chatter_freq),
+        ),
+        sample_rate_hz=float(result.sample_rate),
+        signals=signals,
+        elapsed_s=float(result.elapsed),
+        spindle_speed_rpm=float(result.spindle_speed * 60 / (2 * np.pi)),
+        axial_depth_mm=float(result.depth * 1e3),
+        tooth_frequency_hz=float(result.tooth_freq),
+        internal_step_s=float(result.dt),
+        steps_per_revolution=int(result.steps_per_rev),
+        axial_slices=int(result.axial_slices),
+        mean_force_n=MeanForce(
+            Fx_N=float(result.mean_force[0]), Fy_N=float(result.mean_force[1]), Fz_N=float(result.mean_force[2])
+        ),
+        chip_thickness_per_flute_mm=[_floats(c) for c in rel_chip.T] if "chip_thickness_mm" in record else None,
+        once_per_tooth=OncePerTooth(period_s=float(result.period), x_m=_floats(once[:, 0]), y_m=_floats(once[:, 1])),
+        spectrum=spectrum,
+        surface=surface,
+    )
 
 
 # ------------------------------------------------------------------------------------- schemas
 def schemas() -> dict[str, type[BaseModel]]:
     """Name -> model of every published JSON Schema (``GET /v1/schemas/{name}``, ``docs/schemas/``)."""
+    from .io.models import Campaign  # io.models builds on this module
+
     return {
+        "campaign": Campaign,
         "system": System,
         "operation": Operation,
         "lobe-request": LobeRequest,
         "lobe-result": LobeResult,
         "simulation-request": SimulationRequest,
+        "simulation-result": SimulationResult,
     }

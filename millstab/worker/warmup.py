@@ -10,7 +10,11 @@ import importlib
 import time
 
 #: modules whose ``warm()`` compiles their kernels on tiny inputs
-KERNEL_MODULES: tuple[str, ...] = ()
+KERNEL_MODULES: tuple[str, ...] = (
+    "millstab.solver.kernels.simulate",
+    "millstab.solver.kernels.frequency",
+    "millstab.solver.kernels.stability",
+)
 
 
 def warm_all() -> float:

@@ -10,7 +10,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import typer  # noqa: E402
 
+from . import identify  # noqa: E402
 from . import lobes  # noqa: E402
+from . import serve  # noqa: E402
+from . import simulate  # noqa: E402
 
 cli = typer.Typer(
     name="millstab",
@@ -27,6 +30,9 @@ def _root() -> None:
 
 
 lobes.register(cli)
+identify.register(cli)
+serve.register(cli)
+simulate.register(cli)
 
 
 def main() -> None:

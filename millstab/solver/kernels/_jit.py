@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 
 #: Options shared by every kernel: compiled once and cached on disk, no Python objects.
-JIT_OPTIONS = dict(nopython=True, cache=True, nogil=True, fastmath=False)
+JIT_OPTIONS = dict(cache=True, nogil=True, fastmath=False)
 
 
 def jit(*args, **kwargs):

@@ -50,12 +50,15 @@ class LobeOptions:
         Axial slices of a helical cutter; None chooses from the helix.
     spectral_map_depths : int or None
         If given, also compute the spectral radius on a speed x depth grid of this many depths.
+    harmonics : int or None
+        Highest Fourier order of the directional matrix kept by multifrequency (None: all).
     """
 
     discretization: int = 40
     order: int = 1
     axial_slices: int | None = None
     spectral_map_depths: int | None = None
+    harmonics: int | None = None
 
 
 def resolve_method(method: str, problem: StabilityProblem) -> str:

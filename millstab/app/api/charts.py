@@ -1,0 +1,68 @@
+"""Plotly figures of job results, as JSON with plain lists (no binary-encoded arrays)."""
+
+from __future__ import annotations
+
+import base64
+import importlib
+import json
+
+import numpy as np
+
+#: job kind -> ("module:function" building the figures, "module:Class" of the result model,
+#: whether the builder returns a dict name -> figure rather than one figure)
+CHART_BUILDERS: dict[str, tuple[str, str, bool]] = {
+    "lobes": ("millstab.app.charts.lobes:lobe_figure", "millstab.solver.spec:LobeResult", False),
+    "simulate": ("millstab.app.charts.simulate:simulation_figures", "millstab.solver.spec:SimulationResult", True),
+}
+
+_DTYPES = {"f8": np.float64, "f4": np.float32, "i4": np.int32, "u4": np.uint32, "i2": np.int16,
+           "u2": np.uint16, "i1": np.int8, "u1": np.uint8, "i8": np.int64, "u8": np.uint64}
+
+
+def _load(ref: str):
+    module, attr = ref.split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def plain(obj):
+    """``obj`` with every numpy array and plotly typed array (``{"dtype", "bdata"}``) as a list."""
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    if isinstance(obj, dict):
+        if "bdata" in obj and "dtype" in obj:
+            arr = np.frombuffer(base64.b64decode(obj["bdata"]), dtype=_DTYPES[obj["dtype"]])
+            if "shape" in obj:
+                shape = obj["shape"]
+                shape = [int(s) for s in (shape.split(",") if isinstance(shape, str) else shape)]
+                arr = arr.reshape(shape)
+            return plain(arr)
+        return {k: plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def figures(kind: str, result_text: str) -> dict | None:
+    """The figures of a result by name (Plotly figure objects), or None when the kind has no
+    chart builder."""
+    refs = CHART_BUILDERS.get(kind)
+    if refs is None:
+        return None
+    try:
+        build = _load(refs[0])
+        model = _load(refs[1])
+    except (ImportError, AttributeError):
+        return None
+    out = build(model.model_validate_json(result_text))
+    return out if refs[2] else {kind: out}
+
+
+def figure_data(fig) -> dict:
+    """A Plotly figure as plain JSON data: plotly>=6 writes numpy arrays as base64 typed arrays
+    (``bdata``); clients and tests read plain lists."""
+    # to_json then back: plotly's own encoder handles dates, colours and numpy scalars
+    return plain(json.loads(fig.to_json()))

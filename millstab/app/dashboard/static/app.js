@@ -1,0 +1,257 @@
+// millstab dashboard: pick or paste a request, edit its key fields, run it, follow it, plot it.
+"use strict";
+
+const $ = (sel) => document.querySelector(sel);
+const DEFAULT_LOBES = {
+  system: {
+    tool: { diameter_mm: 10.0, flutes: 2 },
+    cutting: { kt_n_per_mm2: 600.0, kr_n_per_mm2: 200.0 },
+    machine: { modes: [{ frequency_hz: 922.0, damping_ratio: 0.011, stiffness_n_per_m: 1340049.6, direction: "x" }] },
+  },
+  operation: { radial_depth_mm: 0.5, feed_per_tooth_mm: 0.1, milling: "down" },
+  spindle_speed_rpm: { start: 5000, stop: 25000, count: 201 },
+  max_axial_depth_mm: 10.0,
+  method: "zoa",
+};
+const state = { doc: structuredClone(DEFAULT_LOBES), kind: "lobes" };
+window.millstab = { state: "idle", result: null, figure: null, jobId: null };
+
+function headers(extra = {}) {
+  const h = { ...extra };
+  const key = $("#api-key").value.trim();
+  if (key) h["X-API-Key"] = key;
+  return h;
+}
+
+function getPath(obj, path) {
+  return path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
+}
+
+function setPath(obj, path, value) {
+  const keys = path.split(".");
+  let o = obj;
+  for (let i = 0; i < keys.length - 1; i++) {
+    const k = keys[i];
+    if (o[k] == null || typeof o[k] !== "object") o[k] = /^\d+$/.test(keys[i + 1]) ? [] : {};
+    o = o[k];
+  }
+  const last = keys[keys.length - 1];
+  if (value === undefined) delete o[last]; else o[last] = value;
+}
+
+function inputs() { return Array.from(document.querySelectorAll("#form [data-path]")); }
+
+function visible(el) { return !el.closest(state.kind === "lobes" ? ".only-simulate" : ".only-lobes"); }
+
+function fillForm() {
+  for (const el of inputs()) {
+    if (!visible(el)) continue;
+    const v = getPath(state.doc, el.dataset.path);
+    el.value = v == null || typeof v === "object" ? "" : String(v);
+  }
+  $("#json").value = JSON.stringify(state.doc, null, 1);
+}
+
+function setKind(kind) {
+  state.kind = kind;
+  $("#kind").value = kind;
+  document.querySelectorAll(".only-lobes").forEach((e) => e.classList.toggle("hidden", kind !== "lobes"));
+  document.querySelectorAll(".only-simulate").forEach((e) => e.classList.toggle("hidden", kind !== "simulate"));
+  fillForm();
+}
+
+function onFieldInput(ev) {
+  const el = ev.target;
+  const raw = el.value.trim();
+  let value;
+  if (el.tagName === "SELECT") value = raw;
+  else if (raw === "") value = undefined;
+  else value = Number(raw);  // a non-number is sent as is, so that the server names the field
+  if (typeof value === "number" && Number.isNaN(value)) value = raw;
+  setPath(state.doc, el.dataset.path, value);
+  clearField(el);
+  $("#json").value = JSON.stringify(state.doc, null, 1);
+}
+
+function onJsonInput() {
+  try {
+    state.doc = JSON.parse($("#json").value);
+    $("#status").textContent = "";
+    fillFormOnly();
+  } catch (e) {
+    $("#status").textContent = "JSON: " + e.message;
+  }
+}
+
+function fillFormOnly() {
+  for (const el of inputs()) {
+    const v = getPath(state.doc, el.dataset.path);
+    el.value = v == null || typeof v === "object" ? "" : String(v);
+  }
+}
+
+function loadDoc(doc, kind) {
+  state.doc = doc;
+  if (!kind) kind = typeof doc.spindle_speed_rpm === "number" || "axial_depth_mm" in doc ? "simulate" : "lobes";
+  clearMessages();
+  setKind(kind);
+}
+
+async function loadExamples() {
+  const r = await fetch("/v1/examples");
+  if (!r.ok) return;
+  for (const ex of await r.json()) {
+    const o = document.createElement("option");
+    o.value = ex.url; o.textContent = ex.name; o.dataset.kind = ex.kind;
+    $("#example").appendChild(o);
+  }
+}
+
+function clearField(el) {
+  const f = el.closest(".field");
+  f.classList.remove("invalid");
+  f.querySelector(".msg").textContent = "";
+}
+
+function clearMessages() {
+  inputs().forEach(clearField);
+  $("#errors").innerHTML = "";
+}
+
+function showProblem(p) {
+  clearMessages();
+  const errs = p.errors || [];
+  let placed = 0;
+  for (const e of errs) {
+    const el = inputs().find((i) => i.dataset.path === e.field && visible(i));
+    if (el) {
+      const f = el.closest(".field");
+      f.classList.add("invalid");
+      f.querySelector(".msg").textContent = e.message;
+      placed++;
+    } else {
+      const li = document.createElement("li");
+      li.textContent = `${e.field}: ${e.message}`;
+      $("#errors").appendChild(li);
+    }
+  }
+  if (!errs.length) {
+    const li = document.createElement("li");
+    li.textContent = `${p.title}: ${p.detail || ""}`;
+    $("#errors").appendChild(li);
+  }
+  $("#status").textContent = placed || errs.length ? "Invalid request" : p.title;
+}
+
+async function follow(jobUrl) {
+  // server-sent events read through fetch, so that the API key header can be sent
+  const r = await fetch(jobUrl + "/events", { headers: headers() });
+  const reader = r.body.getReader();
+  const dec = new TextDecoder();
+  let buf = "", last = null;
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) break;
+    buf += dec.decode(value, { stream: true });
+    let i;
+    while ((i = buf.indexOf("\n\n")) >= 0) {
+      const block = buf.slice(0, i); buf = buf.slice(i + 2);
+      const data = block.split("\n").filter((l) => l.startsWith("data: ")).map((l) => l.slice(6)).join("\n");
+      if (!data || data === "null") continue;
+      last = JSON.parse(data);
+      $("#progress").value = last.progress;
+      $("#status").textContent = `${last.state} ${(100 * last.progress).toFixed(0)} %` +
+        (last.chunks.total > 1 ? ` (${last.chunks.done}/${last.chunks.total} chunks)` : "");
+    }
+  }
+  return last;
+}
+
+function fallbackFigure(kind, result) {
+  if (kind === "lobes") {
+    const b = result.boundary;
+    return {
+      data: [{ type: "scatter", mode: "lines", name: "boundary", x: b.map((p) => p.spindle_speed_rpm),
+               y: b.map((p) => p.axial_depth_limit_mm) }],
+      layout: { xaxis: { title: { text: "spindle speed [rpm]" } }, yaxis: { title: { text: "axial depth limit [mm]" } } },
+    };
+  }
+  const sig = result.signals || {};
+  const data = Object.keys(sig).map((name) => ({
+    type: "scatter", mode: "lines", name, y: sig[name],
+    x: sig[name].map((_, i) => i / result.sample_rate_hz),
+  }));
+  return { data, layout: { xaxis: { title: { text: "time [s]" } } } };
+}
+
+async function run() {
+  clearMessages();
+  window.millstab.state = "submitting";
+  $("#run").disabled = true;
+  $("#progress").value = 0;
+  $("#download").hidden = true;
+  try {
+    const url = state.kind === "lobes" ? "/v1/lobes" : "/v1/simulations";
+    const r = await fetch(url, { method: "POST", headers: headers({ "Content-Type": "application/json" }),
+                                 body: JSON.stringify(state.doc) });
+    if (r.status !== 202) {
+      showProblem(await r.json());
+      window.millstab.state = "invalid";
+      return;
+    }
+    const job = await r.json();
+    const loc = r.headers.get("Location") || job.links.self;
+    window.millstab.jobId = job.id;
+    window.millstab.state = "running";
+    const end = await follow(loc);
+    if (!end || end.state !== "succeeded") {
+      if (end && end.error) showProblem(end.error);
+      $("#status").textContent = end ? end.state : "connection lost";
+      window.millstab.state = end ? end.state : "error";
+      return;
+    }
+    const result = await (await fetch(loc + "/result", { headers: headers() })).json();
+    const cr = await fetch(loc + "/chart", { headers: headers() });
+    const fig = cr.ok ? await cr.json() : fallbackFigure(job.kind, result);
+    await Plotly.newPlot("chart", fig.data, fig.layout || {}, { responsive: true });
+    const blob = new Blob([JSON.stringify(result, null, 1)], { type: "application/json" });
+    const a = $("#download");
+    a.href = URL.createObjectURL(blob);
+    a.download = `${job.kind}-${job.id}.json`;
+    a.hidden = false;
+    window.millstab.result = result;
+    window.millstab.figure = fig;
+    $("#status").textContent = "succeeded";
+    window.millstab.state = "done";
+  } catch (e) {
+    $("#status").textContent = "error: " + e.message;
+    window.millstab.state = "error";
+  } finally {
+    $("#run").disabled = false;
+  }
+}
+
+function init() {
+  $("#api-key").value = localStorage.getItem("millstab-key") || "";
+  $("#api-key").addEventListener("change", () => localStorage.setItem("millstab-key", $("#api-key").value));
+  inputs().forEach((el) => el.addEventListener(el.tagName === "SELECT" ? "change" : "input", onFieldInput));
+  $("#json").addEventListener("input", onJsonInput);
+  $("#kind").addEventListener("change", (e) => setKind(e.target.value));
+  $("#example").addEventListener("change", async (e) => {
+    const opt = e.target.selectedOptions[0];
+    if (!opt.value) return;
+    const r = await fetch(opt.value);
+    if (r.ok) loadDoc(await r.json(), opt.dataset.kind);
+  });
+  $("#upload").addEventListener("change", async (e) => {
+    const file = e.target.files[0];
+    if (!file) return;
+    try { loadDoc(JSON.parse(await file.text())); } catch (err) { $("#status").textContent = "JSON: " + err.message; }
+  });
+  $("#run").addEventListener("click", run);
+  setKind("lobes");
+  loadExamples();
+  window.millstab.state = "ready";
+}
+
+init();

@@ -1,0 +1,600 @@
+"""Finite-element model of a clamped T-shaped workpiece, reduced to modes at the cut point.
+
+The seed paper (section 3.3, eqs. 2-4 and 6) models the workpiece as a linear elastic body,
+rho u_tt = div(sigma) + s, with Rayleigh damping added on the discrete level and the part of the
+boundary clamped to the machine table held fixed (u = 0 on Gamma_T). Here the body is the T-shaped
+part of its section 2.4: a vertical bar (height H, width W, depth D) standing on a flange (the
+"T" mounted upside down on the dynamometer), meshed with 27-node triquadratic hexahedra
+(scikit-fem ``ElementHex2``). Quadratic elements bend without shear locking, so one element
+through the thickness of a thin bar is enough.
+
+The generalized eigenproblem K phi = w^2 M phi is solved for the lowest modes by shift-invert
+Lanczos; with mass-normalised phi_j and Rayleigh damping C = alpha M + beta K (classical damping,
+so the modes decouple exactly) the receptance between the force resultant and the mean
+displacement of the cut region P is
+
+    G(w) = sum_j phi_j(P) phi_j(P)^T / (w_j^2 - w^2 + 2 i zeta_j w_j w),
+    zeta_j = alpha / (2 w_j) + beta w_j / 2,
+
+which is the wire form of a mode with k_j = w_j^2 / |phi_j(P)|^2 and direction
+phi_j(P) / |phi_j(P)|. The cutting force is spread uniformly over the top-facing boundary within
+``cut_radius`` of the cut point (the surface the cutter engages); a point load on a continuum has
+an unbounded local compliance, a load spread over the contact does not.
+
+Frames: the workpiece frame has its origin at the centre of the top face of the bar, z up (the
+tool axis), x along the bar depth D, y across the bar width W. ``rotation`` [rad] turns the
+workpiece about z into the tool frame (x feed, y normal to the feed, z tool axis): 0 means the
+feed runs along the bar (a slot along its top edge), pi/2 across it.
+
+References
+----------
+Seed paper, sections 2.4 (T-shaped workpieces) and 3.3 (eqs. 2-7).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import InvalidInputError
+from ..model import ModalSet
+
+#: default element edge length [m]: one quadratic element per 10 mm reproduces the bending
+#: frequencies of the seed paper's bars within 1 % of a mesh twice as fine
+DEFAULT_ELEMENT_SIZE = 0.010
+#: most elements in a mesh: 1000 quadratic hexahedra are ~30 000 dofs, a solve of some ten
+#: seconds and ~1 GB (the default 10 mm mesh of the 140 mm T-bar has 240)
+MAX_ELEMENTS = 1000
+#: modes whose motion at the cut point is below this fraction of the largest are dropped: they
+#: contribute nothing to the receptance there and would carry a near-infinite modal stiffness
+MIN_PARTICIPATION = 1e-8
+
+
+# ------------------------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class TBar:
+    """Geometry of a T-shaped workpiece: a vertical bar on a clamped flange.
+
+    Parameters
+    ----------
+    bar_height : float
+        Height H of the vertical bar above the flange [m].
+    bar_width : float
+        Width W of the bar (its thin dimension, along y of the workpiece frame) [m].
+    bar_depth : float
+        Depth D of the bar and of the flange (along x of the workpiece frame) [m].
+    base_width : float
+        Width of the flange along y [m]; at least ``bar_width``.
+    base_thickness : float
+        Thickness of the flange [m]; its bottom face is clamped. 0 clamps the root of the bar
+        (a cantilever plate).
+    element_size : float or None
+        Target element edge length [m]; None: :data:`DEFAULT_ELEMENT_SIZE`.
+    """
+
+    bar_height: float
+    bar_width: float
+    bar_depth: float = 0.100
+    base_width: float = 0.050
+    base_thickness: float = 0.020
+    element_size: float | None = None
+
+
+@dataclass(frozen=True)
+class Material:
+    """Isotropic linear thermo-elastic material with Rayleigh damping.
+
+    Parameters
+    ----------
+    youngs_modulus : float
+        Young's modulus E [Pa].
+    poisson_ratio : float
+        Poisson's ratio nu [-].
+    density : float
+        Mass density rho [kg/m^3].
+    rayleigh_alpha : float
+        Mass-proportional damping alpha of C = alpha M + beta K [1/s].
+    rayleigh_beta : float
+        Stiffness-proportional damping beta [s].
+    conductivity : float
+        Heat conductivity kappa [W/(m K)].
+    specific_heat : float
+        Specific heat c_v [J/(kg K)].
+    """
+
+    youngs_modulus: float
+    poisson_ratio: float
+    density: float
+    rayleigh_alpha: float = 0.0
+    rayleigh_beta: float = 0.0
+    conductivity: float = 130.0
+    specific_heat: float = 960.0
+
+
+# ------------------------------------------------------------------------------------ results
+@dataclass(frozen=True)
+class WorkpieceModes:
+    """Modes of a finite-element workpiece at its cut point.
+
+    Parameters
+    ----------
+    modes : ModalSet
+        The modes in the tool frame, in the form every solver takes.
+    freq : ndarray, shape (n,)
+        Natural frequencies [Hz].
+    shape : ndarray, shape (n, 3)
+        Mean displacement of the mass-normalised modes over the cut region, workpiece frame
+        [m/sqrt(kg)].
+    cut_point : ndarray, shape (3,)
+        Centroid of the cut region actually loaded, workpiece frame [m].
+    dofs : int
+        Free degrees of freedom of the mesh [-].
+    elements : int
+        Elements of the mesh [-].
+    elapsed : float
+        Wall time of the finite-element solve (0 when served from the cache) [s].
+    """
+
+    modes: ModalSet
+    freq: np.ndarray
+    shape: np.ndarray
+    cut_point: np.ndarray
+    dofs: int
+    elements: int
+    elapsed: float
+
+
+@dataclass(frozen=True, eq=False)
+class ElasticModel:
+    """Assembled finite-element matrices of a clamped workpiece (free degrees of freedom only).
+
+    Parameters
+    ----------
+    geometry : TBar
+    material : Material
+    mesh : skfem.MeshHex
+        The hexahedral mesh [m].
+    scalar_basis : skfem.Basis
+        Scalar ``ElementHex2`` basis on the mesh; vector dof ``3 k + c`` is component c of
+        scalar dof k.
+    free : ndarray of int
+        Vector dofs not held by the clamp.
+    K, M : scipy.sparse.csc_matrix
+        Stiffness [N/m] and mass [kg] restricted to the free dofs.
+    """
+
+    geometry: TBar
+    material: Material
+    mesh: object
+    scalar_basis: object
+    free: np.ndarray
+    K: sp.csc_matrix
+    M: sp.csc_matrix
+
+    @property
+    def damping(self) -> sp.csc_matrix:
+        """Rayleigh damping alpha M + beta K [N s/m]."""
+        return (self.material.rayleigh_alpha * self.M + self.material.rayleigh_beta * self.K).tocsc()
+
+
+# -------------------------------------------------------------------------------- validation
+def _check(name: str, value, ok: bool, expected: str) -> None:
+    if not ok:
+        raise InvalidInputError(name, value, expected)
+
+
+def _finite_positive(name: str, value: float) -> None:
+    _check(name, value, isinstance(value, (int, float)) and math.isfinite(value) and value > 0, "> 0")
+
+
+def validate_geometry(g: TBar) -> None:
+    """Raise :class:`InvalidInputError` unless ``g`` describes a meshable T-bar."""
+    for name in ("bar_height", "bar_width", "bar_depth"):
+        _finite_positive(f"workpiece.geometry.{name}", getattr(g, name))
+    _check("workpiece.geometry.base_thickness", g.base_thickness,
+           math.isfinite(g.base_thickness) and g.base_thickness >= 0, ">= 0 m")
+    if g.base_thickness > 0:
+        _check("workpiece.geometry.base_width", g.base_width,
+               math.isfinite(g.base_width) and g.base_width >= g.bar_width, f">= bar_width ({g.bar_width} m)")
+    if g.element_size is not None:
+        _finite_positive("workpiece.geometry.element_size", g.element_size)
+
+
+def validate_material(m: Material) -> None:
+    """Raise :class:`InvalidInputError` unless ``m`` is a physical isotropic material."""
+    for name in ("youngs_modulus", "density", "conductivity", "specific_heat"):
+        _finite_positive(f"workpiece.material.{name}", getattr(m, name))
+    _check("workpiece.material.poisson_ratio", m.poisson_ratio,
+           math.isfinite(m.poisson_ratio) and -1 < m.poisson_ratio < 0.5, "in (-1, 0.5)")
+    for name in ("rayleigh_alpha", "rayleigh_beta"):
+        v = getattr(m, name)
+        _check(f"workpiece.material.{name}", v, math.isfinite(v) and v >= 0, ">= 0")
+
+
+# -------------------------------------------------------------------------------------- mesh
+def _axis(breaks: list[float], h: float) -> np.ndarray:
+    breaks = sorted(set(breaks))
+    counts = [max(1, math.ceil(min((b - a) / h, 1e7) - 1e-9)) for a, b in zip(breaks[:-1], breaks[1:])]
+    _check("workpiece.geometry.element_size", h, sum(counts) <= MAX_ELEMENTS,
+           f"a mesh of at most {MAX_ELEMENTS} elements (a larger element size)")
+    parts = [np.linspace(a, b, n + 1) for a, b, n in zip(breaks[:-1], breaks[1:], counts)]
+    return np.unique(np.concatenate(parts))
+
+
+def t_bar_mesh(g: TBar):
+    """Structured hexahedral mesh of the T-bar in the workpiece frame.
+
+    Parameters
+    ----------
+    g : TBar
+        Geometry [m].
+
+    Returns
+    -------
+    skfem.MeshHex
+        Mesh with the bar in z in [-H, 0], the flange in [-H - t_base, -H] [m].
+    """
+    from skfem import MeshHex
+
+    validate_geometry(g)
+    h = DEFAULT_ELEMENT_SIZE if g.element_size is None else g.element_size
+    H, W, D = g.bar_height, g.bar_width, g.bar_depth
+    tb = g.base_thickness
+    Bw = max(g.base_width, W) if tb > 0 else W
+    x = _axis([-D / 2, D / 2], h)
+    y = _axis([-Bw / 2, -W / 2, W / 2, Bw / 2], h)
+    z = _axis([-H - tb, -H, 0.0], h)
+    n_cells = (x.size - 1) * (y.size - 1) * (z.size - 1)
+    _check("workpiece.geometry.element_size", h, n_cells <= 4 * MAX_ELEMENTS,
+           f"a mesh of at most {MAX_ELEMENTS} elements (a larger element size)")
+    mesh = MeshHex.init_tensor(x, y, z)
+    c = mesh.p[:, mesh.t].mean(axis=1)
+    outside = (c[2] > -H) & (np.abs(c[1]) > W / 2)
+    if outside.any():
+        mesh = mesh.remove_elements(np.nonzero(outside)[0])
+    _check("workpiece.geometry.element_size", h, mesh.nelements <= MAX_ELEMENTS,
+           f"a mesh of at most {MAX_ELEMENTS} elements (a larger element size)")
+    return mesh
+
+
+@functools.lru_cache(maxsize=16)
+def mesh_and_basis(geometry: TBar):
+    """The mesh of ``geometry`` and its scalar ``ElementHex2`` basis (cached by geometry)."""
+    from skfem import Basis, ElementHex2
+
+    mesh = t_bar_mesh(geometry)
+    return mesh, Basis(mesh, ElementHex2())
+
+
+# --------------------------------------------------------------------------------- assembly
+def _local_matrices(corners: np.ndarray, forms: tuple, vector: bool) -> list[np.ndarray]:
+    """Element matrices of ``forms`` on one hexahedron with vertices ``corners`` (3, 8)."""
+    from skfem import Basis, ElementHex2, ElementVector, MeshHex, asm
+
+    one = MeshHex(corners, np.arange(8, dtype=np.int64)[:, None])
+    basis = Basis(one, ElementVector(ElementHex2()) if vector else ElementHex2())
+    order = basis.element_dofs[:, 0]
+    return [asm(f, basis).toarray()[np.ix_(order, order)] for f in forms]
+
+
+def assemble(mesh, sb, forms: tuple, vector: bool) -> list[sp.csr_matrix]:
+    """Global matrices of scikit-fem bilinear ``forms`` with ``ElementHex2`` (vector or scalar).
+
+    A structured mesh has only a handful of distinct element shapes, so each is integrated once
+    by scikit-fem on a single-element mesh and scattered to all its copies; integrating every
+    element anew would cost minutes for the same matrices.
+
+    Parameters
+    ----------
+    mesh : skfem.MeshHex
+        The mesh [m].
+    sb : skfem.Basis
+        Scalar ``ElementHex2`` basis on the mesh (its element dofs number the nodes).
+    forms : tuple of skfem.BilinearForm
+        The forms.
+    vector : bool
+        True: three displacement components per node (vector dof ``3 k + c``).
+
+    Returns
+    -------
+    list of scipy.sparse.csr_matrix
+    """
+    corners = mesh.p[:, mesh.t]  # (3, 8, nel)
+    rel = corners - corners[:, :1, :]
+    scale = float(np.abs(rel).max())
+    key = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
+    shapes, which = np.unique(key, axis=0, return_inverse=True)
+    which = np.asarray(which).ravel()
+    local = [_local_matrices(rel[:, :, int(np.argmax(which == s))], forms, vector) for s in range(shapes.shape[0])]
+    sd = sb.element_dofs  # (27, nel)
+    if vector:
+        dofs = (3 * sd[:, None, :] + np.arange(3)[None, :, None]).reshape(81, -1)
+        n = 3 * sb.N
+    else:
+        dofs, n = sd, sb.N
+    nloc = dofs.shape[0]
+    rows = np.broadcast_to(dofs[:, None, :], (nloc, nloc, dofs.shape[1])).ravel()
+    cols = np.broadcast_to(dofs[None, :, :], (nloc, nloc, dofs.shape[1])).ravel()
+    out = []
+    for i in range(len(forms)):
+        Ae = np.stack([loc[i] for loc in local])[which]  # (nel, nloc, nloc)
+        out.append(sp.coo_matrix((Ae.transpose(1, 2, 0).ravel(), (rows, cols)), shape=(n, n)).tocsr())
+    return out
+
+
+def clamped_nodes(geometry: TBar, sb) -> np.ndarray:
+    """Scalar dofs on the clamped face Gamma_T (bottom of the flange, or root of the bar)."""
+    z_clamp = -geometry.bar_height - geometry.base_thickness
+    tol = 1e-9 * max(geometry.bar_height, geometry.bar_depth)
+    return np.nonzero(np.abs(sb.doflocs[2] - z_clamp) < tol)[0]
+
+
+@functools.lru_cache(maxsize=16)
+def elastic_model(geometry: TBar, material: Material) -> ElasticModel:
+    """Assemble the clamped finite-element model (cached by geometry and material).
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI].
+
+    Returns
+    -------
+    ElasticModel
+    """
+    from skfem import BilinearForm
+    from skfem.helpers import dot
+    from skfem.models.elasticity import linear_elasticity
+
+    validate_material(material)
+    mesh, sb = mesh_and_basis(geometry)
+    E, nu = material.youngs_modulus, material.poisson_ratio
+    lam = E * nu / ((1 + nu) * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    rho = material.density
+
+    @BilinearForm
+    def mass(u, v, w):
+        return rho * dot(u, v)
+
+    K, M = assemble(mesh, sb, (linear_elasticity(lam, mu), mass), vector=True)
+    clamped = clamped_nodes(geometry, sb)
+    fixed = (3 * clamped[:, None] + np.arange(3)[None, :]).ravel()
+    free = np.setdiff1d(np.arange(K.shape[0]), fixed)
+    return ElasticModel(
+        geometry=geometry, material=material, mesh=mesh, scalar_basis=sb, free=free,
+        K=K[free][:, free].tocsc(), M=M[free][:, free].tocsc(),
+    )
+
+
+# -------------------------------------------------------------------------------- cut region
+@functools.lru_cache(maxsize=64)
+def _region_weights_cached(geometry: TBar, cut_point: tuple, cut_radius: float):
+    from skfem import ElementHex2, FacetBasis, LinearForm, asm
+
+    mesh, sb = mesh_and_basis(geometry)
+    P = np.asarray(cut_point, dtype=float)
+    bf = mesh.boundary_facets()
+    fc = mesh.p[:, mesh.facets[:, bf]].mean(axis=1)
+    dist = np.linalg.norm(fc - P[:, None], axis=0)
+    # outward normal of a boundary facet of an axis-aligned box mesh: the axis its vertices share,
+    # signed away from the owning element's centre
+    fp = mesh.p[:, mesh.facets[:, bf]]
+    axis = np.argmin(np.ptp(fp, axis=1), axis=0)
+    owner = mesh.f2t[0, bf]
+    ec = mesh.p[:, mesh.t[:, owner]].mean(axis=1)
+    sign = np.sign(fc[axis, np.arange(bf.size)] - ec[axis, np.arange(bf.size)])
+    top = (axis == 2) & (sign > 0)
+    near = dist <= cut_radius
+    chosen = near & top if (near & top).any() else near
+    if not chosen.any():
+        chosen = dist == dist.min()
+    facets = bf[chosen]
+    fb = FacetBasis(mesh, ElementHex2(), facets=facets)
+    w = asm(LinearForm(lambda v, _: v), fb)
+    area = float(w.sum())
+    centroid = (sb.doflocs @ w) / area
+    return w / area, centroid
+
+
+def cut_region_weights(geometry: TBar, cut_point, cut_radius: float):
+    """Weights of the cut region: the top-facing boundary within ``cut_radius`` of the point.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    cut_point : array_like, shape (3,)
+        Cut point in the workpiece frame [m].
+    cut_radius : float
+        Radius of the loaded region around the point [m]; the nearest facet if none is closer.
+
+    Returns
+    -------
+    weights : ndarray, shape (N,)
+        Consistent nodal weights of a unit uniform traction over the region, summing to 1 [-]:
+        the load vector of a unit force and the averaging vector of the mean displacement.
+    centroid : ndarray, shape (3,)
+        Centroid of the region [m].
+    """
+    P = np.asarray(cut_point, dtype=float).reshape(-1)
+    _check("workpiece.cut_point", P.tolist(), P.size == 3 and bool(np.all(np.isfinite(P))), "3 finite coordinates")
+    _check("workpiece.cut_radius", cut_radius, math.isfinite(cut_radius) and cut_radius > 0, "> 0 m")
+    return _region_weights_cached(geometry, tuple(float(v) for v in P), float(cut_radius))
+
+
+def _load_matrix(model: ElasticModel, weights: np.ndarray) -> np.ndarray:
+    """(n_free, 3): column c applies a unit force resultant in direction c over the region."""
+    n = 3 * weights.size
+    F = np.zeros((n, 3))
+    for c in range(3):
+        F[c::3, c] = weights
+    return F[model.free]
+
+
+# ---------------------------------------------------------------------------------- eigen
+@dataclass(frozen=True, eq=False)
+class _Eigen:
+    omega: np.ndarray
+    vectors: np.ndarray
+    elapsed: float
+
+
+@functools.lru_cache(maxsize=16)
+def _eigen(geometry: TBar, material: Material, count: int) -> _Eigen:
+    t0 = time.perf_counter()
+    m = elastic_model(geometry, material)
+    k = min(count, m.K.shape[0] - 2)
+    if m.K.shape[0] <= 600:
+        # a tiny mesh: the dense solver is cheaper and has no limit on the number of modes
+        import scipy.linalg as sla
+
+        w2, V = sla.eigh(m.K.toarray(), m.M.toarray(), subset_by_index=[0, k - 1])
+    else:
+        # shift-invert about zero: the lowest modes of a clamped body are well separated from 0
+        w2, V = spla.eigsh(m.K, k=k, M=m.M, sigma=0.0, which="LM")
+    order = np.argsort(w2)
+    w2, V = w2[order], V[:, order]
+    _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")
+    return _Eigen(omega=np.sqrt(w2), vectors=V, elapsed=time.perf_counter() - t0)
+
+
+def rayleigh_zeta(material: Material, omega: np.ndarray) -> np.ndarray:
+    """Modal damping ratios of Rayleigh damping: alpha / (2 w) + beta w / 2 [-]."""
+    omega = np.asarray(omega, dtype=float)
+    return material.rayleigh_alpha / (2 * omega) + material.rayleigh_beta * omega / 2
+
+
+def _rotation(rotation: float) -> np.ndarray:
+    c, s = math.cos(rotation), math.sin(rotation)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def workpiece_modes(
+    geometry: TBar,
+    material: Material,
+    cut_point=(0.0, 0.0, 0.0),
+    modes_kept: int = 10,
+    cut_radius: float = 0.004,
+    rotation: float = 0.0,
+) -> WorkpieceModes:
+    """The lowest modes of the clamped workpiece, reduced to its cut point.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI]; the Rayleigh coefficients give the modal damping.
+    cut_point : array_like, shape (3,)
+        Cut point, workpiece frame (origin at the centre of the top face of the bar) [m].
+    modes_kept : int
+        Lowest modes computed [-]; modes without motion at the cut point are then dropped.
+    cut_radius : float
+        Radius of the loaded region around the cut point [m].
+    rotation : float
+        Angle from the tool x axis to the workpiece x axis (bar depth), about z [rad].
+
+    Returns
+    -------
+    WorkpieceModes
+
+    Notes
+    -----
+    The modal form needs damping ratios in (0, 1): modes above the first overdamped one (high
+    modes under stiffness-proportional damping) are dropped; an undamped or overdamped lowest
+    mode is an input error.
+    """
+    _check("workpiece.modes_kept", modes_kept, int(modes_kept) == modes_kept and 1 <= modes_kept <= 200,
+           "an integer in [1, 200]")
+    _check("workpiece.rotation", rotation, math.isfinite(rotation), "finite")
+    t0 = time.perf_counter()
+    cached = _eigen.cache_info().currsize
+    eig = _eigen(geometry, material, int(modes_kept))
+    model = elastic_model(geometry, material)
+    weights, centroid = cut_region_weights(geometry, cut_point, cut_radius)
+    shape = (_load_matrix(model, weights).T @ eig.vectors).T  # (n, 3) workpiece frame
+    amp2 = np.einsum("ij,ij->i", shape, shape)
+    keep = amp2 > MIN_PARTICIPATION * amp2.max()
+    omega, shape, amp2 = eig.omega[keep], shape[keep], amp2[keep]
+    zeta = rayleigh_zeta(material, omega)
+    # beta K overdamps the far modes (zeta grows with w): those respond quasi-statically, far
+    # above any chatter band, and have no modal form; they are dropped. An overdamped or undamped
+    # mode among the lowest is a material error.
+    over = zeta >= 1
+    if over.any() and not over[0]:
+        first = int(np.argmax(over))
+        omega, shape, amp2, zeta = omega[:first], shape[:first], amp2[:first], zeta[:first]
+    bad = ~((zeta > 0) & (zeta < 1))
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise InvalidInputError(
+            "workpiece.material.rayleigh_alpha", [material.rayleigh_alpha, material.rayleigh_beta],
+            f"Rayleigh coefficients giving damping ratios in (0, 1) (mode at {omega[j] / (2 * np.pi):.1f} Hz "
+            f"gets {zeta[j]:.3g})")
+    direction = (shape / np.sqrt(amp2)[:, None]) @ _rotation(rotation).T
+    modes = ModalSet(
+        omega_n=np.ascontiguousarray(omega),
+        zeta=np.ascontiguousarray(zeta),
+        stiffness=np.ascontiguousarray(omega**2 / amp2),
+        direction=np.ascontiguousarray(direction),
+    )
+    fresh = _eigen.cache_info().currsize != cached
+    return WorkpieceModes(
+        modes=modes, freq=omega / (2 * np.pi), shape=shape, cut_point=centroid,
+        dofs=int(model.K.shape[0]), elements=int(model.mesh.nelements),
+        elapsed=(time.perf_counter() - t0) if fresh else 0.0,
+    )
+
+
+# ----------------------------------------------------------------------- direct second method
+def harmonic_receptance(
+    geometry: TBar,
+    material: Material,
+    omega,
+    cut_point=(0.0, 0.0, 0.0),
+    cut_radius: float = 0.004,
+) -> np.ndarray:
+    """Receptance at the cut point by direct solution of (K + i w C - w^2 M) u = f.
+
+    Independent of the modal reduction (no eigenvectors, no truncation): the reference the modal
+    receptance is checked against.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI].
+    omega : array_like
+        Angular frequencies [rad/s]; 0 gives the static compliance.
+    cut_point : array_like, shape (3,)
+        Cut point, workpiece frame [m].
+    cut_radius : float
+        Radius of the loaded region [m].
+
+    Returns
+    -------
+    ndarray of complex, shape (len(omega), 3, 3)
+        Mean displacement of the region per unit force resultant, workpiece frame [m/N].
+    """
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    _check("omega", omega.tolist(), bool(np.all(np.isfinite(omega)) and np.all(omega >= 0)), ">= 0 rad/s")
+    model = elastic_model(geometry, material)
+    weights, _ = cut_region_weights(geometry, cut_point, cut_radius)
+    F = _load_matrix(model, weights)
+    C = model.damping
+    out = np.empty((omega.size, 3, 3), dtype=complex)
+    for i, w in enumerate(omega):
+        A = (model.K - w**2 * model.M + 1j * w * C).tocsc()
+        U = spla.splu(A).solve(F.astype(complex))
+        out[i] = F.T @ U
+    return out

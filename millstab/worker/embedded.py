@@ -1,0 +1,172 @@
+"""Local workers of the embedded mode: processes on this machine that take units from the store.
+
+No broker: each worker claims the oldest claimable unit from the SQLite store and runs it through
+:func:`millstab.worker.execute.run_unit`, the code path the Celery tasks use. A supervisor thread
+in the server restarts a worker that dies and gives its unit back to the queue; at start-up it
+requeues units left running by a previous server on this machine that is gone, so that jobs
+interrupted by a kill resume when the server restarts.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import socket
+import threading
+import time
+
+from .config import Settings
+from .store import open_store
+
+POLL_S = 0.1
+
+
+def _prefix() -> str:
+    return f"embedded:{socket.gethostname()}:"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def worker_loop(settings: Settings, worker_id: str, stop: "threading.Event | mp.synchronize.Event",
+                warm: bool = True, current: dict | None = None) -> None:
+    """Claim and run units until ``stop`` is set; ``current`` (threads only) maps the worker id to
+    the job it is running."""
+    from .execute import run_unit
+
+    if warm:
+        from .process import init_process
+
+        init_process()
+    store = open_store(settings)
+    while not stop.is_set():
+        try:
+            unit = store.claim(worker_id)
+        except Exception:  # noqa: BLE001 - a locked or briefly unavailable store: try again
+            time.sleep(POLL_S * 5)
+            continue
+        if unit is None:
+            stop.wait(POLL_S)
+            continue
+        if current is not None:
+            current[worker_id] = unit.job_id
+        try:
+            run_unit(store, unit, settings.job_time_limit_s)
+        except Exception:  # noqa: BLE001 - infrastructure error: the unit goes back to the queue
+            try:
+                store.release(unit)
+            except Exception:  # noqa: BLE001
+                pass
+        finally:
+            if current is not None:
+                current.pop(worker_id, None)
+    store.close()
+
+
+def _process_main(settings_json: str, worker_id: str, stop) -> None:
+    settings = Settings.model_validate_json(settings_json)
+    try:
+        worker_loop(settings, worker_id, stop)
+    except KeyboardInterrupt:
+        pass
+
+
+class EmbeddedWorkers:
+    """A supervised pool of local workers.
+
+    Parameters
+    ----------
+    settings : Settings
+        Store location, number of workers, limits.
+    use_threads : bool
+        Run the workers as threads of this process instead of processes (tests of the API, where a
+        process per test would only add start-up time; the code path is the same).
+    """
+
+    def __init__(self, settings: Settings, use_threads: bool = False):
+        self.settings = settings
+        self.use_threads = use_threads
+        self.server_id = f"{_prefix()}{os.getpid()}:"
+        self._ctx = mp.get_context("spawn")
+        self._stop = threading.Event() if use_threads else self._ctx.Event()
+        self._workers: dict[int, tuple[object, str]] = {}
+        self._generation = 0
+        self._supervisor: threading.Thread | None = None
+        self._halt = threading.Event()
+        self._current: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> None:
+        store = open_store(self.settings)
+        self.recover(store)
+        store.close()
+        for slot in range(self.settings.workers):
+            self._spawn(slot)
+        self._supervisor = threading.Thread(target=self._supervise, name="millstab-supervisor", daemon=True)
+        self._supervisor.start()
+
+    def recover(self, store) -> int:
+        """Requeue units claimed by embedded servers of this machine that are no longer running."""
+        prefix = _prefix()
+        keep = set()
+        for claim in store.running_claims(prefix):
+            try:
+                pid = int(claim[len(prefix):].split(":")[0])
+            except ValueError:
+                continue
+            if pid != os.getpid() and _pid_alive(pid):
+                keep.add(claim)
+        return store.requeue_claims(prefix, keep)
+
+    def _spawn(self, slot: int) -> None:
+        self._generation += 1
+        worker_id = f"{self.server_id}{slot}:{self._generation}"
+        if self.use_threads:
+            w = threading.Thread(target=worker_loop, args=(self.settings, worker_id, self._stop, False, self._current),
+                                 name=f"millstab-worker-{slot}", daemon=True)
+        else:
+            w = self._ctx.Process(target=_process_main, args=(self.settings.model_dump_json(), worker_id, self._stop),
+                                  name=f"millstab-worker-{slot}", daemon=True)
+        w.start()
+        self._workers[slot] = (w, worker_id)
+
+    def _supervise(self) -> None:
+        while not self._halt.wait(0.5):
+            for slot, (w, worker_id) in list(self._workers.items()):
+                if not w.is_alive() and not self._stop.is_set():
+                    store = open_store(self.settings)
+                    store.requeue_claims(worker_id)
+                    store.close()
+                    self._spawn(slot)
+
+    def stop(self, timeout: float = 3.0) -> None:
+        """Stop the workers; a unit still running after ``timeout`` [s] goes back to the queue
+        (its job resumes when the server starts again)."""
+        self._halt.set()
+        self._stop.set()
+        deadline = time.monotonic() + timeout
+        for w, _ in self._workers.values():
+            w.join(max(0.1, deadline - time.monotonic()))
+        for w, worker_id in self._workers.values():
+            if not self.use_threads and w.is_alive():
+                w.terminate()
+                w.join(2)
+        store = open_store(self.settings)
+        store.requeue_claims(self.server_id)
+        store.close()
+        self._workers.clear()
+
+    def busy_jobs(self) -> set[str]:
+        """Ids of the jobs the workers are running now (thread workers only)."""
+        return set(self._current.values())
+
+    @property
+    def worker_ids(self) -> list[str]:
+        return [wid for _, wid in self._workers.values()]

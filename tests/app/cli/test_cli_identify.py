@@ -1,0 +1,91 @@
+"""``millstab campaign check`` and ``millstab identify`` as a user runs them (real process)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from millstab.solver.io import write_campaign
+from millstab.solver.model import ModalSet
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "millstab.app.cli.main", *args], capture_output=True,
+                          text=True, cwd=REPO, timeout=300)
+
+
+def _campaign(tmp_path):
+    modes = ModalSet(2 * np.pi * np.array([2834.0]), np.array([0.03]), np.array([1e7]), np.eye(3)[:1])
+    cuts = (SyntheticCut("a", 16200, 1.0, 0.1), SyntheticCut("b", 16200, 1.0, 0.2, file_format="tdms"),
+            SyntheticCut("c", 17800, 2.5, 0.2, label="chatter", chatter_frequency_hz=2790.0, chatter_amplitude_n=40.0))
+    truth = SyntheticTruth(modes=modes, coefficients=np.array([796e6, 168e6, 0, 20e3, 15e3, 0]), cuts=cuts,
+                           frf_pairs=(("x", "x"),), revolutions=20)
+    return write_campaign(make_campaign(truth), tmp_path / "camp.zip")
+
+
+def test_check_prints_summary(tmp_path):
+    p = _run("campaign", "check", str(_campaign(tmp_path)))
+    assert p.returncode == 0, p.stderr
+    assert "cuts: 3 (stable 2, chatter 1, unknown 0); with signals: 3" in p.stdout
+    assert "Fx_N (3 cuts)" in p.stdout and "tcp_xx" in p.stdout
+
+
+def test_check_lists_every_problem_with_exit_2(tmp_path):
+    camp = tmp_path / "bad"
+    camp.mkdir()
+    (camp / "campaign.json").write_text(json.dumps({
+        "format": "millstab.campaign/1",
+        "cuts": [{"id": "a", "spindle_speed_rpm": -1, "axial_depth_mm": 1,
+                  "signals": {"file": "x.csv", "sample_rate_hz": 0}}],
+    }))
+    p = _run("campaign", "check", str(camp))
+    assert p.returncode == 2
+    assert "cuts[0].spindle_speed_rpm" in p.stderr and "cuts[0].signals.sample_rate_hz" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_check_the_bundled_seed_paper_campaign():
+    p = _run("campaign", "check", str(REPO / "tests" / "data" / "seed-paper-stability"))
+    assert p.returncode == 0 and "cuts: 104 (stable 82, chatter 22" in p.stdout
+
+
+def test_identify_writes_report_and_page(tmp_path):
+    out, html = tmp_path / "r.json", tmp_path / "r.html"
+    p = _run("identify", str(_campaign(tmp_path)), "--out", str(out), "--html", str(html))
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    assert rep["format"] == "millstab.identification/1"
+    assert abs(rep["machine"]["modes"][0]["frequency_hz"] - 2834.0) < 14  # 0.5 %
+    assert {c["id"]: c["label"] for c in rep["cuts"]} == {"a": "stable", "b": "stable", "c": "chatter"}
+    assert rep["cutting"]["cuts_used"] == ["a", "b"]
+    page = html.read_text()
+    assert "Stability chart with recorded cuts" in page and "Tool-point FRF" in page
+    # the identified model's boundary over the cuts' speeds, the cuts judged against it
+    ps = rep["predicted_stability"]
+    assert ps["model"] == "identified" and ps["method"] == "zoa" and "machine.modes" in ps["identified"]
+    speeds = [p["spindle_speed_rpm"] for p in ps["boundaries"][0]["lobes"]["boundary"]]
+    assert speeds[0] == 16200 and speeds[-1] == 17800
+    assert {c["id"] for c in ps["cuts"]} == {"a", "b", "c"}
+    assert "boundary (zoa)" in page and "nominal model boundary" in page
+
+
+def test_identify_without_prediction(tmp_path):
+    out = tmp_path / "r.json"
+    p = _run("identify", str(_campaign(tmp_path)), "--out", str(out), "--lobe-method", "none")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    assert rep["predicted_stability"] is None and rep["cuts"]
+    bad = _run("identify", str(_campaign(tmp_path)), "--lobe-method", "nope")
+    assert bad.returncode == 2 and "--lobe-method" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_identify_invalid_campaign_exit_2(tmp_path):
+    p = _run("identify", str(tmp_path / "missing"))
+    assert p.returncode == 2 and "no such folder" in p.stderr

@@ -1,0 +1,36 @@
+"""``millstab simulate`` end to end: a shipped example, the JSON result, the HTML page, exit codes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from millstab.app.cli.main import cli
+from millstab.solver import spec
+
+EXAMPLE = Path(__file__).resolve().parents[3] / "millstab" / "examples" / "simulate_seed_chatter_17800rpm.json"
+
+
+def test_simulate_writes_a_valid_result_and_page(tmp_path):
+    out, html = tmp_path / "r.json", tmp_path / "r.html"
+    res = CliRunner().invoke(cli, ["simulate", str(EXAMPLE), "--out", str(out), "--html", str(html)])
+    assert res.exit_code == 0, res.output
+    result = spec.SimulationResult.model_validate_json(out.read_text())
+    assert result.format == "millstab.simulation-result/1"
+    assert not result.stable and result.indicators.sims_ratio > 0.10
+    assert set(result.signals) >= {"Fx_N", "Fy_N", "chip_thickness_mm"}
+    assert len(result.signals["Fx_N"]) == len(result.signals["Fy_N"]) > 1000
+    page = html.read_text()
+    assert page.startswith("<!DOCTYPE html>") and "Force spectrum" in page and "dexel" in page
+
+
+def test_simulate_rejects_bad_input_with_exit_2(tmp_path):
+    req = json.loads(EXAMPLE.read_text())
+    req["axial_depth_mm"] = -1.0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(req))
+    res = CliRunner().invoke(cli, ["simulate", str(bad)])
+    assert res.exit_code == 2
+    assert "axial_depth_mm" in res.output

@@ -1,0 +1,56 @@
+"""docker-compose.yml and the Dockerfile agree with the code: services, commands, settings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from millstab.app.api.settings import ApiSettings
+from millstab.app.cli.main import cli
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compose():
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_services_are_redis_with_aof_api_and_worker(compose):
+    services = compose["services"]
+    assert set(services) == {"redis", "api", "worker"}
+    cmd = services["redis"]["command"]
+    assert cmd[0] == "redis-server" and cmd[cmd.index("--appendonly") + 1] == "yes"
+
+
+def test_commands_exist_in_the_cli(compose):
+    names = {c.name for c in cli.registered_commands}
+    for svc in ("api", "worker"):
+        cmd = compose["services"][svc]["command"]
+        assert cmd[0] == "millstab" and cmd[1] in names
+    assert compose["services"]["api"]["command"][1] == "serve"
+    assert compose["services"]["worker"]["command"][1] == "worker"
+
+
+def test_environment_names_real_settings_and_shares_the_store(compose):
+    fields = {f"MILLSTAB_{n.upper()}" for n in ApiSettings.model_fields}
+    api, worker = compose["services"]["api"], compose["services"]["worker"]
+    for svc in (api, worker):
+        assert set(svc["environment"]) <= fields
+        ApiSettings.model_validate({k.removeprefix("MILLSTAB_").lower(): v for k, v in svc["environment"].items()})
+    # the same broker and the same job store for the API and every worker
+    assert api["environment"]["MILLSTAB_BROKER_URL"] == worker["environment"]["MILLSTAB_BROKER_URL"]
+    assert api["environment"]["MILLSTAB_BROKER_URL"].startswith("redis://redis:")
+    data = api["environment"]["MILLSTAB_DATA_DIR"]
+    assert data == worker["environment"]["MILLSTAB_DATA_DIR"]
+    vol = lambda s: {v.split(":")[0] for v in s["volumes"] if v.split(":")[1] == data}  # noqa: E731
+    assert vol(api) == vol(worker) and vol(api) <= set(compose["volumes"])
+
+
+def test_dockerfile_installs_the_package_and_warms_kernels():
+    text = (ROOT / "Dockerfile").read_text()
+    assert "pip install ." in text
+    assert "python -m millstab.worker.warmup" in text
+    assert '"millstab", "serve"' in text

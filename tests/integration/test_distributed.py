@@ -1,0 +1,105 @@
+"""The distributed mode end to end: a real Redis, real `millstab worker` processes, a real
+`millstab serve` API; and a worker killed with SIGKILL in the middle of a job."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+
+from _service_kit import benchmark_lobe_request
+from millstab.solver import spec
+from millstab.solver.api import solve_lobes
+from millstab.worker.redis_store import RedisStore
+from _cluster_kit import wait_job
+
+pytestmark = pytest.mark.integration
+
+
+def direct(body: dict) -> dict:
+    return json.loads(solve_lobes(spec.LobeRequest.model_validate(body)).model_dump_json())
+
+
+def assert_same_boundary(got: dict, want: dict) -> None:
+    assert len(got["boundary"]) == len(want["boundary"])
+    for g, w in zip(got["boundary"], want["boundary"]):
+        assert g["spindle_speed_rpm"] == pytest.approx(w["spindle_speed_rpm"], rel=1e-12)
+        if w["axial_depth_limit_mm"] is None:
+            assert g["axial_depth_limit_mm"] is None
+        else:
+            # same code, same speeds (to rounding): same root-finder result
+            assert g["axial_depth_limit_mm"] == pytest.approx(w["axial_depth_limit_mm"], rel=1e-9)
+
+
+def test_chunked_job_runs_on_two_workers_and_merges(cluster, redis_url, tmp_path):
+    broker = f"{redis_url.rsplit('/', 1)[0]}/1"
+    c = cluster(broker, chunk_speeds=100, lease_s=3)
+    c.worker("w1"), c.worker("w2")
+    c.serve()
+    key = c.key()
+    body = benchmark_lobe_request(count=400, method="sdm")
+    body["discretization"] = 120
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        assert client.get("/healthz").json()["mode"] == "distributed"
+        r = client.post("/v1/lobes", json=body)
+        assert r.status_code == 202 and r.json()["chunks"]["total"] == 4
+        seen_progress = set()
+        deadline = time.monotonic() + 120
+        while (job := client.get(r.headers["location"]).json())["state"] not in ("succeeded", "failed"):
+            seen_progress.add(job["chunks"]["done"])
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert job["state"] == "succeeded", job
+        result = client.get(f"{r.headers['location']}/result").json()
+    assert_same_boundary(result, direct(body))
+    # the job store is the broker's Redis (no shared folder): read the claims from there
+    units = RedisStore(broker).unit_rows(job["id"])
+    workers = {u["claimed_by"].rsplit(":", 1)[0] for u in units}
+    # prefetch 1: with two idle workers the chunks spread over both
+    assert len({u["claimed_by"] for u in units}) >= 2, workers
+    assert len(seen_progress) >= 2  # progress was reported as chunks finished
+
+
+def test_worker_killed_mid_job_the_job_finishes_once_elsewhere(cluster, redis_url, tmp_path):
+    broker = f"{redis_url.rsplit('/', 1)[0]}/2"
+    c = cluster(broker, chunk_speeds=5000, lease_s=2)
+    w1, w2 = c.worker("w1"), c.worker("w2")
+    c.serve()
+    key = c.key()
+    body = benchmark_lobe_request(count=1500, method="sdm")  # several seconds of work
+    body["discretization"] = 120
+    store = RedisStore(broker)
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        r = client.post("/v1/lobes", json=body)
+        assert r.status_code == 202 and r.json()["chunks"]["total"] == 1
+        loc = r.headers["location"]
+        job_id = r.json()["id"]
+        deadline = time.monotonic() + 60
+        while not ((u := store.unit_rows(job_id)[0])["state"] == "running" and
+                   client.get(loc).json()["progress"] > 0.1):
+            assert time.monotonic() < deadline, u
+            time.sleep(0.05)
+        first = u["claimed_by"]
+        child_pid = int(first.rsplit(":", 1)[1])
+        victim = w1 if _in_group(child_pid, w1.pid) else w2
+        survivor = w2 if victim is w1 else w1
+        victim.kill()  # SIGKILL to the whole worker: main process and pool child
+        job = wait_job(client, loc, timeout=120)
+        assert job["state"] == "succeeded", job
+        result = client.get(f"{loc}/result").json()
+    unit = store.unit_rows(job_id)[0]
+    assert unit["claimed_by"] != first
+    assert _in_group(int(unit["claimed_by"].rsplit(":", 1)[1]), survivor.pid)
+    assert unit["attempts"] == 2  # run once on each worker, completed once
+    assert_same_boundary(result, direct(body))
+
+
+def _in_group(pid: int, pgid: int) -> bool:
+    import os
+
+    try:
+        return os.getpgid(pid) == pgid
+    except ProcessLookupError:
+        return False

@@ -1,0 +1,114 @@
+"""SDM and FDM against the published codes on the classic single-mode milling benchmark.
+
+Reference: /work/shared/reference (README.md there): boundaries computed by the published MATLAB
+codes of the updated semi-discretization (Insperger & Stepan 2004) and of the first-order
+full-discretization (Ding et al. 2010), run unchanged in GNU Octave, with discretization m = 40.
+The same m is used here. Beyond the published boundaries, the two-mode version of the benchmark
+(the same mode in x and in y) and other immersions are checked the same way against this
+project's own converged boundaries (m = 160: the m = 40 error falls 16-fold, see the convergence
+tests in tests/solver/stability).
+
+Which speeds are compared (the reference grid steps 100 rpm and 0.05 mm):
+- ``n_transitions == 1``: no stability island above the first loss of stability (with islands
+  the grid's first unstable depth and the interpolated crossing need not belong to one lobe);
+- ``|slope_mm_per_krpm| < 5``: away from steep lobe flanks, where 100 rpm of speed moves the
+  boundary by more than 0.5 mm, i.e. by > 10 % for typical depths here, and any difference of
+  grid resolution or sub-step placement of the entry angle is magnified into a depth difference;
+- the reference's stable-to-10-mm speeds must be stable here too and vice versa, except on flanks.
+"""
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from millstab.solver import spec
+from millstab.solver.stability import LobeOptions, compute_lobes
+
+REF = Path("/work/shared/reference")
+MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
+
+
+def system(aD, directions=("x",), milling="down"):
+    # m = 0.03993 kg, k = m wn^2; Kt = 6e8, Kn = Kr = 2e8 N/m^2; 2 flutes
+    s = spec.System.model_validate({
+        "tool": {"diameter_mm": 10.0, "flutes": 2},
+        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
+        "machine": {"modes": [{**MODE, "direction": d} for d in directions]},
+    })
+    o = spec.Operation(radial_depth_mm=10.0 * aD, feed_per_tooth_mm=0.1, milling=milling)
+    return spec.system_to_si(s, o)
+
+
+def load(name):
+    return np.genfromtxt(REF / name, delimiter=",", names=True)
+
+
+@pytest.mark.parametrize(
+    "name, method, aD",
+    [
+        ("ref_sdm_1dof_aD0.05.csv", "sdm", 0.05),
+        ("ref_fdm_1dof_aD0.05.csv", "fdm", 0.05),
+        ("ref_fdm_1dof_aD1.csv", "fdm", 1.0),
+    ],
+)
+def test_published_boundary(name, method, aD):
+    ref = load(name)
+    omega = ref["rpm"] * 2 * np.pi / 60
+    r = compute_lobes(system(aD), omega, 0.010, method, LobeOptions(discretization=40))
+    mine = r.depth_limit * 1e3
+    theirs = ref["critical_depth_mm"]
+    flank = np.abs(ref["slope_mm_per_krpm"]) >= 5.0
+    np.testing.assert_array_equal(np.isnan(mine)[~flank], np.isnan(theirs)[~flank])
+    keep = (ref["n_transitions"] == 1) & ~flank & np.isfinite(theirs)
+    assert keep.sum() > 120  # most of the 201 speeds take part
+    rel = np.abs(mine[keep] / theirs[keep] - 1)
+    # the issue's tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
+    # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % (the published
+    # code averages h(t) over 20 sub-points per step, here the step means are exact)
+    assert np.median(rel) < 0.02
+    assert np.percentile(rel, 90) < 0.05
+
+
+@functools.lru_cache(maxsize=None)
+def _converged(aD, directions, milling):
+    rpm = np.linspace(5000, 25000, 101)
+    fine = compute_lobes(system(aD, directions, milling), rpm * 2 * np.pi / 60, 0.010, "sdm",
+                         LobeOptions(discretization=160)).depth_limit
+    return rpm, fine
+
+
+CASES = [
+    (0.05, ("x", "y"), "down"),  # the two-mode benchmark
+    (1.0, ("x", "y"), "down"),
+    (0.25, ("x",), "up"),
+    (0.5, ("x", "y"), "down"),
+    (0.1, ("x", "y"), "up"),
+]
+
+
+@pytest.mark.parametrize("method, order, cases", [
+    ("sdm", 1, CASES),
+    # FDM samples h(t) at the grid points (as published). Where h(t) jumps inside a step (the
+    # entry of a down cut or the exit of an up cut at low immersion: a/D = 0.05 two-mode and
+    # a/D = 0.1 up) this costs an O(dt) error that oscillates with the position of the jump in
+    # its step, 3-12 % at m = 40: a property of the method, shown converging in
+    # test_fdm.py::test_point_sampling_error_at_an_in_step_jump_falls_with_m
+    ("fdm", 1, CASES[1:4]),
+    ("fdm", 2, CASES[1:4]),
+])
+def test_two_mode_and_other_immersions_against_converged(method, order, cases):
+    for aD, directions, milling in cases:
+        rpm, fine = _converged(aD, directions, milling)
+        r = compute_lobes(system(aD, directions, milling), rpm * 2 * np.pi / 60, 0.010, method,
+                          LobeOptions(discretization=40, order=order))
+        # flanks from the converged boundary itself, with the same 5 mm/krpm criterion as above;
+        # islands do not arise in the smallest-depth boundary of a converged tracer
+        slope = np.abs(np.gradient(fine * 1e3, rpm / 1e3))
+        keep = np.isfinite(fine) & np.isfinite(r.depth_limit) & (slope < 5.0)
+        assert keep.sum() >= 40, (aD, keep.sum())
+        rel = np.abs(r.depth_limit[keep] / fine[keep] - 1)
+        # same tolerance as against the published codes
+        assert np.median(rel) < 0.02, (aD, milling, np.median(rel))
+        assert np.percentile(rel, 90) < 0.05, (aD, milling, np.percentile(rel, 90))

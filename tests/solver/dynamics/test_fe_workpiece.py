@@ -1,0 +1,302 @@
+"""Finite-element workpiece: beam theory limits, a direct harmonic solve as second method, the
+seed paper's T-bar effect, heat conduction against the analytic 1-D solution, many modes."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from millstab.solver import spec
+from millstab.solver.dynamics import fe_thermal as ft
+from millstab.solver.dynamics import fe_workpiece as fw
+from millstab.solver.errors import InvalidInputError
+from millstab.solver.simulate import simulate_cut
+from millstab.solver.stability import LobeOptions, compute_lobes
+
+EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+T_BAR_EXAMPLE = EXAMPLES / "simulate_seed_t_bar_140mm.json"
+
+E, NU, RHO = 71.7e9, 0.33, 2810.0
+KAPPA, CV = 130.0, 960.0
+ALU = fw.Material(E, NU, RHO, rayleigh_alpha=90.0, rayleigh_beta=1.5e-6, conductivity=KAPPA, specific_heat=CV)
+#: slender square cantilever, L/a = 20: shear and 3-D clamping effects stay below 0.5 % of
+#: Euler-Bernoulli, so the beam formulas are a reference to that level
+L_BEAM, A_BEAM = 0.100, 0.005
+
+
+def beam(h: float, a: float = A_BEAM) -> fw.TBar:
+    return fw.TBar(bar_height=L_BEAM, bar_width=a, bar_depth=a, base_thickness=0.0, element_size=h)
+
+
+def rpm(n: float) -> float:
+    return n * 2 * np.pi / 60
+
+
+# ------------------------------------------------------------------------------ beam limits
+def test_cantilever_first_bending_frequency_converges_to_euler_bernoulli():
+    inertia, area = A_BEAM**4 / 12, A_BEAM**2
+    f_eb = 1.875104**2 * math.sqrt(E * inertia / (RHO * area * L_BEAM**4)) / (2 * np.pi)
+    errors = []
+    for h in (0.010, 0.005, 0.0025):
+        r = fw.workpiece_modes(beam(h), ALU, modes_kept=4, cut_radius=0.01)
+        # the square section bends alike in x and y: the first two modes are the pair
+        assert r.freq[1] == pytest.approx(r.freq[0], rel=1e-6)
+        errors.append(r.freq[0] / f_eb - 1)
+    # the stiffness of a conforming mesh falls as it refines: from above, monotonically
+    assert errors[0] > errors[1] > errors[2] > 0
+    # quadratic elements: the error falls by about 2x per halving here, towards the ~0.1 %
+    # that shear and the 3-D clamp add to Euler-Bernoulli at L/a = 20
+    assert errors[1] < 0.6 * errors[0] and errors[2] < 0.6 * errors[1]
+    assert errors[2] < 0.005
+
+
+def test_cantilever_tip_stiffness_matches_3EI_over_L3():
+    inertia = A_BEAM**4 / 12
+    k_beam = 3 * E * inertia / L_BEAM**3
+    g = beam(0.0025)
+    # the load spread over the tip face, as beam theory assumes (cut radius covers the face)
+    G0 = fw.harmonic_receptance(g, ALU, [0.0], cut_radius=0.01)[0].real
+    k_fe = 1.0 / G0[0, 0]
+    # shear deflection (Timoshenko, ~0.2 % at L/a = 20) and the 3-D clamp make the body softer
+    # than 3EI/L^3 by well under 1 %; the quadratic mesh is converged to ~0.3 %
+    assert k_fe == pytest.approx(k_beam, rel=0.01)
+    assert 1.0 / G0[1, 1] == pytest.approx(k_fe, rel=1e-6)  # square section: same both ways
+
+
+def test_fast_assembly_equals_plain_scikit_fem_assembly():
+    from skfem import Basis, BilinearForm, ElementHex2, ElementVector, asm
+    from skfem.helpers import dot
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    # a small T (flange elements of another shape than the bar's) keeps plain assembly quick
+    g = fw.TBar(bar_height=0.02, bar_width=0.01, bar_depth=0.01, base_width=0.03,
+                base_thickness=0.01, element_size=0.01)
+    mesh, sb = fw.mesh_and_basis(g)
+    lam, mu = lame_parameters(E, NU)
+
+    @BilinearForm
+    def mass(u, v, w):
+        return RHO * dot(u, v)
+
+    K, M = fw.assemble(mesh, sb, (linear_elasticity(lam, mu), mass), vector=True)
+    vb = Basis(mesh, ElementVector(ElementHex2()))
+    K_ref, M_ref = asm(linear_elasticity(lam, mu), vb), asm(mass, vb)
+    assert abs(K - K_ref).max() <= 1e-10 * abs(K_ref).max()
+    assert abs(M - M_ref).max() <= 1e-10 * abs(M_ref).max()
+
+
+# ------------------------------------------------------------------- modal vs direct solve
+def test_modal_receptance_matches_direct_harmonic_solve():
+    g = fw.TBar(bar_height=0.14, bar_width=0.01)
+    r10 = fw.workpiece_modes(g, ALU, modes_kept=10, cut_radius=0.004)
+    r30 = fw.workpiece_modes(g, ALU, modes_kept=30, cut_radius=0.004)
+    f1, f2 = r30.freq[0], r30.freq[1]
+    near = 2 * np.pi * np.array([0.95 * f1, f1, 1.05 * f1])
+    far = 2 * np.pi * np.array([0.0, 0.5 * f1, 0.97 * f2, f2])
+    w = np.concatenate([near, far])
+    direct = fw.harmonic_receptance(g, ALU, w, cut_radius=0.004)
+
+    def error(r):  # feed angle 0: tool frame = workpiece frame
+        m = r.modes.receptance(w)
+        return np.linalg.norm(m - direct, axis=(1, 2)) / np.linalg.norm(direct, axis=(1, 2))
+
+    e10, e30 = error(r10), error(r30)
+    # around the first mode it dominates: the modes left out (their residual compliance, a few
+    # per cent of the static one) weigh below 1 %
+    assert np.all(e30[:3] < 0.01), e30
+    # elsewhere (statically, below and at the weakly participating second mode) the residual
+    # shows, and keeping more modes must shrink it: the truncation converges to the direct solve
+    assert np.all(e30[3:] < 0.9 * e10[3:]), (e10, e30)
+    assert np.all(e30 < 0.15)
+    yy_d = direct[:, 1, 1]
+    # at resonance the response lags by 90 deg: the Rayleigh damping maps to the modal zeta
+    assert abs(yy_d[1].real) < 0.02 * abs(yy_d[1].imag)
+    zeta1 = fw.rayleigh_zeta(ALU, np.array([near[1]]))[0]
+    assert r30.modes.zeta[0] == pytest.approx(zeta1, rel=1e-12)
+
+
+def test_feed_angle_rotates_the_mode_directions_into_the_tool_frame():
+    g = fw.TBar(bar_height=0.14, bar_width=0.01)
+    along = fw.workpiece_modes(g, ALU, rotation=0.0)
+    across = fw.workpiece_modes(g, ALU, rotation=math.pi / 2)
+    # the bar bends across its width (workpiece y): along the feed it is the tool y, across the
+    # bar the tool x
+    assert abs(along.modes.direction[0, 1]) == pytest.approx(1.0, abs=1e-3)
+    assert abs(across.modes.direction[0, 0]) == pytest.approx(1.0, abs=1e-3)
+    np.testing.assert_allclose(along.modes.stiffness, across.modes.stiffness, rtol=1e-12)
+
+
+# --------------------------------------------------------------------- the seed paper's T-bar
+def test_t_bar_140mm_has_the_low_compliant_mode_of_the_seed_paper_and_60mm_stays_stiff():
+    tall = fw.workpiece_modes(fw.TBar(0.14, 0.01), ALU)
+    short = fw.workpiece_modes(fw.TBar(0.06, 0.01), ALU)
+    # the paper's chatter at 408 Hz with the 140 mm x 10 mm bar; its flange and clamping are not
+    # given, so 10 % is the agreement to expect from a nominal geometry
+    assert tall.freq[0] == pytest.approx(408.0, rel=0.10)
+    # a cantilever plate 10 mm thick, 100 mm deep: k1 = w1^2 m / 4 of the bar within 30 % (the
+    # flange adds compliance, the plate's Poisson stiffening removes some)
+    m_bar = RHO * 0.14 * 0.01 * 0.1
+    assert tall.modes.stiffness[0] == pytest.approx((2 * np.pi * tall.freq[0]) ** 2 * m_bar / 4, rel=0.3)
+    # bending frequency ~ 1/H^2: the 60 mm bar is several times higher and >10x stiffer
+    assert short.freq[0] > 4 * tall.freq[0]
+    assert short.modes.stiffness[0] > 10 * tall.modes.stiffness[0]
+
+
+def _t_bar_request(height_mm: float, revolutions: int) -> spec.SimulationRequest:
+    data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
+    data["system"]["workpiece"]["geometry"]["bar_height_mm"] = height_mm
+    data["revolutions"] = revolutions
+    return spec.SimulationRequest.model_validate(data)
+
+
+def _simulate(req: spec.SimulationRequest):
+    system = spec.system_to_si(req.system, req.operation)
+    return simulate_cut(system, rpm(req.spindle_speed_rpm), req.axial_depth_mm * 1e-3,
+                        revolutions=req.revolutions, sample_rate=req.sample_rate_hz, surface="angular")
+
+
+def test_simulated_cut_chatters_at_the_workpiece_mode_with_140mm_bar_and_not_with_60mm():
+    tall = _t_bar_request(140.0, 60)
+    f_wp = fw.workpiece_modes(fw.TBar(0.14, 0.01), ALU).freq[0]
+    res = _simulate(tall)
+    assert not res.stable
+    chatter = [p for p in res.peaks if p.kind == "chatter"]
+    top = max(chatter, key=lambda p: p.amplitude)
+    # the highest chatter peak sits at the workpiece mode, not at the 2834 Hz spindle mode;
+    # 5 % covers the shift of the chatter frequency from the natural frequency
+    assert top.freq == pytest.approx(f_wp, rel=0.05)
+    assert _simulate(_t_bar_request(60.0, 60)).stable
+    rigid = tall.model_copy(update={"system": tall.system.model_copy(update={"workpiece": None})})
+    # the same cut on a rigid workpiece is stable (the paper's first example)
+    assert _simulate(rigid).stable
+
+
+def test_lobes_with_the_fe_workpiece_agree_with_the_simulation():
+    req = _t_bar_request(140.0, 60)
+    system = spec.system_to_si(req.system, req.operation)
+    lobes = compute_lobes(system, np.array([rpm(16400.0)]), 3e-3, "sdm", LobeOptions(discretization=30))
+    f_wp = system.workpiece.omega_n[0] / (2 * np.pi)
+    # the simulated 0.5 mm chatters: the semi-discretization limit lies below it, near the mode
+    assert lobes.depth_limit[0] < 0.5e-3
+    assert lobes.chatter_freq[0] == pytest.approx(f_wp, rel=0.05)
+    rigid = spec.system_to_si(req.system.model_copy(update={"workpiece": None}), req.operation)
+    assert compute_lobes(rigid, np.array([rpm(16400.0)]), 3e-3, "sdm",
+                         LobeOptions(discretization=30)).depth_limit[0] > 0.5e-3
+
+
+# ------------------------------------------------------------------------------- many modes
+def test_thirty_fe_modes_work_in_lobes_and_simulation():
+    data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
+    data["system"]["workpiece"]["modes_kept"] = 30
+    req = spec.SimulationRequest.model_validate({**data, "revolutions": 20})
+    system = spec.system_to_si(req.system, req.operation)
+    assert system.workpiece.count >= 20
+    speeds = np.array([rpm(16400.0), rpm(17000.0)])
+    few = spec.system_to_si(_t_bar_request(140.0, 20).system, req.operation)
+    for method in ("sdm", "zoa"):
+        many = compute_lobes(system, speeds, 3e-3, method, LobeOptions(discretization=30))
+        ten = compute_lobes(few, speeds, 3e-3, method, LobeOptions(discretization=30))
+        assert np.all(np.isfinite(many.depth_limit))
+        # the modes above the tenth (> 8 kHz) barely move the limit set by the 410 Hz mode
+        np.testing.assert_allclose(many.depth_limit, ten.depth_limit, rtol=0.03)
+    res = simulate_cut(system, rpm(16400.0), 0.5e-3, revolutions=20, surface="angular")
+    assert np.all(np.isfinite(res.force)) and np.all(np.isfinite(res.workpiece_displacement))
+
+
+def test_system_to_si_is_cached_by_geometry():
+    req = _t_bar_request(140.0, 20)
+    spec.system_to_si(req.system, req.operation)
+    t0 = time.perf_counter()
+    again = spec.system_to_si(req.system, req.operation)
+    # a repeated conversion reuses the solved model: far below the ~1 s of a solve
+    assert time.perf_counter() - t0 < 0.2
+    assert again.workpiece.count >= 5
+
+
+# ------------------------------------------------------------------------------ thermal
+def test_heat_conduction_matches_the_1d_bar_steady_state_and_time_scales():
+    a = 0.01
+    g = fw.TBar(bar_height=L_BEAM, bar_width=a, bar_depth=a, base_thickness=0.0, element_size=0.005)
+    alpha = KAPPA / (RHO * CV)
+    # heat over the whole top face of an insulated bar held at 0 at its root: exactly 1-D
+    r = ft.thermal_response(g, ALU, cut_radius=0.01)
+    # the linear steady profile and the mean time are integrated exactly by quadratic elements
+    assert r.resistance == pytest.approx(L_BEAM / (KAPPA * a * a), rel=1e-9)
+    assert r.mean_time == pytest.approx(L_BEAM**2 / (3 * alpha), rel=1e-9)
+    tau1 = 4 * L_BEAM**2 / (np.pi**2 * alpha)
+    assert r.slowest_time_constant == pytest.approx(tau1, rel=1e-4)
+    t = np.linspace(0.0, tau1, 801)
+    fe = ft.edge_temperature(g, ALU, t, 1.0, cut_radius=0.01, preheat=25.0)
+    n = np.arange(1, 400)[:, None]
+    series = r.resistance * (1 - np.sum(8 / ((2 * n - 1) ** 2 * np.pi**2)
+                                        * np.exp(-((2 * n - 1) ** 2) * t[None, :] / tau1), axis=0))
+    i = t > 0.05 * tau1
+    # backward Euler with tau1/800 steps: its first-order error decays with time and is 0.3 %
+    # at 0.05 tau1 (0.7 % at 0.02 tau1: halving the step halves it)
+    np.testing.assert_allclose(fe.temperature[i] - 25.0, series[i], rtol=0.005)
+    assert fe.temperature[0] == 25.0
+
+
+def test_lumped_model_reproduces_the_fe_edge_temperature_at_the_end_of_the_cut():
+    g = fw.TBar(0.14, 0.01)
+    duration = 0.8
+    lm = ft.lumped_thermal_model(g, ALU, heat_fraction=0.2, duration=duration)
+    fe = ft.edge_temperature(g, ALU, np.linspace(0.0, duration, 201), 50.0, preheat=0.0).temperature[-1]
+    lumped = 50.0 / lm.conductance * (1 - math.exp(-duration * lm.conductance / lm.heat_capacity))
+    assert lumped == pytest.approx(fe, rel=1e-9)
+    long = ft.lumped_thermal_model(g, ALU, heat_fraction=0.2)
+    # the same steady state; over long times the heat reaches the whole part: a larger capacity
+    assert long.conductance == pytest.approx(lm.conductance, rel=1e-12)
+    assert long.heat_capacity > lm.heat_capacity
+
+
+# --------------------------------------------------------------------------- validation
+def _system_data() -> dict:
+    return json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))["system"]
+
+
+@pytest.mark.parametrize("change, fragment", [
+    (lambda w: w.pop("material"), "both geometry and material"),
+    (lambda w: w["geometry"].update(base_width_mm=5.0), "base_width_mm"),
+    (lambda w: w["geometry"].update(bar_height_mm=-1.0), "bar_height_mm"),
+    (lambda w: w["material"].update(poisson_ratio=0.5), "poisson_ratio"),
+    (lambda w: w.update(modes_kept=0), "modes_kept"),
+    (lambda w: w["geometry"].update(colour="red"), "colour"),
+])
+def test_bad_fe_workpiece_specs_are_rejected_with_the_field(change, fragment):
+    data = _system_data()
+    change(data["workpiece"])
+    with pytest.raises(ValidationError, match=fragment):
+        spec.System.model_validate(data)
+
+
+def test_overdamping_rayleigh_coefficients_are_an_input_error():
+    wet = fw.Material(E, NU, RHO, rayleigh_alpha=1e5, rayleigh_beta=0.0)
+    with pytest.raises(InvalidInputError, match="rayleigh"):
+        fw.workpiece_modes(fw.TBar(0.14, 0.01), wet)
+
+
+def test_too_fine_a_mesh_is_an_input_error():
+    with pytest.raises(InvalidInputError, match="element_size"):
+        fw.t_bar_mesh(fw.TBar(0.14, 0.01, element_size=1e-4))
+
+
+def test_tiny_meshes_and_absurd_element_sizes_give_modes_or_an_input_error():
+    tiny = fw.TBar(0.02, 0.01, bar_depth=0.01, base_thickness=0.0, element_size=0.02)
+    light = fw.Material(E, NU, RHO, rayleigh_alpha=90.0, rayleigh_beta=0.0)
+    r = fw.workpiece_modes(tiny, light, modes_kept=200)
+    # one element: every mode of the 54 free dofs is available (those moving the cut point)
+    assert 10 <= r.modes.count <= 54 and np.all(np.diff(r.freq) >= 0)
+    # with beta K the modes above the first overdamped one (here > 100 kHz) are dropped
+    damped = fw.workpiece_modes(tiny, ALU, modes_kept=200)
+    assert 1 <= damped.modes.count < r.modes.count and np.all(damped.modes.zeta < 1)
+    np.testing.assert_allclose(damped.freq, r.freq[:damped.modes.count], rtol=1e-9)
+    with pytest.raises(InvalidInputError, match="element_size"):
+        fw.t_bar_mesh(fw.TBar(0.14, 0.01, element_size=1e-300))

@@ -1,0 +1,96 @@
+"""Matrix-free Floquet method: the low-rank map against the dense one, Arnoldi against dense
+eigenvalues, and the boundary against the full-discretization for many modes."""
+
+import numpy as np
+import pytest
+
+from millstab.solver import spec
+from millstab.solver.errors import InvalidInputError
+from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
+from millstab.solver.stability.dde import build_dde
+from millstab.solver.stability.fdm import FdmEngine
+from millstab.solver.stability.krylov import KrylovEngine
+
+
+def many_modes(count, seed=3):
+    rng = np.random.default_rng(seed)
+    modes = []
+    for i in range(count):
+        ang = rng.uniform(0, np.pi)
+        modes.append({
+            "frequency_hz": float(rng.uniform(500, 4000)),
+            "damping_ratio": float(rng.uniform(0.01, 0.04)),
+            "stiffness_n_per_m": float(rng.uniform(2e6, 5e7)),
+            "direction": [float(np.cos(ang)), float(np.sin(ang)), 0.0],
+        })
+    return modes
+
+
+def system(count, aD=0.5, pitch=None, process_damping=None, flutes=3):
+    cutting = {"kt_n_per_mm2": 700.0, "kr_n_per_mm2": 210.0}
+    if process_damping is not None:
+        cutting["process_damping"] = {"coefficient_n_per_m": process_damping}
+    s = spec.System.model_validate({
+        "tool": {"diameter_mm": 12.0, "flutes": flutes, "pitch_angles_deg": pitch},
+        "cutting": cutting,
+        "machine": {"modes": many_modes(count)},
+    })
+    o = spec.Operation(radial_depth_mm=12.0 * aD, feed_per_tooth_mm=0.1, milling="up")
+    return spec.system_to_si(s, o)
+
+
+def rad(rpm):
+    return np.asarray(rpm, dtype=float) * 2 * np.pi / 60
+
+
+@pytest.mark.parametrize("kwargs", [dict(), dict(pitch=[110.0, 120.0, 130.0], process_damping=2e4)])
+def test_low_rank_map_equals_the_dense_full_discretization(kwargs):
+    dde = build_dde(build_problem(system(8, **kwargs)), 20)
+    kry, fdm = KrylovEngine(dde), FdmEngine(dde)
+    for e in (kry, fdm):
+        e.set_speed(float(rad(9000)))
+        e.assemble(0.0015)
+    v = np.random.default_rng(0).standard_normal(dde.state_size)
+    a, b = kry.apply(v), fdm.maps.apply(v)
+    # same map, Woodbury against LU: round-off only
+    np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
+
+
+def test_arnoldi_equals_dense_eigenvalues_for_twelve_modes():
+    dde = build_dde(build_problem(system(12)), 20)
+    kry = KrylovEngine(dde)
+    kry.set_speed(float(rad(7000)))
+    mult = kry.multiplier(0.002)
+    N = dde.state_size
+    dense = np.column_stack([kry.apply(np.eye(N)[:, j]) for j in range(N)])
+    eig = np.linalg.eigvals(dense)
+    # relative residual 1e-9 of the dominant Ritz pair: modulus to ~1e-8
+    assert mult.rho == pytest.approx(np.abs(eig).max(), rel=1e-7)
+
+
+def test_boundary_equals_full_discretization_for_twenty_modes():
+    sys_ = system(20)
+    omega = rad(np.linspace(6000, 14000, 12))
+    kry = compute_lobes(sys_, omega, 0.01, "krylov", LobeOptions(discretization=30))
+    fdm = compute_lobes(sys_, omega, 0.01, "fdm", LobeOptions(discretization=30))
+    assert np.isfinite(kry.depth_limit).all()
+    # the same map and tracer: agreement to the tracer's accuracy (1e-4)
+    np.testing.assert_allclose(kry.depth_limit, fdm.depth_limit, rtol=3e-4)
+    np.testing.assert_allclose(kry.chatter_freq, fdm.chatter_freq, rtol=1e-6)
+
+
+def test_auto_picks_krylov_for_many_modes_and_matches_sdm():
+    sys_ = system(30)
+    omega = rad([8000.0, 11000.0])
+    auto = compute_lobes(sys_, omega, 0.01, "auto", LobeOptions(discretization=40))
+    assert auto.method == "krylov"
+    sdm = compute_lobes(sys_, omega, 0.01, "sdm", LobeOptions(discretization=40))
+    # an independent discretization: the modes reach 4 kHz, so at m = 40 and 8000 rpm the step is
+    # wn dt ~ 1.6 for the highest ones, and FDM-1 and SDM each carry a discretization error of a
+    # few percent (of opposite sign here): they agree within 5 %
+    np.testing.assert_allclose(auto.depth_limit, sdm.depth_limit, rtol=0.05)
+
+
+def test_only_first_order():
+    with pytest.raises(InvalidInputError):
+        compute_lobes(system(4), rad([9000.0]), 0.01, "krylov", LobeOptions(order=2))
