@@ -1,9 +1,10 @@
-# Distributed mode: Redis broker (AOF persistence), the API, and scalable workers:
+# Distributed mode: Redis (AOF persistence) is both the Celery broker and the durable job store;
+# the API; and scalable workers, which need nothing but Redis (run them on any machine):
 #   docker compose up --scale worker=4
-# The job store is SQLite in the shared volume millstab-data (API and workers on one Docker host).
 services:
   redis:
     image: redis:7-alpine
+    # AOF, fsync every second: the job store survives a restart of Redis
     command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec"]
     volumes:
       - redis-data:/data
@@ -17,10 +18,12 @@ services:
     command: ["millstab", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment:
       MILLSTAB_BROKER_URL: redis://redis:6379/0
+      MILLSTAB_STORE_URL: redis://redis:6379/0
       MILLSTAB_DATA_DIR: /data
     ports:
       - "127.0.0.1:8000:8000"
     volumes:
+      # uploaded campaigns (the job store is in Redis)
       - millstab-data:/data
     depends_on:
       redis:
@@ -31,9 +34,7 @@ services:
     command: ["millstab", "worker", "--concurrency", "1"]
     environment:
       MILLSTAB_BROKER_URL: redis://redis:6379/0
-      MILLSTAB_DATA_DIR: /data
-    volumes:
-      - millstab-data:/data
+      MILLSTAB_STORE_URL: redis://redis:6379/0
     depends_on:
       redis:
         condition: service_healthy

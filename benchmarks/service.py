@@ -1,8 +1,17 @@
-"""Service throughput in the distributed mode: 200 small lobe jobs through a real Redis, the API
-(`millstab serve`) and 1, then 2, `millstab worker` processes.
+"""Service throughput in the distributed mode: 200 lobe jobs through a real Redis (broker and job
+store), the API (`millstab serve`) and 1, then 2, `millstab worker` processes.
 
-Prints throughput, p50/p99 submit latency, and the speed-up of 2 workers over 1 (the baseline
-measured in the same run). Timings on a shared machine are noisy.
+Each job is an SDM lobe request of about 0.3 s of solver time (400 speeds, 120 steps per period,
+one unit: chunking is off here), so that the solver, not the service, dominates and the speed-up
+of 2 workers over 1 measures how well the service spreads work. The API, Redis and this client
+share the machine's cores with the workers; on 2 cores 1.6-1.9x is the ceiling.
+
+The client follows the jobs cheaply (it polls the oldest unfinished job every 0.1 s; jobs finish
+in about the order they were sent), so that polling does not steal the workers' CPU.
+
+Prints the solver time of one job measured in this process (the baseline), throughput, p50/p99
+submit latency, and the speed-up of 2 workers over 1 (measured in the same run). Timings on a
+shared machine are noisy.
 
     python benchmarks/service.py [--jobs 200]
 """
@@ -23,6 +32,8 @@ from pathlib import Path
 
 import httpx
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy (solver_baseline)
+
 REQUEST = {
     "system": {
         "tool": {"diameter_mm": 10.0, "flutes": 2},
@@ -31,11 +42,12 @@ REQUEST = {
                                "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
     },
     "operation": {"radial_depth_mm": 0.5, "feed_per_tooth_mm": 0.1, "milling": "down"},
-    "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 40},
+    "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 400},
     "max_axial_depth_mm": 10.0,
     "method": "sdm",
-    "discretization": 40,
+    "discretization": 120,
 }
+WARM_REQUEST = {**REQUEST, "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 5}}
 
 
 def free_port() -> int:
@@ -64,7 +76,7 @@ def stop(p):
 def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("MILLSTAB_")}
     env.update(MILLSTAB_BROKER_URL=f"redis://127.0.0.1:{redis_port}/{db}", MILLSTAB_DATA_DIR=str(tmp / f"data{db}"),
-               OPENBLAS_NUM_THREADS="1")
+               MILLSTAB_CHUNK_SPEEDS="100000", OPENBLAS_NUM_THREADS="1")
     cli = [sys.executable, "-m", "millstab.app.cli.main"]
     port = free_port()
     procs = [start([*cli, "worker", "-n", f"b{db}w{i}@%h"], env, tmp / f"w{db}{i}.log") for i in range(n_workers)]
@@ -84,9 +96,10 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
                 if time.monotonic() > deadline:
                     raise RuntimeError("service did not become healthy")
                 time.sleep(0.3)
-            time.sleep(3.0)  # let every worker process finish its kernel warm-up
-            for _ in range(5):  # warm the API path
-                c.get("/v1/schemas/system")
+            # every worker warm and the whole path exercised: with prefetch 1, 4 jobs per worker
+            # sent at once reach every worker
+            warm = [c.post("/v1/lobes", json=WARM_REQUEST).headers["location"] for _ in range(4 * n_workers)]
+            wait_all(c, warm, period=0.1)
             latencies, locs = [], []
             t0 = time.perf_counter()
             for _ in range(n_jobs):
@@ -95,21 +108,39 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
                 latencies.append(time.perf_counter() - t)
                 assert r.status_code == 202, r.text
                 locs.append(r.headers["location"])
-            pending = set(locs)
-            while pending:
-                done = {loc for loc in list(pending)[:50] if c.get(loc).json()["state"] in ("succeeded", "failed")}
-                pending -= done
-                if not done:
-                    time.sleep(0.05)
+            wait_all(c, locs, period=0.1)
             wall = time.perf_counter() - t0
-            failed = sum(c.get(loc).json()["state"] != "succeeded" for loc in locs[:20])
+            failed = sum(c.get(loc).json()["state"] != "succeeded" for loc in locs)
     finally:
         for p in reversed(procs):
             stop(p)
     lat = sorted(latencies)
     return {"workers": n_workers, "wall_s": wall, "jobs_per_s": n_jobs / wall,
             "p50_ms": 1e3 * statistics.median(lat), "p99_ms": 1e3 * lat[int(0.99 * (len(lat) - 1))],
-            "failed_sampled": failed}
+            "failed": failed}
+
+
+def wait_all(c: httpx.Client, locs: list[str], period: float) -> None:
+    """Wait until every job is finished, polling only the oldest unfinished one."""
+    deadline = time.monotonic() + 600
+    for loc in locs:
+        while c.get(loc).json()["state"] not in ("succeeded", "failed", "cancelled"):
+            if time.monotonic() > deadline:
+                raise RuntimeError("jobs did not finish in 10 minutes")
+            time.sleep(period)
+
+
+def solver_baseline() -> float:
+    """Seconds of solver time of one benchmark job, in this process, without the service."""
+    from millstab.solver import spec
+    from millstab.solver.api import solve_lobes
+
+    req = spec.LobeRequest.model_validate(REQUEST)
+    solve_lobes(req)  # compile / load the kernels
+    t0 = time.perf_counter()
+    for _ in range(5):
+        solve_lobes(req)
+    return (time.perf_counter() - t0) / 5
 
 
 def main() -> None:
@@ -127,17 +158,21 @@ def main() -> None:
                               "--save", "", "--appendonly", "no"], stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         time.sleep(0.5)
+        t_job = solver_baseline()
         one = run(1, args.jobs, tmp, rport, 1)
         two = run(2, args.jobs, tmp, rport, 2)
     finally:
         redis.terminate()
         redis.wait(10)
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"{args.jobs} lobe jobs ({REQUEST['spindle_speed_rpm']['count']} speeds, sdm), distributed mode, "
-          f"{os.cpu_count()} cores (shared, noisy)")
+    print(f"{args.jobs} lobe jobs ({REQUEST['spindle_speed_rpm']['count']} speeds, sdm, "
+          f"{REQUEST['discretization']} steps), distributed mode, {os.cpu_count()} cores (shared, noisy)")
+    print(f"  solver alone, in process: {t_job:.3f} s/job = {1 / t_job:.2f} jobs/s (one core)")
     for r in (one, two):
-        print(f"  {r['workers']} worker(s): {r['jobs_per_s']:7.1f} jobs/s  wall {r['wall_s']:6.2f} s  "
-              f"submit p50 {r['p50_ms']:6.1f} ms  p99 {r['p99_ms']:6.1f} ms  failed(sampled) {r['failed_sampled']}")
+        print(f"  {r['workers']} worker(s): {r['jobs_per_s']:6.2f} jobs/s  wall {r['wall_s']:6.1f} s  "
+              f"submit p50 {r['p50_ms']:6.1f} ms  p99 {r['p99_ms']:6.1f} ms  failed {r['failed']}")
+    print(f"  1 worker vs solver alone: {one['jobs_per_s'] * t_job:.2f} (service overhead "
+          f"{1e3 * (1 / one['jobs_per_s'] - t_job):.0f} ms/job)")
     print(f"  speed-up 2 workers / 1 worker: {two['jobs_per_s'] / one['jobs_per_s']:.2f}x")
 
 

@@ -82,17 +82,18 @@ class JobService:
     def mode(self) -> str:
         return self.dispatcher.mode
 
-    def submit(self, owner: str, kind: str, body: Any, idempotency_key: str | None = None) -> Submitted:
+    def submit(self, owner: str, kind: str, body: Any, idempotency_key: str | None = None,
+               payloads: list | None = None) -> Submitted:
         """Store a validated request as a queued job and dispatch its units.
 
-        ``body`` is a request model instance (already validated) or plain JSON data.
+        ``body`` is a request model instance (already validated) or plain JSON data. ``payloads``
+        (optional) are the units' inputs when they differ from the request (an identification
+        carries its campaign's files); by default the kind's ``split`` makes them.
         """
         spec = KINDS[kind]
         data = json.loads(dumps(body)) if hasattr(body, "model_dump_json") else body
-        if spec.split is not None:
-            payloads = spec.split(data, self.settings.chunk_speeds)
-        else:
-            payloads = [data]
+        if payloads is None:
+            payloads = spec.split(data, self.settings.chunk_speeds) if spec.split is not None else [data]
         job, created = self.store.create_job(
             owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key
         )

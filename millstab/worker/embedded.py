@@ -5,12 +5,20 @@ No broker: each worker claims the oldest claimable unit from the SQLite store an
 in the server restarts a worker that dies and gives its unit back to the queue; at start-up it
 requeues units left running by a previous server on this machine that is gone, so that jobs
 interrupted by a kill resume when the server restarts.
+
+Stopping: a worker process stops on SIGTERM (sent by :meth:`EmbeddedWorkers.stop`, or by a
+service manager to the whole process group). Its running solver stops at its next progress call,
+the unit goes back to the queue (so the job resumes at the next start) and the process exits 0.
+No shared synchronisation object is used for this: a lock or event shared with a process that
+is killed can be left held and hang the server (``multiprocessing.Event.set`` waits for sleepers
+that are gone).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import socket
 import threading
 import time
@@ -35,10 +43,10 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def worker_loop(settings: Settings, worker_id: str, stop: "threading.Event | mp.synchronize.Event",
+def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
                 warm: bool = True, current: dict | None = None) -> None:
-    """Claim and run units until ``stop`` is set; ``current`` (threads only) maps the worker id to
-    the job it is running."""
+    """Claim and run units until ``stop`` is set; a unit running then goes back to the queue.
+    ``current`` (threads only) maps the worker id to the job it is running."""
     from .execute import run_unit
 
     if warm:
@@ -58,7 +66,7 @@ def worker_loop(settings: Settings, worker_id: str, stop: "threading.Event | mp.
         if current is not None:
             current[worker_id] = unit.job_id
         try:
-            run_unit(store, unit, settings.job_time_limit_s)
+            run_unit(store, unit, settings.job_time_limit_s, stop=stop)
         except Exception:  # noqa: BLE001 - infrastructure error: the unit goes back to the queue
             try:
                 store.release(unit)
@@ -70,12 +78,14 @@ def worker_loop(settings: Settings, worker_id: str, stop: "threading.Event | mp.
     store.close()
 
 
-def _process_main(settings_json: str, worker_id: str, stop) -> None:
+def _process_main(settings_json: str, worker_id: str) -> None:
+    stop = threading.Event()
+    # SIGTERM: finish promptly (the unit goes back to the queue); Ctrl-C reaches the whole
+    # foreground group, but only the server decides when its workers stop
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     settings = Settings.model_validate_json(settings_json)
-    try:
-        worker_loop(settings, worker_id, stop)
-    except KeyboardInterrupt:
-        pass
+    worker_loop(settings, worker_id, stop)
 
 
 class EmbeddedWorkers:
@@ -95,7 +105,7 @@ class EmbeddedWorkers:
         self.use_threads = use_threads
         self.server_id = f"{_prefix()}{os.getpid()}:"
         self._ctx = mp.get_context("spawn")
-        self._stop = threading.Event() if use_threads else self._ctx.Event()
+        self._stop = threading.Event()  # thread workers only; processes are sent SIGTERM
         self._workers: dict[int, tuple[object, str]] = {}
         self._generation = 0
         self._supervisor: threading.Thread | None = None
@@ -132,7 +142,7 @@ class EmbeddedWorkers:
             w = threading.Thread(target=worker_loop, args=(self.settings, worker_id, self._stop, False, self._current),
                                  name=f"millstab-worker-{slot}", daemon=True)
         else:
-            w = self._ctx.Process(target=_process_main, args=(self.settings.model_dump_json(), worker_id, self._stop),
+            w = self._ctx.Process(target=_process_main, args=(self.settings.model_dump_json(), worker_id),
                                   name=f"millstab-worker-{slot}", daemon=True)
         w.start()
         self._workers[slot] = (w, worker_id)
@@ -140,24 +150,45 @@ class EmbeddedWorkers:
     def _supervise(self) -> None:
         while not self._halt.wait(0.5):
             for slot, (w, worker_id) in list(self._workers.items()):
-                if not w.is_alive() and not self._stop.is_set():
-                    store = open_store(self.settings)
-                    store.requeue_claims(worker_id)
-                    store.close()
-                    self._spawn(slot)
+                if self._halt.is_set() or w.is_alive():
+                    continue
+                # exit code 0: the worker was told to stop (SIGTERM, e.g. to the whole process
+                # group while the server shuts down): not restarted. Anything else is a crash.
+                if not self.use_threads and w.exitcode == 0:
+                    continue
+                store = open_store(self.settings)
+                store.requeue_claims(worker_id)
+                store.close()
+                self._spawn(slot)
 
-    def stop(self, timeout: float = 3.0) -> None:
-        """Stop the workers; a unit still running after ``timeout`` [s] goes back to the queue
-        (its job resumes when the server starts again)."""
+    def begin_stop(self) -> None:
+        """Tell every worker to stop (without waiting): running solvers stop at their next
+        progress call and their units go back to the queue."""
         self._halt.set()
         self._stop.set()
+        if self.use_threads:
+            return
+        for w, _ in self._workers.values():
+            if w.is_alive():
+                try:
+                    os.kill(w.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+
+    def stop(self, timeout: float = 3.0) -> None:
+        """Stop the workers and wait for them; one still running after ``timeout`` [s] (a solver
+        between two progress calls) is killed. Units that were running go back to the queue,
+        so their jobs resume when the server starts again."""
+        self.begin_stop()
         deadline = time.monotonic() + timeout
         for w, _ in self._workers.values():
-            w.join(max(0.1, deadline - time.monotonic()))
-        for w, worker_id in self._workers.values():
+            w.join(max(0.05, deadline - time.monotonic()))
+        for w, _ in self._workers.values():
             if not self.use_threads and w.is_alive():
-                w.terminate()
+                w.kill()
                 w.join(2)
+        if self._supervisor is not None:
+            self._supervisor.join(2)
         store = open_store(self.settings)
         store.requeue_claims(self.server_id)
         store.close()

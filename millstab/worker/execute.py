@@ -61,18 +61,22 @@ class Reporter:
         The claimed unit.
     time_limit_s : float or None
         Stop the unit after this long [s].
+    stop : threading.Event, optional
+        Set when the worker shuts down: the solver stops and the unit goes back to the queue.
     """
 
-    def __init__(self, store: Store, unit: Unit, time_limit_s: float | None = None):
+    def __init__(self, store: Store, unit: Unit, time_limit_s: float | None = None,
+                 stop: threading.Event | None = None):
         self.store = store
         self.unit = unit
+        self.stop = stop
         self.deadline = None if time_limit_s is None else time.monotonic() + time_limit_s
         self.stop_reason: str | None = None
         self._last = 0.0
         self._done = threading.Event()
         self._lock = threading.Lock()
         # the beat also notices a cancellation while the solver is between progress calls
-        self._period = min(0.5, store.lease_s / 3)
+        self._period = min(0.25, store.lease_s / 3)
         self._thread = threading.Thread(target=self._beat, name="millstab-heartbeat", daemon=True)
 
     def __enter__(self) -> "Reporter":
@@ -105,28 +109,35 @@ class Reporter:
         if now - self._last >= PROGRESS_INTERVAL_S or fraction >= 1.0:
             self._last = now
             self._renew(min(max(float(fraction), 0.0), 1.0))
+        if self.stop is not None and self.stop.is_set() and self.stop_reason is None:
+            self.stop_reason = "shutdown"
         if self.stop_reason is not None:
             raise Cancelled(self.stop_reason)
 
 
-def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None) -> str:
+def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None,
+             stop: threading.Event | None = None) -> str:
     """Run a claimed unit to its end and record the outcome.
 
     Returns
     -------
     str
         ``"succeeded"`` (the job is complete), ``"unit-done"`` (other units remain),
-        ``"failed"``, ``"cancelled"`` or ``"lost"`` (another worker owns the unit now).
+        ``"failed"``, ``"cancelled"``, ``"released"`` (``stop`` was set: the unit is queued
+        again) or ``"lost"`` (another worker owns the unit now).
     """
     from ..solver.errors import Cancelled, InvalidInputError
 
     kind = KINDS[unit.kind]
-    with Reporter(store, unit, time_limit_s) as reporter:
+    with Reporter(store, unit, time_limit_s, stop) as reporter:
         try:
             request = kind.model().model_validate(json.loads(unit.payload))
             result = kind.solve()(request, reporter)
             text = dumps(result)
         except Cancelled:
+            if reporter.stop_reason == "shutdown":
+                store.release(unit)
+                return "released"
             if reporter.stop_reason == "time_limit":
                 store.fail_job(unit, unit.job_id, json.dumps(time_limit_problem(time_limit_s)))
                 return "failed"

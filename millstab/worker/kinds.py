@@ -116,6 +116,29 @@ def merge_lobes(results: list[dict]) -> dict:
     return merged
 
 
+# ---------------------------------------------------------------------------- identification
+class IdentifyPayload:
+    """The unit of an identification job: the stored campaign's id and its zip (base64), so that
+    a worker on another machine needs no shared folder."""
+
+    @staticmethod
+    def model_validate(data: dict) -> dict:
+        if not isinstance(data, dict) or not isinstance(data.get("zip_base64"), str):
+            from ..solver.errors import InvalidInputError
+
+            raise InvalidInputError("zip_base64", type(data).__name__, "the campaign zip as base64 text")
+        return data
+
+
+def identify(payload: dict, progress=None):
+    """Run :func:`millstab.solver.api.solve_identification` on the payload's campaign."""
+    import base64
+
+    from ..solver.api import solve_identification
+
+    return solve_identification(base64.b64decode(payload["zip_base64"]), progress)
+
+
 # ------------------------------------------------------------------------------------ health
 class PingRequest:
     """The health check's job: proves that a queued job is picked up and run by a worker."""
@@ -142,6 +165,10 @@ KINDS: dict[str, JobKind] = {
     "simulate": JobKind(
         request_model="millstab.solver.spec:SimulationRequest",
         solver="millstab.solver.api:solve_simulation",
+    ),
+    "identify": JobKind(
+        request_model="millstab.worker.kinds:IdentifyPayload",
+        solver="millstab.worker.kinds:identify",
     ),
     "ping": JobKind(
         request_model="millstab.worker.kinds:PingRequest",

@@ -37,16 +37,24 @@ def test_commands_exist_in_the_cli(compose):
 def test_environment_names_real_settings_and_shares_the_store(compose):
     fields = {f"MILLSTAB_{n.upper()}" for n in ApiSettings.model_fields}
     api, worker = compose["services"]["api"], compose["services"]["worker"]
-    for svc in (api, worker):
+    resolved = {}
+    for name, svc in (("api", api), ("worker", worker)):
         assert set(svc["environment"]) <= fields
-        ApiSettings.model_validate({k.removeprefix("MILLSTAB_").lower(): v for k, v in svc["environment"].items()})
-    # the same broker and the same job store for the API and every worker
-    assert api["environment"]["MILLSTAB_BROKER_URL"] == worker["environment"]["MILLSTAB_BROKER_URL"]
-    assert api["environment"]["MILLSTAB_BROKER_URL"].startswith("redis://redis:")
+        s = ApiSettings.model_validate({k.removeprefix("MILLSTAB_").lower(): v for k, v in svc["environment"].items()})
+        assert not s.embedded
+        resolved[name] = s
+    # the same broker and the same job store for the API and every worker: the store is the
+    # AOF-persisted Redis, reachable over the network (no shared folder)
+    assert resolved["api"].broker_url == resolved["worker"].broker_url
+    assert resolved["api"].broker_url.startswith("redis://redis:")
+    assert resolved["api"].resolved_store_url == resolved["worker"].resolved_store_url
+    assert resolved["api"].resolved_store_url.startswith("redis://redis:")
+    assert "volumes" not in worker  # a worker needs nothing but Redis: it may run on any machine
+    # the API keeps uploaded campaigns in its data folder, on a named volume
     data = api["environment"]["MILLSTAB_DATA_DIR"]
-    assert data == worker["environment"]["MILLSTAB_DATA_DIR"]
-    vol = lambda s: {v.split(":")[0] for v in s["volumes"] if v.split(":")[1] == data}  # noqa: E731
-    assert vol(api) == vol(worker) and vol(api) <= set(compose["volumes"])
+    assert {v.split(":")[0] for v in api["volumes"] if v.split(":")[1] == data} <= set(compose["volumes"])
+    redis_cmd = compose["services"]["redis"]["command"]
+    assert redis_cmd[redis_cmd.index("--appendonly") + 1] == "yes"
 
 
 def test_dockerfile_installs_the_package_and_warms_kernels():

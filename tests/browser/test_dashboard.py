@@ -3,6 +3,10 @@ real `millstab serve` in the embedded mode."""
 
 from __future__ import annotations
 
+import json
+import zipfile
+from pathlib import Path
+
 import httpx
 import pytest
 
@@ -79,3 +83,71 @@ def test_invalid_field_shows_its_message_next_to_it(page):
     assert "greater than or equal to 1" in msg
     # the other fields carry no message
     assert page.locator(".field.invalid").count() == 1
+
+
+SEED = Path(__file__).resolve().parents[1] / "data" / "seed-paper-stability"
+
+
+def _cut_markers(page, selector: str) -> set:
+    """(speed, depth, label) of the cut markers plotted in the charts under ``selector``."""
+    pts = page.evaluate(
+        """(sel) => Array.from(document.querySelectorAll(sel)).filter(d => d.data).flatMap(d => d.data)
+             .filter(t => t.mode === 'markers' && (t.yaxis || 'y') === 'y')
+             .map(t => ({name: t.name || '', x: Array.from(t.x || []), y: Array.from(t.y || [])}))""",
+        selector)
+    out = set()
+    for t in pts:
+        label = t["name"].removeprefix("cuts: ").split(" ")[0]
+        if label in ("stable", "chatter", "unknown"):
+            out |= {(x, y, label) for x, y in zip(t["x"], t["y"])}
+    return out
+
+
+def test_seed_campaign_upload_shows_its_labelled_cuts_on_the_stability_chart(page, tmp_path):
+    doc = json.loads((SEED / "campaign.json").read_text())
+    bad = dict(doc, cuts=[dict(doc["cuts"][0], axial_depth_mm=-1.0)] + doc["cuts"][1:])
+    bad_zip, good_zip = tmp_path / "bad.zip", tmp_path / "seed-paper-stability.zip"
+    for path, content in ((bad_zip, bad), (good_zip, doc)):
+        with zipfile.ZipFile(path, "w") as zf:
+            zf.writestr("seed-paper-stability/campaign.json", json.dumps(content))
+    page.click('.tab[data-tab="campaign"]')
+    # a campaign with a problem: refused, the problem named by file and JSON path
+    page.set_input_files("#campaign-file", str(bad_zip))
+    page.click("#campaign-upload")
+    page.wait_for_function("window.millstab.state === 'invalid'", timeout=20000)
+    assert "campaign.json: cuts[0].axial_depth_mm" in page.inner_text("#campaign-errors")
+    assert page.is_disabled("#identify")
+    # the seed paper's campaign: summary, identification, charts
+    page.set_input_files("#campaign-file", str(good_zip))
+    page.click("#campaign-upload")
+    page.wait_for_function("window.millstab.state === 'uploaded'", timeout=20000)
+    assert f"{len(doc['cuts'])} (" in page.inner_text("#campaign-summary")
+    page.click("#identify")
+    page.wait_for_function("window.millstab.state === 'done' || window.millstab.state === 'error' "
+                           "|| window.millstab.state === 'failed'", timeout=90000)
+    assert page.evaluate("window.millstab.state") == "done", page.inner_text("#campaign-status")
+    assert page.evaluate("window.millstab.chartNames[0]") == "stability"
+    plotted = _cut_markers(page, "#chart, #more-charts .more-chart")
+    # every labelled cut of the paper is on the stability chart(s) with its recorded label
+    assert plotted == {(c["spindle_speed_rpm"], c["axial_depth_mm"], c["label"]) for c in doc["cuts"]}
+
+
+def test_simulation_figures_are_shown(page, server):
+    page.select_option("#example", label="simulate_seed_stable_16400rpm")
+    page.wait_for_function("document.getElementById('kind').value === 'simulate'")
+    page.fill('[data-path="revolutions"]', "12")
+    page.click("#run")
+    page.wait_for_function("window.millstab.state === 'done' || window.millstab.state === 'error' "
+                           "|| window.millstab.state === 'invalid'", timeout=90000)
+    assert page.evaluate("window.millstab.state") == "done", page.inner_text("#status")
+    job_id = page.evaluate("window.millstab.jobId")
+    result = httpx.get(f"{server.url}/v1/jobs/{job_id}/result").json()
+    assert result["format"] == "millstab.simulation-result/1"
+    names = page.evaluate("window.millstab.chartNames")
+    assert names[0] == "force" and {"spectrum", "chip_thickness"} <= set(names)
+    # the force chart plots the recorded force as the API returns it
+    fx = page.evaluate("Array.from(document.getElementById('chart').data.find(t => t.name === 'Fx').y)")
+    n = len(result["signals"]["Fx_N"])
+    assert fx == result["signals"]["Fx_N"][::max(1, -(-n // 20000))]
+    for name in names[1:]:
+        assert page.evaluate(f"document.getElementById('chart-{name}').data.length") > 0, name

@@ -103,3 +103,45 @@ def _in_group(pid: int, pgid: int) -> bool:
         return os.getpgid(pid) == pgid
     except ProcessLookupError:
         return False
+
+
+def test_simulation_and_identification_run_on_a_worker_that_shares_no_folder(cluster, redis_url):
+    """A short simulation and an identification of an uploaded campaign, run by a worker whose
+    data folder is its own (the campaign travels in the job, the state in Redis)."""
+    import io
+    import zipfile
+    from pathlib import Path
+
+    from millstab.solver.api import solve_simulation
+
+    root = Path(__file__).resolve().parents[2]
+    broker = f"{redis_url.rsplit('/', 1)[0]}/3"
+    c = cluster(broker, lease_s=3)
+    c.worker("w1")
+    c.serve()
+    key = c.key()
+    sim = json.loads((root / "millstab" / "examples" / "simulate_seed_stable_16400rpm.json").read_text())
+    sim["revolutions"], sim["ramp_revolutions"] = 15, None
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(root / "tests" / "data" / "seed-paper-stability" / "campaign.json", "campaign.json")
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        rs = client.post("/v1/simulations", json=sim)
+        cid = client.post("/v1/campaigns", content=buf.getvalue(), headers={"content-type": "application/zip"}).json()["id"]
+        ri = client.post("/v1/identifications", json={"campaign_id": cid})
+        assert rs.status_code == ri.status_code == 202
+        js = wait_job(client, rs.headers["location"], timeout=120)
+        ji = wait_job(client, ri.headers["location"], timeout=120)
+        assert js["state"] == ji["state"] == "succeeded", (js, ji)
+        result = client.get(rs.headers["location"] + "/result").json()
+        chart = client.get(rs.headers["location"] + "/chart")
+        report = client.get(ri.headers["location"] + "/result").json()
+        ichart = client.get(ri.headers["location"] + "/chart")
+    want = json.loads(solve_simulation(spec.SimulationRequest.model_validate(sim)).model_dump_json())
+    # the same deterministic integration on the worker as here
+    assert result["signals"] == want["signals"] and result["stable"] == want["stable"]
+    assert chart.status_code == 200 and chart.headers["x-chart-figures"].startswith("force")
+    fx = next(t for t in chart.json()["data"] if t["name"] == "Fx")
+    assert fx["y"][:50] == result["signals"]["Fx_N"][:50]
+    assert report["format"] == "millstab.identification/1"
+    assert ichart.status_code == 200 and ichart.headers["x-chart-figures"].startswith("stability")

@@ -32,3 +32,44 @@ def test_killed_server_resumes_its_jobs_after_restart(cluster):
         assert ja["state"] == jb["state"] == "succeeded", (ja, jb)
         ra = client.get(a.headers["location"] + "/result").json()
         assert len(ra["boundary"]) == 1500
+
+
+def test_sigterm_stops_the_server_promptly_and_its_job_resumes_after_restart(cluster):
+    import signal
+    import threading
+    import time
+
+    c = cluster(None, workers=1, lease_s=3)
+    server = c.serve()
+    slow = benchmark_lobe_request(count=1500, method="sdm")
+    slow["discretization"] = 120
+    with httpx.Client(base_url=c.url, timeout=30) as client:
+        a = client.post("/v1/lobes", json=slow)
+        loc = a.headers["location"]
+        wait_job(client, loc, timeout=60, states=("running",))
+        # a dashboard following the job keeps an event stream open
+        ended = threading.Event()
+
+        def follow():
+            try:
+                with httpx.stream("GET", c.url + loc + "/events", timeout=30) as s:
+                    for _ in s.iter_text():
+                        pass
+            except httpx.HTTPError:
+                pass
+            ended.set()
+
+        threading.Thread(target=follow, daemon=True).start()
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        server.popen.send_signal(signal.SIGTERM)  # to the server process only, as a service manager does
+        code = server.popen.wait(15)
+        took = time.monotonic() - t0
+        # well under the 3 s graceful timeout + 3 s worker join of a shutdown that waits for both
+        assert took < 2.5, f"shutdown took {took:.1f} s"
+        assert code == 0
+        assert ended.wait(5)
+        c.serve()
+        job = wait_job(client, loc, timeout=120)
+        assert job["state"] == "succeeded", job
+        assert len(client.get(loc + "/result").json()["boundary"]) == 1500

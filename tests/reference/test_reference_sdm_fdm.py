@@ -65,8 +65,10 @@ def test_published_boundary(name, method, aD):
     assert keep.sum() > 120  # most of the 201 speeds take part
     rel = np.abs(mine[keep] / theirs[keep] - 1)
     # the tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
-    # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % (the published
-    # code averages h(t) over 20 sub-points per step, here the step means are exact)
+    # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % median, ours
+    # lower by about 1 % at most speeds, a systematic offset of the published discretization
+    # (its 20-sub-point step means explain only part of it; here the step means are exact, and
+    # the m = 40 boundary is itself within about 1 % of m = 320)
     assert np.median(rel) < 0.02
     assert np.percentile(rel, 90) < 0.05
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 from ..jobs import JobService
 from . import problems
 from .limits import BodyLimit
+from .campaigns import router as campaign_router
 from .routes import router
 from .settings import ApiSettings
 
@@ -56,6 +58,7 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         try:
             yield
         finally:
+            app.state.stopping.set()
             if workers is not None:
                 workers.stop()
             service.close()
@@ -70,8 +73,12 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
     )
     app.state.settings = settings
     app.state.service = service
+    # set at shutdown: open event streams end, so that the server does not wait for them
+    app.state.stopping = threading.Event()
+    app.state.workers = None
     problems.install(app)
     app.include_router(router)
+    app.include_router(campaign_router)
 
     @app.get("/", include_in_schema=False)
     def dashboard():
@@ -83,7 +90,8 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
 
     if DASHBOARD.is_dir():
         app.mount("/static", StaticFiles(directory=DASHBOARD), name="static")
-    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, limit=settings.max_body_bytes,
+                       path_limits={"/v1/campaigns": settings.max_campaign_bytes})
     return app
 
 

@@ -13,6 +13,8 @@ import numpy as np
 CHART_BUILDERS: dict[str, tuple[str, str, bool]] = {
     "lobes": ("millstab.app.charts.lobes:lobe_figure", "millstab.solver.spec:LobeResult", False),
     "simulate": ("millstab.app.charts.simulate:simulation_figures", "millstab.solver.spec:SimulationResult", True),
+    "identify": ("millstab.app.api.charts:identification_figures",
+                 "millstab.solver.identify.report:IdentificationReport", True),
 }
 
 _DTYPES = {"f8": np.float64, "f4": np.float32, "i4": np.int32, "u4": np.uint32, "i2": np.int16,
@@ -46,9 +48,10 @@ def plain(obj):
     return obj
 
 
-def figures(kind: str, result_text: str) -> dict | None:
+def figures(kind: str, result_text: str, context=None) -> dict | None:
     """The figures of a result by name (Plotly figure objects), or None when the kind has no
-    chart builder."""
+    chart builder. ``context`` is what a builder needs besides the result (identifications:
+    the loaded campaign)."""
     refs = CHART_BUILDERS.get(kind)
     if refs is None:
         return None
@@ -57,8 +60,27 @@ def figures(kind: str, result_text: str) -> dict | None:
         model = _load(refs[1])
     except (ImportError, AttributeError):
         return None
-    out = build(model.model_validate_json(result_text))
+    result = model.model_validate_json(result_text)
+    out = build(result) if context is None else build(result, context)
     return out if refs[2] else {kind: out}
+
+
+def identification_figures(report, data) -> dict:
+    """The figures of an identification: the stability chart(s) with the recorded cuts overlaid
+    (first; one per operating condition when the report predicts a boundary: ``stability``,
+    ``stability_2``, ...), the measured and fitted FRFs, the mean-force regression (each when the
+    report has that section)."""
+    from ..charts import identify as charts
+
+    predicted = getattr(charts, "predicted_stability_charts", None)
+    stability = (predicted(report, data) if predicted is not None else []) or [charts.stability_chart(data, report)]
+    out = {("stability" if i == 0 else f"stability_{i + 1}"): f for i, f in enumerate(stability)}
+    coefficient_figure, frf_figure = charts.coefficient_figure, charts.frf_figure
+    if report.machine is not None:
+        out["frf"] = frf_figure(report, data)
+    if report.cutting is not None:
+        out["coefficients"] = coefficient_figure(report)
+    return out
 
 
 def figure_data(fig) -> dict:

@@ -13,18 +13,20 @@ class BodyLimit:
     """ASGI middleware that refuses request bodies larger than ``limit`` bytes (declared by
     Content-Length or counted while streaming)."""
 
-    def __init__(self, app, limit: int):
+    def __init__(self, app, limit: int, path_limits: dict[str, int] | None = None):
         self.app = app
         self.limit = int(limit)
+        self.path_limits = {k: int(v) for k, v in (path_limits or {}).items()}
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "DELETE", "OPTIONS"):
             return await self.app(scope, receive, send)
+        limit = self.path_limits.get(scope.get("path", ""), self.limit)
         for name, value in scope.get("headers", ()):
             if name == b"content-length":
                 try:
-                    if int(value) > self.limit:
-                        return await self._refuse(scope, send)
+                    if int(value) > limit:
+                        return await self._refuse(scope, send, limit)
                 except ValueError:
                     pass
         chunks, size = [], 0
@@ -34,8 +36,8 @@ class BodyLimit:
                 return
             body = message.get("body", b"")
             size += len(body)
-            if size > self.limit:
-                return await self._refuse(scope, send)
+            if size > limit:
+                return await self._refuse(scope, send, limit)
             chunks.append(body)
             if not message.get("more_body", False):
                 break
@@ -51,9 +53,10 @@ class BodyLimit:
 
         return await self.app(scope, replay, send)
 
-    async def _refuse(self, scope, send):
+    async def _refuse(self, scope, send, limit: int):
+        setting = "MILLSTAB_MAX_BODY_BYTES" if limit == self.limit else "MILLSTAB_MAX_CAMPAIGN_BYTES"
         body = json.dumps(problem(413, "Request body too large",
-                                  f"request bodies are limited to {self.limit} bytes (MILLSTAB_MAX_BODY_BYTES)",
+                                  f"request bodies are limited to {limit} bytes ({setting})",
                                   "/problems/body-too-large", instance=scope.get("path"))).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", PROBLEM_JSON), (b"content-length", str(len(body)).encode()),

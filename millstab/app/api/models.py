@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from .problems import Problem
 
@@ -18,7 +18,7 @@ class JobStatus(BaseModel):
     """The status of a job."""
 
     id: str
-    kind: str = Field(description='"lobes" or "simulate".')
+    kind: str = Field(description='"lobes", "simulate" or "identify".')
     state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     progress: float = Field(ge=0, le=1, description="Fraction done, 0..1.")
     chunks: Chunks
@@ -48,3 +48,35 @@ class ExampleInfo(BaseModel):
     name: str
     kind: Literal["lobes", "simulate"]
     url: str
+
+
+class IdentificationRequest(BaseModel):
+    """An identification job on a stored campaign."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    campaign_id: str = Field(min_length=1, max_length=64, description="Id from POST /v1/campaigns.")
+
+
+class CampaignSummary(BaseModel):
+    """A stored campaign: what it holds."""
+
+    id: str
+    title: str
+    created_at: str | None = Field(description="ISO 8601, UTC.")
+    size_bytes: int = Field(description="Size of the uploaded zip [bytes].")
+    cuts: int
+    cuts_with_signals: int
+    labels: dict[str, int] = Field(description='Cuts per recorded label: "stable", "chatter", "unknown".')
+    channels: dict[str, int] = Field(description="How many cuts record each channel.")
+    frfs: list[str] = Field(description="One line per FRF: id, direction, lines, frequency range, file.")
+    duration_s: list[float] = Field(description="Shortest and longest recording [s] (empty without signals).")
+    workpieces: list[str]
+    temperatures_degc: list[float] = Field(description="Distinct workpiece temperatures of the cuts [degC].")
+    spindle_speed_rpm: list[float | None] = Field(description="Lowest and highest spindle speed of the cuts [rpm].")
+    model: dict[str, Any] | None = Field(description="The campaign's nominal model (system + operation), if any.")
+    links: dict[str, str]
+
+
+class CampaignList(BaseModel):
+    items: list[CampaignSummary]

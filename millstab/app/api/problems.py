@@ -16,9 +16,12 @@ PROBLEM_JSON = "application/problem+json"
 
 
 class FieldError(BaseModel):
-    field: str = Field(description="Dotted path of the offending field, e.g. system.tool.flutes.")
+    field: str = Field(description="Dotted path of the offending field, e.g. system.tool.flutes; for a "
+                       "campaign, its file and line or JSON path.")
     message: str
     value: Any = None
+    file: str | None = Field(None, description="Campaigns: the file inside the campaign.")
+    where: str | None = Field(None, description="Campaigns: line or JSON path in that file ('' for the whole file).")
 
 
 class Problem(BaseModel):

@@ -36,9 +36,12 @@ IdemKey = Annotated[
 _AUTH = responses(401)
 
 
-def _submit(service: JobService, owner: str, kind: str, body, key: str | None) -> JSONResponse:
+def submit_response(service: JobService, owner: str, kind: str, body, key: str | None,
+                    payloads: list | None = None) -> JSONResponse:
+    """Submit a job and answer 202 with its status and Location (the same job again for a
+    replayed Idempotency-Key)."""
     try:
-        sub = service.submit(owner, kind, body, key)
+        sub = service.submit(owner, kind, body, key, payloads=payloads)
     except IdempotencyConflict as exc:
         raise ApiProblem(422, "Idempotency key reused", f"this Idempotency-Key was used for job {exc.job_id} "
                          "with a different request body", "/problems/idempotency-key-reused")
@@ -53,7 +56,7 @@ def _submit(service: JobService, owner: str, kind: str, body, key: str | None) -
              summary="Submit a stability lobe job (millstab.lobes/1)",
              responses={**_AUTH, **responses(413, 422)})
 def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
-    return _submit(service, owner, "lobes", body, idempotency_key)
+    return submit_response(service, owner, "lobes", body, idempotency_key)
 
 
 @router.post("/v1/simulations", status_code=202, response_model=JobStatus, tags=["jobs"],
@@ -61,7 +64,7 @@ def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempot
              responses={**_AUTH, **responses(413, 422)})
 def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Service,
                       idempotency_key: IdemKey = None):
-    return _submit(service, owner, "simulate", body, idempotency_key)
+    return submit_response(service, owner, "simulate", body, idempotency_key)
 
 
 def _job_or_404(service: JobService, job_id: str, owner: str):
@@ -112,13 +115,25 @@ def get_result(job_id: str, owner: Owner, service: Service):
 @router.get("/v1/jobs/{job_id}/chart", tags=["jobs"],
             summary="A Plotly figure of the result (JSON, plain lists)",
             responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}},
-                       **_AUTH, **responses(404, 409)})
-def get_chart(job_id: str, owner: Owner, service: Service,
+                       **_AUTH, **responses(404, 409, 500)})
+def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[ApiSettings, Depends(get_settings)],
               figure: Annotated[str | None, Query(max_length=64, description="Which figure (simulations: "
-                                                   "force, spectrum, chip_thickness, surface); default the first. "
+                                                   "force, spectrum, chip_thickness, surface; identifications: "
+                                                   "stability, frf, coefficients); default the first. "
                                                    "The X-Chart-Figures header lists them.")] = None):
     job = _finished(service, job_id, owner)
-    figs = figures(job.kind, job.result)
+    context = None
+    if job.kind == "identify":
+        from .campaigns import load_campaign
+
+        context = load_campaign(settings, json.loads(job.request)["campaign_id"])
+        if context is None:
+            raise ApiProblem(404, "No chart", "the campaign of this identification was deleted", "/problems/no-chart")
+    try:
+        figs = figures(job.kind, job.result, context)
+    except Exception as exc:  # noqa: BLE001 - a chart builder's failure is a problem, not a dropped connection
+        raise ApiProblem(500, "Chart failed", f"the {job.kind} chart could not be drawn: {type(exc).__name__}: {exc}",
+                         "/problems/chart-failed") from None
     if not figs:
         raise ApiProblem(404, "No chart", f"no chart is available for {job.kind} jobs", "/problems/no-chart")
     name = figure or next(iter(figs))
@@ -150,8 +165,8 @@ async def job_events(job_id: str, request: Request, owner: Owner, service: Servi
             if current.terminal:
                 yield f"event: end\ndata: {json.dumps(view)}\n\n"
                 return
-            if await request.is_disconnected():
-                return
+            if await request.is_disconnected() or request.app.state.stopping.is_set():
+                return  # the client left, or the server is shutting down (clients reconnect)
             await asyncio.sleep(0.2)
             nxt = await run_in_threadpool(service.store.get_job, job_id, owner)
             if nxt is None:  # deleted meanwhile

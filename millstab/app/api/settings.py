@@ -17,6 +17,10 @@ class ApiSettings(Settings):
     max_body_bytes: int = Field(
         2 * 1024 * 1024, ge=1024, description="Largest accepted request body [bytes]; larger bodies get 413."
     )
+    max_campaign_bytes: int = Field(
+        50 * 1024 * 1024, ge=1024,
+        description="Largest accepted campaign zip (POST /v1/campaigns) [bytes]; larger uploads get 413.",
+    )
     keyless_localhost: bool = Field(
         True,
         description="Embedded mode only: accept requests without an API key from 127.0.0.1/::1 "

@@ -181,7 +181,16 @@ def predicted_stability_charts(report: IdentificationReport, data: CampaignData)
         agree = "" if not mine else (
             f"; prediction agrees with {sum(p.predicted_label == p.observed_label for p in mine)} "
             f"of {len(mine)} labelled cuts")
-        fig.update_layout(title=f"Stability chart with recorded cuts: {ps.model} model, {_condition(b)}{agree}")
+        fig.update_layout(title=f"Stability chart with recorded cuts: {ps.model} model, {_condition(b)}{agree}",
+                          margin=dict(t=100))
+        # the campaign's speeds, and every cut in view (lobe_figure frames the boundary only)
+        speeds = [q.spindle_speed_rpm for q in b.lobes.boundary]
+        pad = 0.02 * (speeds[-1] - speeds[0])
+        fig.update_xaxes(range=[speeds[0] - pad, speeds[-1] + pad])
+        limits = [q.axial_depth_limit_mm for q in b.lobes.boundary if q.axial_depth_limit_mm is not None]
+        tops = [1.15 * c["axial_depth_mm"] for c in cuts] + ([1.6 * max(limits)] if limits else [])
+        top = max(tops) if tops else 1.0
+        fig.update_yaxes(range=[0, top], row=1, col=1)
         figs.append(fig)
     return figs
 

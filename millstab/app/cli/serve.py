@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from typing import Optional
 
@@ -32,8 +35,53 @@ def serve_command(
     mode = "embedded" if settings.embedded else f"distributed (broker {settings.broker_url})"
     typer.echo(f"millstab {mode}, data in {settings.data_dir.resolve()}", err=True)
     typer.echo(f"dashboard: http://{shown}:{port}/", err=True)
-    uvicorn.run(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning"),
-                timeout_graceful_shutdown=5)
+    config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning"),
+                            timeout_graceful_shutdown=3)
+    _PromptServer(config, app).run()
+
+
+def _prompt_server_class():
+    import uvicorn
+    from uvicorn.server import HANDLED_SIGNALS
+
+    class PromptServer(uvicorn.Server):
+        """uvicorn's server, with a prompt shutdown on SIGTERM/SIGINT.
+
+        At the signal (not only after the open connections have drained) the event streams are
+        told to end and the local workers to stop, so that the shutdown takes about a second, not
+        the graceful timeout plus the workers' join timeout. After a clean shutdown the process
+        exits 0 instead of re-raising the signal (which would skip the interpreter's clean-up).
+        """
+
+        def __init__(self, config, app):
+            super().__init__(config)
+            self.millstab_app = app
+
+        def handle_exit(self, sig, frame) -> None:
+            super().handle_exit(sig, frame)
+            state = self.millstab_app.state
+            state.stopping.set()
+            workers = getattr(state, "workers", None)
+            if workers is not None:
+                workers.begin_stop()
+
+        @contextmanager
+        def capture_signals(self):
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            original = {sig: signal.signal(sig, self.handle_exit) for sig in HANDLED_SIGNALS}
+            try:
+                yield
+            finally:
+                for sig, handler in original.items():
+                    signal.signal(sig, handler)
+
+    return PromptServer
+
+
+def _PromptServer(config, app):
+    return _prompt_server_class()(config, app)
 
 
 def worker_command(

@@ -30,7 +30,7 @@ from .fe_workpiece import (
     TBar,
     assemble,
     clamped_nodes,
-    cut_region_weights,
+    cut_region,
     mesh_and_basis,
     validate_material,
 )
@@ -125,7 +125,7 @@ def thermal_model(geometry: TBar, material: Material) -> ThermalFeModel:
     def capacity(u, v, w):
         return rho_c * u * v
 
-    K, C = assemble(mesh, sb, (conduction, capacity), vector=False)
+    K, C = assemble(mesh, sb, (conduction, capacity), vector=False, key=("heat", kappa, rho_c))
     free = np.setdiff1d(np.arange(sb.N), clamped_nodes(geometry, sb))
     return ThermalFeModel(geometry, material, free, K[free][:, free].tocsc(), C[free][:, free].tocsc())
 
@@ -133,7 +133,7 @@ def thermal_model(geometry: TBar, material: Material) -> ThermalFeModel:
 @functools.lru_cache(maxsize=64)
 def _response(geometry: TBar, material: Material, cut_point: tuple, cut_radius: float) -> ThermalResponse:
     m = thermal_model(geometry, material)
-    w = cut_region_weights(geometry, cut_point, cut_radius)[0][m.free]
+    w = cut_region(geometry, cut_point, cut_radius).weights[m.free]
     u = spla.splu(m.K).solve(w)
     R = float(w @ u)
     tau = float(u @ (m.C @ u)) / R
@@ -162,7 +162,7 @@ def thermal_response(
     ThermalResponse
     """
     P = tuple(float(v) for v in np.asarray(cut_point, dtype=float).reshape(-1))
-    cut_region_weights(geometry, P, cut_radius)  # validates the point and the radius
+    cut_region(geometry, P, cut_radius)  # validates the point and the radius
     return _response(geometry, material, P, float(cut_radius))
 
 
@@ -207,7 +207,7 @@ def edge_temperature(
     if not math.isfinite(preheat):
         raise InvalidInputError("preheat", preheat, "a finite temperature [degC]")
     m = thermal_model(geometry, material)
-    w = cut_region_weights(geometry, cut_point, cut_radius)[0][m.free]
+    w = cut_region(geometry, cut_point, cut_radius).weights[m.free]
     theta = np.zeros(w.size)
     out = np.empty(t.size)
     out[0] = 0.0

@@ -283,7 +283,12 @@ def _local_matrices(corners: np.ndarray, forms: tuple, vector: bool) -> list[np.
     return [asm(f, basis).toarray()[np.ix_(order, order)] for f in forms]
 
 
-def assemble(mesh, sb, forms: tuple, vector: bool) -> list[sp.csr_matrix]:
+#: element matrices by (caller's key of the forms, element shape); bounded, oldest dropped first
+_LOCAL_CACHE: dict = {}
+_LOCAL_CACHE_SIZE = 256
+
+
+def assemble(mesh, sb, forms: tuple, vector: bool, key: tuple | None = None) -> list[sp.csr_matrix]:
     """Global matrices of scikit-fem bilinear ``forms`` with ``ElementHex2`` (vector or scalar).
 
     A structured mesh has only a handful of distinct element shapes, so each is integrated once
@@ -300,6 +305,9 @@ def assemble(mesh, sb, forms: tuple, vector: bool) -> list[sp.csr_matrix]:
         The forms.
     vector : bool
         True: three displacement components per node (vector dof ``3 k + c``).
+    key : tuple, optional
+        Hashable identity of ``forms`` (their coefficients); given, element matrices are reused
+        across meshes with elements of the same shape.
 
     Returns
     -------
@@ -308,10 +316,22 @@ def assemble(mesh, sb, forms: tuple, vector: bool) -> list[sp.csr_matrix]:
     corners = mesh.p[:, mesh.t]  # (3, 8, nel)
     rel = corners - corners[:, :1, :]
     scale = float(np.abs(rel).max())
-    key = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
-    shapes, which = np.unique(key, axis=0, return_inverse=True)
+    shape_codes = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
+    shapes, which = np.unique(shape_codes, axis=0, return_inverse=True)
     which = np.asarray(which).ravel()
-    local = [_local_matrices(rel[:, :, int(np.argmax(which == s))], forms, vector) for s in range(shapes.shape[0])]
+    local = []
+    for s in range(shapes.shape[0]):
+        corners_s = rel[:, :, int(np.argmax(which == s))]
+        ck = None if key is None else (key, vector, corners_s.round(12).tobytes())
+        if ck is not None and ck in _LOCAL_CACHE:
+            local.append(_LOCAL_CACHE[ck])
+            continue
+        mats = _local_matrices(corners_s, forms, vector)
+        if ck is not None:
+            if len(_LOCAL_CACHE) >= _LOCAL_CACHE_SIZE:
+                _LOCAL_CACHE.pop(next(iter(_LOCAL_CACHE)))
+            _LOCAL_CACHE[ck] = mats
+        local.append(mats)
     sd = sb.element_dofs  # (27, nel)
     if vector:
         dofs = (3 * sd[:, None, :] + np.arange(3)[None, :, None]).reshape(81, -1)
@@ -365,7 +385,7 @@ def elastic_model(geometry: TBar, material: Material) -> ElasticModel:
     def mass(u, v, w):
         return rho * dot(u, v)
 
-    K, M = assemble(mesh, sb, (linear_elasticity(lam, mu), mass), vector=True)
+    K, M = assemble(mesh, sb, (linear_elasticity(lam, mu), mass), vector=True, key=("elastic", lam, mu, rho))
     clamped = clamped_nodes(geometry, sb)
     fixed = (3 * clamped[:, None] + np.arange(3)[None, :]).ravel()
     free = np.setdiff1d(np.arange(K.shape[0]), fixed)
@@ -376,8 +396,29 @@ def elastic_model(geometry: TBar, material: Material) -> ElasticModel:
 
 
 # -------------------------------------------------------------------------------- cut region
+@dataclass(frozen=True)
+class CutRegion:
+    """The boundary region where the cut's force and heat enter.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (N,)
+        Consistent nodal weights (scalar dofs) of a unit uniform traction over the region, summing
+        to 1 [-]: the load vector of a unit force, and the averaging vector of the mean
+        displacement or temperature over the region.
+    centroid : ndarray, shape (3,)
+        Centroid of the region, workpiece frame [m].
+    area : float
+        Area of the region [m^2].
+    """
+
+    weights: np.ndarray
+    centroid: np.ndarray
+    area: float
+
+
 @functools.lru_cache(maxsize=64)
-def _region_weights_cached(geometry: TBar, cut_point: tuple, cut_radius: float):
+def _region_cached(geometry: TBar, cut_point: tuple, cut_radius: float) -> CutRegion:
     from skfem import ElementHex2, FacetBasis, LinearForm, asm
 
     mesh, sb = mesh_and_basis(geometry)
@@ -402,11 +443,14 @@ def _region_weights_cached(geometry: TBar, cut_point: tuple, cut_radius: float):
     w = asm(LinearForm(lambda v, _: v), fb)
     area = float(w.sum())
     centroid = (sb.doflocs @ w) / area
-    return w / area, centroid
+    weights = w / area
+    weights.flags.writeable = False  # shared by the cache
+    centroid.flags.writeable = False
+    return CutRegion(weights=weights, centroid=centroid, area=area)
 
 
-def cut_region_weights(geometry: TBar, cut_point, cut_radius: float):
-    """Weights of the cut region: the top-facing boundary within ``cut_radius`` of the point.
+def cut_region(geometry: TBar, cut_point, cut_radius: float) -> CutRegion:
+    """The cut region: the top-facing boundary within ``cut_radius`` of the point (cached).
 
     Parameters
     ----------
@@ -419,16 +463,17 @@ def cut_region_weights(geometry: TBar, cut_point, cut_radius: float):
 
     Returns
     -------
-    weights : ndarray, shape (N,)
-        Consistent nodal weights of a unit uniform traction over the region, summing to 1 [-]:
-        the load vector of a unit force and the averaging vector of the mean displacement.
-    centroid : ndarray, shape (3,)
-        Centroid of the region [m].
+    CutRegion
+
+    Notes
+    -----
+    Without a top-facing facet near the point (a cut point on a side face), the boundary facets
+    within the radius are taken; without any, the nearest facet.
     """
     P = np.asarray(cut_point, dtype=float).reshape(-1)
     _check("workpiece.cut_point", P.tolist(), P.size == 3 and bool(np.all(np.isfinite(P))), "3 finite coordinates")
     _check("workpiece.cut_radius", cut_radius, math.isfinite(cut_radius) and cut_radius > 0, "> 0 m")
-    return _region_weights_cached(geometry, tuple(float(v) for v in P), float(cut_radius))
+    return _region_cached(geometry, tuple(float(v) for v in P), float(cut_radius))
 
 
 def _load_matrix(model: ElasticModel, weights: np.ndarray) -> np.ndarray:
@@ -452,15 +497,16 @@ class _Eigen:
 def _eigen(geometry: TBar, material: Material, count: int) -> _Eigen:
     t0 = time.perf_counter()
     m = elastic_model(geometry, material)
-    k = min(count, m.K.shape[0] - 2)
-    if m.K.shape[0] <= 600:
-        # a tiny mesh: the dense solver is cheaper and has no limit on the number of modes
+    n = m.K.shape[0]
+    if n <= 600:
+        # a tiny mesh: the dense solver is cheaper and can return every mode
         import scipy.linalg as sla
 
+        k = min(count, n)
         w2, V = sla.eigh(m.K.toarray(), m.M.toarray(), subset_by_index=[0, k - 1])
     else:
         # shift-invert about zero: the lowest modes of a clamped body are well separated from 0
-        w2, V = spla.eigsh(m.K, k=k, M=m.M, sigma=0.0, which="LM")
+        w2, V = spla.eigsh(m.K, k=min(count, n - 2), M=m.M, sigma=0.0, which="LM")
     order = np.argsort(w2)
     w2, V = w2[order], V[:, order]
     _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")
@@ -517,11 +563,11 @@ def workpiece_modes(
            "an integer in [1, 200]")
     _check("workpiece.rotation", rotation, math.isfinite(rotation), "finite")
     t0 = time.perf_counter()
-    cached = _eigen.cache_info().currsize
+    misses = _eigen.cache_info().misses
     eig = _eigen(geometry, material, int(modes_kept))
     model = elastic_model(geometry, material)
-    weights, centroid = cut_region_weights(geometry, cut_point, cut_radius)
-    shape = (_load_matrix(model, weights).T @ eig.vectors).T  # (n, 3) workpiece frame
+    region = cut_region(geometry, cut_point, cut_radius)
+    shape = (_load_matrix(model, region.weights).T @ eig.vectors).T  # (n, 3) workpiece frame
     amp2 = np.einsum("ij,ij->i", shape, shape)
     keep = amp2 > MIN_PARTICIPATION * amp2.max()
     omega, shape, amp2 = eig.omega[keep], shape[keep], amp2[keep]
@@ -547,9 +593,9 @@ def workpiece_modes(
         stiffness=np.ascontiguousarray(omega**2 / amp2),
         direction=np.ascontiguousarray(direction),
     )
-    fresh = _eigen.cache_info().currsize != cached
+    fresh = _eigen.cache_info().misses != misses
     return WorkpieceModes(
-        modes=modes, freq=omega / (2 * np.pi), shape=shape, cut_point=centroid,
+        modes=modes, freq=omega / (2 * np.pi), shape=shape, cut_point=region.centroid,
         dofs=int(model.K.shape[0]), elements=int(model.mesh.nelements),
         elapsed=(time.perf_counter() - t0) if fresh else 0.0,
     )
@@ -589,8 +635,7 @@ def harmonic_receptance(
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     _check("omega", omega.tolist(), bool(np.all(np.isfinite(omega)) and np.all(omega >= 0)), ">= 0 rad/s")
     model = elastic_model(geometry, material)
-    weights, _ = cut_region_weights(geometry, cut_point, cut_radius)
-    F = _load_matrix(model, weights)
+    F = _load_matrix(model, cut_region(geometry, cut_point, cut_radius).weights)
     C = model.damping
     out = np.empty((omega.size, 3, 3), dtype=complex)
     for i, w in enumerate(omega):

@@ -367,6 +367,7 @@ def _predict(c: Campaign, system: spec.System, which: str, parts: list[str], met
                                            [cut.spindle_speed_rpm for cut, _ in items]]))
         op = items[0][1]
         try:
+            spec._check_pair(system, op)  # e.g. an identified temperature law needs T > 0 degC
             si = spec.system_to_si(system, op)
             lobes = compute_lobes(si, speeds * 2 * np.pi / 60.0, max_depth * 1e-3, method)
         except (InvalidInputError, ValueError) as exc:

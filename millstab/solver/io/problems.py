@@ -160,7 +160,8 @@ def line_of(index: dict[tuple, int], loc: tuple) -> int | None:
 
 def with_lines(problems: list[Problem], file: str, text: str) -> list[Problem]:
     """``problems`` with the line of each JSON-path problem of ``file`` filled in from ``text``."""
-    todo = [p for p in problems if p.file == file and p.line is None and p.where and not p.where.startswith(("line ", "("))]
+    todo = [p for p in problems
+            if p.file == file and p.line is None and p.where and not p.where.startswith(("line ", "("))]
     if not todo:
         return problems
     index = json_line_index(text)

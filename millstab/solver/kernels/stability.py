@@ -21,7 +21,9 @@ eigenvalues from the Francis double-shift QR (Press et al., Numerical Recipes, 2
 and the matrix exponentials from Pade scaling and squaring (Higham 2005, SIAM J. Matrix Anal.
 Appl. 26:1179, alg. 2.3 with m <= 9).
 
-Status codes: 0 ok, 1 Arnoldi did not reach its tolerance (best estimate returned), 2 QR failed.
+Status codes: 0 ok, 1 Arnoldi did not reach its tolerance (best estimate returned), 2 QR failed,
+3 the map overflows double precision (violently unstable: the spectral radius is reported as inf),
+4 the implicit step of the full-discretization is singular (time step far too large).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from ._jit import jit
 OK = 0
 NOT_CONVERGED = 1
 QR_FAILED = 2
+OVERFLOW = 3
+SINGULAR = 4
 
 #: Krylov vectors before the first convergence check of the dominant Ritz pair
 MIN_KRYLOV = 8
@@ -536,6 +540,7 @@ def sdm_assemble(b, A0, E, L, Lv, Wc, Pc, Wd, cut, dt, P0, P, R0, R1):
         for d in range(nd):
             _matmul(Q0, Wd[k, d], R0[k, d])
             _matmul(Q1, Wd[k, d], R1[k, d])
+    return OK
 
 
 @jit
@@ -651,7 +656,8 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
             rhs[:, col:col + p] = S
         else:
             rhs[:, col:col + p] = 0.0
-        lu_factor(Fn, piv)
+        if lu_factor(Fn, piv) != 0:
+            return SINGULAR
         lu_solve(Fn, piv, rhs)
         P[k] = rhs[:, :n2]
         col = n2
@@ -660,6 +666,7 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
             R1[k, d] = rhs[:, col + p:col + 2 * p]
             col += 2 * p
         Rp[k] = rhs[:, col:col + p]
+    return OK
 
 
 # ---------------------------------------------------------------------------- monodromy action
@@ -769,9 +776,11 @@ def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
         for i in range(2 * p):
             VU[i, i] += 1.0
         inv = np.eye(2 * p)
-        lu_factor(VU, piv)
+        if lu_factor(VU, piv) != 0:
+            return SINGULAR
         lu_solve(VU, piv, inv)
         Zinv[k] = inv
+    return OK
 
 
 @jit
@@ -981,8 +990,8 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
     """Dominant eigenvalue of the monodromy map by restarted Arnoldi on its action.
 
     ``v0`` (state size) is the start vector and receives the real form of the dominant Ritz vector
-    (for warm starts). ``out`` = (|mu|, Re mu, Im mu, relative residual); ``xvec`` (2n complex)
-    receives the x-part of the Ritz vector. A real map has its complex multipliers in conjugate
+    (for warm starts). ``out`` = (|mu|, Re mu, Im mu, relative residual); ``xvec`` (complex, of
+    any length up to the state size) receives the leading entries of the Ritz vector. A real map has its complex multipliers in conjugate
     pairs of equal modulus, which plain power iteration cannot separate; Arnoldi resolves them.
     """
     N = v0.size
@@ -1027,6 +1036,12 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
                     for l in range(N):
                         w[l] -= s * V[i, l]
             hn = np.sqrt(np.sum(w * w))
+            if not np.isfinite(hn):
+                out[0] = np.inf
+                out[1] = np.inf
+                out[2] = 0.0
+                out[3] = 0.0
+                return OVERFLOW
             H[j + 1, j] = hn
             k = j + 1
             breakdown = hn <= 1e-14 * max(abs(H[j, j]), 1e-300)

@@ -32,8 +32,9 @@ METHODS: dict[str, str] = {
     "krylov": "millstab.solver.stability.krylov:lobes_krylov",
 }
 
-#: above this many modes, ``auto`` picks the matrix-free Floquet method
-KRYLOV_MODES = 24
+#: above this many modes, ``auto`` picks the matrix-free Floquet method (SDM's per-step
+#: exponential grows as n^3: ~6 s for 12 modes and 200 speeds, ~40 s for 20; krylov ~1-3 s)
+KRYLOV_MODES = 12
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ConvergenceError, InvalidInputError
 from ..kernels import stability as kern
 from .problem import StabilityProblem
-from .tracer import Multiplier
+from .tracer import Multiplier, chatter_frequency
 
 #: largest number of axial slices chosen automatically for a helical cutter
 MAX_AUTO_SLICES = 40
@@ -376,7 +376,7 @@ class FloquetEngine(ABC):
         self.max_restarts = int(max_restarts)
         self.v0 = np.zeros(dde.state_size)
         self._out = np.empty(4)
-        self._xvec = np.empty(2 * dde.n, dtype=np.complex128)
+        self._xvec = np.empty(dde.state_size, dtype=np.complex128)
         self._fixed = None if dde.depth_dependent else dde.directional(0.0, self.averaged)
         self.omega = math.nan
         self.dt = math.nan
@@ -393,6 +393,14 @@ class FloquetEngine(ABC):
     def directional(self, depth: float) -> Directional:
         return self._fixed if self._fixed is not None else self.dde.directional(depth, self.averaged)
 
+    def check_assembly(self, status: int, depth: float) -> None:
+        """Raise if a kernel could not assemble the step matrices."""
+        if status == kern.SINGULAR:
+            raise ConvergenceError(
+                f"the implicit step of the full-discretization is singular at depth {depth:g} m, "
+                f"speed {self.omega:g} rad/s: increase the discretization"
+            )
+
     @abstractmethod
     def assemble(self, depth: float) -> None:
         """Fill the step matrices at ``depth`` [m] and the current speed."""
@@ -406,7 +414,11 @@ class FloquetEngine(ABC):
             self.dde.hist_len, self.v0, self.krylov_dim, self.tol, self.max_restarts,
             self._out, self._xvec,
         )
-        if st == kern.QR_FAILED or not np.isfinite(self._out[0]):
+        if st == kern.OVERFLOW:
+            return Multiplier(math.inf, complex(math.inf, 0.0), self._xvec.copy())
+        # an estimate short of the tolerance is kept if its residual still bounds the error of
+        # rho well below the tracer's accuracy; beyond that the result would be a guess
+        if st == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5:
             raise ConvergenceError(
                 f"the eigenvalues of the monodromy map did not converge at depth {depth:g} m, "
                 f"speed {self.omega:g} rad/s"
@@ -421,6 +433,47 @@ class FloquetEngine(ABC):
             return self.multiplier
 
         return at
+
+    def record(self, v: np.ndarray) -> np.ndarray:
+        """Delayed coordinates w_k (M, p) along one period of the map started from real ``v``."""
+        d = self.dde
+        m = self.maps
+        out = np.empty(d.state_size)
+        buf = np.empty((d.hist_len + d.steps, d.p))
+        kern.monodromy_apply(m.P, m.R0, m.R1, m.Rp, m.cut, m.use_rp, d.kdel, d.fdel, d.L,
+                             d.hist_len, np.ascontiguousarray(v), out, buf)
+        return buf[d.hist_len:].copy()
+
+    def vibration_frequency(self, depth: float, mult: Multiplier) -> float:
+        """Frequency [Hz] of the dominant harmonic of the Floquet solution of ``mult``.
+
+        The Floquet solution w(t) = mu^(t/T) p(t), p T-periodic, is followed over one principal
+        period from the multiplier's vector (real and imaginary parts separately: the map is
+        real), p is recovered by removing mu^(t/T), and the harmonic k with the largest
+        relative-displacement amplitude in its DFT gives f = |arg mu / (2 pi) + k| / T. This
+        picks the right member of the family (arg mu + 2 pi k) / (2 pi T) where the mode alone
+        cannot (two aliases a tooth frequency apart on either side of the mode).
+        """
+        d = self.dde
+        T = d.period(self.omega)
+        fallback = chatter_frequency(mult.mu, T, self.mode_freq(mult.xvec))
+        if not (np.isfinite(mult.rho) and mult.rho > 0 and np.all(np.isfinite(mult.xvec))):
+            return fallback
+        if fallback * T >= 0.4 * d.steps:
+            return fallback  # the dominant mode is near the sampling's Nyquist limit: aliased
+        self.assemble(depth)
+        w = self.record(mult.xvec.real) + 1j * self.record(mult.xvec.imag)
+        M = d.steps
+        theta = math.atan2(mult.mu.imag, mult.mu.real)
+        k = np.arange(M)
+        pk = w * (mult.rho ** (-k / M) * np.exp(-1j * theta * k / M))[:, None]
+        r = pk @ d.reduce  # relative displacement (x, y), up to a common scale
+        energy = np.sum(np.abs(np.fft.fft(r, axis=0)) ** 2, axis=1)
+        if not np.all(np.isfinite(energy)) or energy.max() <= 0.0:
+            return fallback
+        h = int(np.argmax(energy))
+        h = h if h < (M + 1) // 2 else h - M
+        return abs(theta / (2 * math.pi) + h) / T
 
     def mode_freq(self, xvec: np.ndarray) -> float:
         """Damped natural frequency [Hz] of the mode dominating the Floquet vector ``xvec``."""

@@ -50,8 +50,9 @@ class FdmEngine(FloquetEngine):
         m = self.maps
         # a step couples to the delayed state when a flute cuts at either of its ends
         m.cut[:] = d.cut | np.roll(d.cut, -1)
-        kern.fdm_assemble(depth, self.Phi0, self.Psi, self.dde.L, self.dde.Lv, d.Wc, Pc, d.Wd,
-                          self.order, m.P, m.R0, m.R1, m.Rp, m.cut)
+        st = kern.fdm_assemble(depth, self.Phi0, self.Psi, self.dde.L, self.dde.Lv, d.Wc, Pc, d.Wd,
+                               self.order, m.P, m.R0, m.R1, m.Rp, m.cut)
+        self.check_assembly(st, depth)
 
 
 def lobes_fdm(

@@ -19,6 +19,7 @@ Saad, Y. (2011). Numerical Methods for Large Eigenvalue Problems, 2nd ed. SIAM.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -69,8 +70,9 @@ class KrylovEngine(FloquetEngine):
         d = self.directional(depth)
         Pc = self._Pc if self._fixed is not None else self.dde.damping_matrix(d, self.omega)
         self.active[:] = d.cut | np.roll(d.cut, -1)
-        kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi, self.active, self.Kw,
-                              self.Kv, self.Wdl, self.Zinv)
+        st = kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi, self.active,
+                                   self.Kw, self.Kv, self.Wdl, self.Zinv)
+        self.check_assembly(st, depth)
 
     def multiplier(self, depth: float) -> Multiplier:
         self.assemble(float(depth))
@@ -80,12 +82,24 @@ class KrylovEngine(FloquetEngine):
             d.L, d.Lv, d.hist_len, self.v0, self.krylov_dim, self.tol, self.max_restarts,
             self._out, self._xvec,
         )
-        if st == kern.QR_FAILED or not np.isfinite(self._out[0]):
+        if st == kern.OVERFLOW:
+            return Multiplier(math.inf, complex(math.inf, 0.0), self._xvec.copy())
+        # an estimate short of the tolerance is kept if its residual still bounds the error of
+        # rho well below the tracer's accuracy; beyond that the result would be a guess
+        if st == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5:
             raise ConvergenceError(
                 f"the eigenvalues of the monodromy map did not converge at depth {depth:g} m, "
                 f"speed {self.omega:g} rad/s"
             )
         return Multiplier(float(self._out[0]), complex(self._out[1], self._out[2]), self._xvec.copy())
+
+    def record(self, v: np.ndarray) -> np.ndarray:
+        d = self.dde
+        out = np.empty(d.state_size)
+        buf = np.empty((d.hist_len + d.steps, d.p))
+        kern.lowrank_apply(self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active,
+                           d.kdel, d.fdel, d.L, d.Lv, d.hist_len, np.ascontiguousarray(v), out, buf)
+        return buf[d.hist_len:].copy()
 
     def apply(self, v: np.ndarray) -> np.ndarray:
         """The one-period map applied to a state vector (for checks)."""

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..kernels import stability as kern
 from ..results import StabilityLobes
-from .dde import FloquetEngine, PeriodicDDE, build_dde
+from .dde import FloquetEngine, build_dde
 from .problem import Progress, StabilityProblem
 from .tracer import check_speeds, spectral_map, trace_boundary
 
@@ -54,7 +54,6 @@ def time_domain_lobes(
     t0: float,
 ) -> StabilityLobes:
     """Trace the boundary with ``engine`` and package it (shared by sdm, fdm, krylov)."""
-    dde: PeriodicDDE = engine.dde
     first, second = progress, None
     if progress is not None and spectral_map_depths is not None:
         # the map costs about as much as the boundary: half of the progress each
@@ -64,7 +63,7 @@ def time_domain_lobes(
         def second(x):
             progress(0.5 + 0.5 * x)
 
-    b = trace_boundary(engine.radius_at(omega), omega, max_depth, dde.period, engine.mode_freq,
+    b = trace_boundary(engine.radius_at(omega), omega, max_depth, engine.vibration_frequency,
                        first)
     smap = None
     if spectral_map_depths is not None:

@@ -5,9 +5,10 @@ monodromy map reaches one. Rather than scanning a speed x depth grid, the tracer
 
 1. predicts the root from the previous speeds (continuation: the boundary is continuous between
    lobe intersections),
-2. brackets it from below with steps that start small and grow geometrically (at most
-   ``MAX_STEP`` per step, the finest unstable band it can step over), going down first when the
-   prediction is already unstable, and
+2. brackets it with steps that start small and grow geometrically (at most ``MAX_STEP``),
+   going down first when the prediction is already unstable; where log(rho) forms a hump just
+   below zero between steps (a narrow unstable band may have been stepped over), the top of
+   the hump is searched by golden section first, and
 3. refines the bracket by the Illinois variant of regula falsi on log(rho) against log(b) to a
    relative width of ``rtol``.
 
@@ -16,8 +17,9 @@ band below the bracket (the *smallest* unstable depth is wanted; stability islan
 not count); if it is unstable, the search restarts from the bottom.
 
 The chatter frequency follows from the critical multiplier mu of period T:
-f = (arg mu + 2 pi k) / (2 pi T), with k chosen so that f lies closest to the natural frequency
-of the mode that dominates the critical Floquet vector. The bifurcation is ``flip`` when mu is real
+f = (arg mu + 2 pi k) / (2 pi T), with k the dominant harmonic of the critical Floquet solution
+(:meth:`~millstab.solver.stability.dde.FloquetEngine.vibration_frequency`; without it, k puts f
+closest to the natural frequency of the mode that dominates the Floquet vector). The bifurcation is ``flip`` when mu is real
 and negative (period doubling), ``hopf`` otherwise (secondary Hopf, quasi-periodic chatter).
 """
 
@@ -49,13 +51,19 @@ NEAR = 0.05
 HUMP_ITERATIONS = 12
 #: depth of the guard probe below a bracket, relative to its lower end
 PROBE = 0.6
+#: log(rho) above this is treated as this (an overflowing map reports rho = inf)
+LOG_RHO_CAP = 50.0
 #: a multiplier is real (flip) when its imaginary part is below this fraction of its modulus
 REAL_TOL = 1e-9
 
 
 @dataclass(frozen=True)
 class Multiplier:
-    """Dominant Floquet multiplier at one depth: modulus [-], value [-], x-part of its vector."""
+    """Dominant Floquet multiplier at one depth: modulus [-], value [-], its (complex) vector.
+
+    ``mu`` is the member of a conjugate pair with Im mu >= 0; ``xvec`` its Floquet vector in the
+    state layout of :mod:`millstab.solver.stability.dde` (x part first).
+    """
 
     rho: float
     mu: complex
@@ -68,12 +76,14 @@ RadiusFunction = Callable[[float], Multiplier]
 
 @dataclass(frozen=True)
 class BoundaryPoint:
-    """Critical depth [m] (NaN: stable up to the limit), its multiplier (or None), evaluations."""
+    """Critical depth [m] (NaN: stable up to the limit), its multiplier (or None) and the depth it
+    belongs to [m] (the unstable end of the final bracket), evaluations, d log(rho) / d log(b)."""
 
     depth: float
     multiplier: Multiplier | None
     evaluations: int
     slope: float | None = None
+    at: float = math.nan
 
 
 def check_speeds(omega_spindle: np.ndarray, max_depth: float) -> np.ndarray:
@@ -98,7 +108,8 @@ class _Memo:
         if m is None:
             m = self.radius(b)
             self.values[b] = m
-        return math.log(max(m.rho, 1e-300))
+        # an overflowing map (rho = inf) counts as very unstable; the cap keeps the secant finite
+        return min(math.log(max(m.rho, 1e-300)), LOG_RHO_CAP)
 
 
 def _scan_up(f: _Memo, lo: float, flo: float, max_depth: float, step: float, grow: bool = True):
@@ -230,29 +241,29 @@ def find_critical_depth(
             step = min(max(math.expm1(1.3 * abs(fg) / slope) + 2.0 * rtol, 2.0 * rtol), MAX_STEP)
         if fg < 0.0:
             bracket = _scan_up(f, guess, fg, max_depth, step)
-            if bracket is None:
-                return BoundaryPoint(math.nan, None, len(f.values))
         else:
             bracket = _scan_down(f, guess, fg, b_min, step)
-    if bracket is not None:
         # a stable guess says nothing about the depths below it, nor does a bracket reached
         # from above: one probe well below guards against an unstable band lower down
-        probe = PROBE * bracket[0]
+        low = bracket[0] if bracket is not None else guess
+        probe = PROBE * low
         if probe > b_min and f(probe) >= 0.0:
             bracket = None  # an unstable band lies lower still: search from the bottom
+        elif bracket is None and fg < 0.0:
+            return BoundaryPoint(math.nan, None, len(f.values))  # stable up to the limit
     if bracket is None:
         start = max(b_min, max_depth * SCAN_START)
         fs = f(start)
         if fs >= 0.0:
             bracket = _scan_down(f, start, fs, b_min, SCAN_STEP)
             if bracket is None:
-                return BoundaryPoint(b_min, f.values[b_min], len(f.values), 0.0)
+                return BoundaryPoint(b_min, f.values[b_min], len(f.values), 0.0, b_min)
         else:
             bracket = _scan_up(f, start, fs, max_depth, SCAN_STEP, grow=False)
             if bracket is None:
                 return BoundaryPoint(math.nan, None, len(f.values))
     root, hi, slope = _illinois(f, *bracket, rtol)
-    return BoundaryPoint(root, f.values[hi], len(f.values), slope)
+    return BoundaryPoint(root, f.values[hi], len(f.values), slope, hi)
 
 
 @dataclass(frozen=True)
@@ -290,8 +301,7 @@ def trace_boundary(
     radius_at: Callable[[int], RadiusFunction],
     omega_spindle: np.ndarray,
     max_depth: float,
-    period_at: Callable[[float], float],
-    mode_freq_of: Callable[[np.ndarray], float],
+    frequency_of: Callable[[float, Multiplier], float],
     progress: Progress | None = None,
     rtol: float = RTOL,
 ) -> Boundary:
@@ -305,10 +315,9 @@ def trace_boundary(
         Spindle speeds [rad/s].
     max_depth : float
         Search limit [m].
-    period_at : callable
-        Speed [rad/s] -> principal period [s].
-    mode_freq_of : callable
-        Floquet vector (x part) -> natural frequency [Hz] of the mode it is dominated by.
+    frequency_of : callable
+        (depth [m], multiplier) -> chatter frequency [Hz], called right after the speed's search
+        (e.g. :meth:`~millstab.solver.stability.dde.FloquetEngine.vibration_frequency`).
     progress : callable, optional
         Called with the fraction done between speeds; may raise ``Cancelled``.
     rtol : float
@@ -337,7 +346,7 @@ def trace_boundary(
         history.append(pt.depth)
         if pt.multiplier is not None and math.isfinite(pt.depth):
             mu = pt.multiplier.mu
-            freq[i] = chatter_frequency(mu, period_at(omega_spindle[i]), mode_freq_of(pt.multiplier.xvec))
+            freq[i] = frequency_of(pt.at, pt.multiplier)
             bif[i] = classify(mu)
     if progress is not None:
         progress(1.0)

@@ -3,10 +3,8 @@ seed paper's T-bar effect, heat conduction against the analytic 1-D solution, ma
 
 from __future__ import annotations
 
-import copy
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -212,12 +210,16 @@ def test_thirty_fe_modes_work_in_lobes_and_simulation():
 
 def test_system_to_si_is_cached_by_geometry():
     req = _t_bar_request(140.0, 20)
-    spec.system_to_si(req.system, req.operation)
-    t0 = time.perf_counter()
+    first = spec.system_to_si(req.system, req.operation)
+    solves = (fw.elastic_model.cache_info().misses, fw._eigen.cache_info().misses)
     again = spec.system_to_si(req.system, req.operation)
-    # a repeated conversion reuses the solved model: far below the ~1 s of a solve
-    assert time.perf_counter() - t0 < 0.2
-    assert again.workpiece.count >= 5
+    # a repeated conversion neither reassembles nor solves again, and gives the same modes
+    assert (fw.elastic_model.cache_info().misses, fw._eigen.cache_info().misses) == solves
+    np.testing.assert_array_equal(again.workpiece.omega_n, first.workpiece.omega_n)
+    # another cut point on the same part reuses the eigenvectors
+    moved = req.system.workpiece.model_copy(update={"cut_point_mm": [20.0, 0.0, 0.0]})
+    spec.workpiece_to_si(moved, 8e-3)
+    assert fw._eigen.cache_info().misses == solves[1]
 
 
 # ------------------------------------------------------------------------------ thermal
@@ -300,3 +302,89 @@ def test_tiny_meshes_and_absurd_element_sizes_give_modes_or_an_input_error():
     np.testing.assert_allclose(damped.freq, r.freq[:damped.modes.count], rtol=1e-9)
     with pytest.raises(InvalidInputError, match="element_size"):
         fw.t_bar_mesh(fw.TBar(0.14, 0.01, element_size=1e-300))
+
+
+def test_simulation_with_fe_heat_conduction_follows_the_cut_power():
+    from millstab.solver.api import solve_simulation
+
+    data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
+    data["system"]["workpiece"]["geometry"]["bar_height_mm"] = 60.0  # a stable cut
+    data.update(revolutions=120, ramp_revolutions=0, record=["temperature_degc"],
+                thermal={"heat_fraction": 0.2})
+    req = spec.SimulationRequest.model_validate(data)
+    duration = req.revolutions * 60.0 / req.spindle_speed_rpm
+    g = fw.TBar(0.06, 0.01)
+    assert spec.thermal_to_si(req) == ft.lumped_thermal_model(g, ALU, 0.2, duration=duration)
+    res = solve_simulation(req)
+    temp = np.asarray(res.signals["temperature_degc"])
+    # a slot: the mean cutting power is the specific energy times the removal rate,
+    # K_t a_p a_e f_z f_tooth (no edge force here)
+    op = req.operation
+    power = (req.system.cutting.kt_n_per_mm2 * 1e6 * req.axial_depth_mm * 1e-3 * op.radial_depth_mm * 1e-3
+             * op.feed_per_tooth_mm * 1e-3 * req.spindle_speed_rpm / 60.0)
+    expected = ft.edge_temperature(g, ALU, np.linspace(0.0, duration, 201), 0.2 * power,
+                                   preheat=op.workpiece_temperature_degc).temperature[-1]
+    # the lumped balance is fitted to the finite-element response to a constant heat input at
+    # the end of the run; the once-per-tooth ripple of the power averages out to ~1 %
+    assert temp[-1] - temp[0] == pytest.approx(expected - op.workpiece_temperature_degc, rel=0.03)
+    # still heating at the end: the run is short against the mean time of the part (~100 s)
+    assert temp[-1] > temp[temp.size // 2] > temp[0]
+
+
+def test_fe_thermal_needs_a_geometry_or_lumped_values():
+    data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
+    data["system"]["workpiece"] = None
+    data["thermal"] = {"heat_fraction": 0.2}
+    with pytest.raises(ValidationError, match="finite-element geometry"):
+        spec.SimulationRequest.model_validate(data)
+    data["thermal"] = {"heat_fraction": 0.2, "heat_capacity_j_per_k": 100.0}
+    with pytest.raises(ValidationError, match="or neither"):
+        spec.SimulationRequest.model_validate(data)
+
+
+def test_a_cut_point_on_the_side_of_the_bar_loads_the_side_face():
+    g = fw.TBar(0.14, 0.01)
+    side = fw.cut_region(g, (0.0, 0.005, -0.02), 0.004)
+    top = fw.cut_region(g, (0.0, 0.0, 0.0), 0.004)
+    # the loaded region lies on the face the point is on, centred near the point
+    assert side.centroid[1] == pytest.approx(0.005, abs=1e-12)
+    assert side.centroid[2] == pytest.approx(-0.02, abs=0.005)
+    assert top.centroid[2] == pytest.approx(0.0, abs=1e-12)
+    # lower on the bar the first bending mode moves less: a stiffer modal stiffness there
+    k_side = fw.workpiece_modes(g, ALU, cut_point=(0.0, 0.005, -0.02)).modes.stiffness[0]
+    k_top = fw.workpiece_modes(g, ALU).modes.stiffness[0]
+    assert k_side > 1.2 * k_top
+
+
+def test_lobe_example_the_140mm_bar_cuts_a_deep_workpiece_lobe_the_60mm_bar_does_not():
+    from millstab.solver.api import solve_lobes
+
+    data = json.loads((EXAMPLES / "lobes_seed_t_bar_60mm.json").read_text(encoding="utf-8"))
+    short = solve_lobes(spec.LobeRequest.model_validate(data))
+    data["system"]["workpiece"]["geometry"]["bar_height_mm"] = 140.0
+    tall = solve_lobes(spec.LobeRequest.model_validate(data))
+
+    def limits(res):
+        return [(p.axial_depth_limit_mm, p.chatter_frequency_hz) for p in res.boundary
+                if p.axial_depth_limit_mm is not None]
+
+    # 60 mm: the spindle mode (2834 Hz) still sets every limit, all above the paper's 0.5 mm
+    assert all(d > 1.0 and 2000 < f < 3500 for d, f in limits(short))
+    # 140 mm: a pocket below 0.5 mm around 16-17k rpm, chattering at the ~410 Hz workpiece mode
+    d_min, f_min = min(limits(tall))
+    assert d_min < 0.5
+    assert f_min == pytest.approx(410.0, rel=0.1)
+
+
+def test_with_every_mode_kept_the_modal_receptance_is_the_direct_solve_exactly():
+    # one quadratic element (54 free dofs): every mode fits in the reduction, so the modal sum
+    # and the direct solve of (K + i w C - w^2 M) u = f must agree to rounding, at any frequency
+    tiny = fw.TBar(0.02, 0.01, bar_depth=0.01, base_thickness=0.0, element_size=0.02)
+    mat = fw.Material(E, NU, RHO, rayleigh_alpha=300.0, rayleigh_beta=1e-8)
+    r = fw.workpiece_modes(tiny, mat, modes_kept=54, cut_radius=0.01)
+    assert r.dofs == 54
+    w = 2 * np.pi * np.array([0.0, 0.3 * r.freq[0], r.freq[0], 1.7 * r.freq[1], 2.0 * r.freq[-1]])
+    direct = fw.harmonic_receptance(tiny, mat, w, cut_radius=0.01)
+    modal = r.modes.receptance(w)
+    rel = np.linalg.norm(modal - direct, axis=(1, 2)) / np.linalg.norm(direct, axis=(1, 2))
+    assert np.all(rel < 1e-8), rel

@@ -83,13 +83,9 @@ CASES = {
 }
 
 
-_CACHE: dict[str, tuple] = {}
-
-
 def _simulated_campaign(case: str):
-    """The campaign of a case, and per cut the once-per-tooth verdicts (growing, not converged)."""
-    if case in _CACHE:
-        return _CACHE[case]
+    """Classified labels of a case's simulated campaign, and per cut the once-per-tooth verdicts
+    (growing, not converged)."""
     make, speeds, sensor = CASES[case]
     system, operation = make()
     si = spec.system_to_si(system, operation)
@@ -117,13 +113,18 @@ def _simulated_campaign(case: str):
     camp = Campaign(title=case, model=NominalModel(system=system, operation=operation), cuts=entries)
     labels = {c.id: c.label for c in solve_identification(CampaignData(campaign=camp, recordings=recordings)).cuts}
     assert set(labels) == set(verdicts)
-    _CACHE[case] = (labels, verdicts)
-    return _CACHE[case]
+    return labels, verdicts
+
+
+@pytest.fixture(scope="module")
+def simulated() -> dict[str, tuple]:
+    """Every case simulated and classified once for the tests of this module."""
+    return {case: _simulated_campaign(case) for case in CASES}
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_ratio_criterion_agrees_with_once_per_tooth_convergence(case):
-    labels, verdicts = _simulated_campaign(case)
+def test_ratio_criterion_agrees_with_once_per_tooth_convergence(simulated, case):
+    labels, verdicts = simulated[case]
     disagree = [(cid, labels[cid], verdicts[cid]) for cid in labels if (labels[cid] == "chatter") != verdicts[cid][1]]
     rate = 1 - len(disagree) / len(labels)
     # the brief's requirement: at least 95 % agreement away from the boundary, for every system
@@ -132,12 +133,11 @@ def test_ratio_criterion_agrees_with_once_per_tooth_convergence(case):
     assert 0 < sum(v[1] for v in verdicts.values()) < len(verdicts)
 
 
-def test_ratio_criterion_agrees_with_the_simulators_growth_verdict():
+def test_ratio_criterion_agrees_with_the_simulators_growth_verdict(simulated):
     # the same cuts against the simulator's growth verdict alone (no convergence level): pooled
     # over the three systems (108 cuts), at least 95 % agree; the misses are saturated limit cycles
     agree = total = 0
-    for case in CASES:
-        labels, verdicts = _simulated_campaign(case)
+    for labels, verdicts in simulated.values():
         agree += sum((labels[c] == "chatter") == verdicts[c][0] for c in labels)
         total += len(labels)
     assert agree / total >= 0.95, f"{agree}/{total}"

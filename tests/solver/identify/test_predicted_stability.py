@@ -143,3 +143,27 @@ def test_label_only_campaign_is_predicted_with_the_nominal_model_as_a_lobe_reque
 def test_no_prediction_when_asked_for_none():
     rep = solve_identification(read_campaign(SEED_CAMPAIGN), lobe_method=None)
     assert rep.predicted_stability is None and rep.nominal_stability is None
+
+
+def test_identified_temperature_law_raises_the_hot_boundary_by_its_factor():
+    # every coefficient scales by (T / T_ref)^(-b) (seed paper eq. 9) and the ZOA limit is inversely
+    # proportional to Kt at a fixed Kr/Kt: the 100 degC boundary is (100/25)^b = 1.516 times the
+    # 25 degC one at every speed, up to the fitted b (interval ~ +-0.01 here: ~1.5 %)
+    modes = ModalSet(2 * np.pi * np.array([2834.0, 2834.0]), np.array([0.03, 0.03]), np.array([1e7, 1e7]),
+                     np.eye(3)[:2])
+    cuts = tuple(SyntheticCut(f"t{T:.0f}_{i}", 15000 + 1000 * i, 0.5, feed, temperature_degc=T)
+                 for T in (25.0, 100.0) for i, feed in enumerate((0.05, 0.1, 0.15, 0.2)))
+    truth = SyntheticTruth(modes=modes, coefficients=K_TRUE, exponent_b=0.3, cuts=cuts, revolutions=30, seed=5)
+    rep = solve_identification(make_campaign(truth))
+    ps = rep.predicted_stability
+    assert ps.identified == ["machine.modes", "cutting", "temperature_law"]
+    by_t = {b.workpiece_temperature_degc: b for b in ps.boundaries}
+    assert sorted(by_t) == [25.0, 100.0]
+    cold = np.array([p.axial_depth_limit_mm for p in by_t[25.0].lobes.boundary], dtype=float)
+    hot = np.array([p.axial_depth_limit_mm if p.axial_depth_limit_mm is not None else np.nan
+                    for p in by_t[100.0].lobes.boundary], dtype=float)
+    ok = np.isfinite(hot)
+    assert ok.mean() > 0.9
+    factor = (100.0 / 25.0) ** rep.temperature_law.exponent_b
+    np.testing.assert_allclose(hot[ok] / cold[ok], factor, rtol=1e-6)
+    assert factor == pytest.approx(4.0 ** 0.3, rel=0.03)

@@ -189,6 +189,28 @@ def test_hopf_chatter_frequency_is_near_the_mode():
     assert np.all((r.chatter_freq > 900) & (r.chatter_freq < 960))
 
 
+def test_chatter_frequency_is_the_dominant_harmonic_of_the_floquet_solution():
+    # two modes a factor 2 apart in frequency and 7x in stiffness, 3 flutes: at 6000 rpm the
+    # aliases (arg mu + 2 pi k) / (2 pi T) nearest the flexible 1500 Hz mode lie 136 Hz below and
+    # 164 Hz above it; the regenerative chatter of the Floquet solution is the one above, as the
+    # zero-order solution (exact phase condition, Re G < 0 above the mode) also finds
+    s = spec.System.model_validate({
+        "tool": {"diameter_mm": 10.0, "flutes": 3},
+        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
+        "machine": {"modes": [
+            {"frequency_hz": 700.0, "damping_ratio": 0.03, "stiffness_n_per_m": 2e7, "direction": "x"},
+            {"frequency_hz": 1500.0, "damping_ratio": 0.015, "stiffness_n_per_m": 3e6, "direction": "y"},
+        ]},
+    })
+    sys_ = spec.system_to_si(s, spec.Operation(radial_depth_mm=5, feed_per_tooth_mm=0.1, milling="down"))
+    omega = rad([6000.0, 10000.0, 12000.0, 20000.0])
+    sdm = compute_lobes(sys_, omega, 0.02, "sdm", LobeOptions())
+    zoa = compute_lobes(sys_, omega, 0.02, "zoa", LobeOptions())
+    # same vibration: within the ZOA's frequency resolution and its neglect of harmonics (~1 %)
+    np.testing.assert_allclose(sdm.chatter_freq, zoa.chatter_freq, rtol=0.01)
+    assert np.all(sdm.chatter_freq > 1500.0)
+
+
 def test_variable_pitch_with_equal_angles_equals_uniform_pitch():
     # pitch given explicitly as four equal angles is analysed over a whole revolution with four
     # delay groups: the same boundary as the one-tooth-period uniform analysis (identical steps)
@@ -278,3 +300,26 @@ def test_spectral_map_is_consistent_with_the_boundary():
         first = np.argmax(smap.spectral_radius[i] >= 1.0)
         # the traced limit lies between the last stable and the first unstable grid depth
         assert smap.depth[first - 1] <= r.depth_limit[i] <= smap.depth[first]
+
+
+def test_temperature_law_scales_the_limit_exactly():
+    # without process damping the depth enters only as b K_t and b K_r, so softening both by the
+    # factor (c T)^-b of the temperature law raises the limit by exactly its inverse
+    def hot(temperature):
+        s = spec.System.model_validate({
+            "tool": {"diameter_mm": 10.0, "flutes": 2},
+            "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0,
+                        "temperature_law": {"scale_c_per_degc": 0.04, "exponent_b": 0.3}},
+            "machine": {"modes": [{**MODE, "direction": d} for d in ("x", "y")]},
+        })
+        o = spec.Operation(radial_depth_mm=3.0, feed_per_tooth_mm=0.1, milling="down",
+                           workpiece_temperature_degc=temperature)
+        return spec.system_to_si(s, o)
+
+    omega = rad([9000.0, 14000.0, 21000.0])
+    cold = compute_lobes(hot(25.0), omega, 0.02, "sdm", LobeOptions())
+    warm = compute_lobes(hot(400.0), omega, 0.02, "sdm", LobeOptions())
+    ratio = (0.04 * 400.0) ** -0.3 / (0.04 * 25.0) ** -0.3
+    # tracer accuracy 1e-4 on each boundary
+    np.testing.assert_allclose(warm.depth_limit * ratio, cold.depth_limit, rtol=3e-4)
+    np.testing.assert_allclose(warm.chatter_freq, cold.chatter_freq, rtol=1e-3)

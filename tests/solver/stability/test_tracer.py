@@ -76,6 +76,17 @@ def test_a_narrow_band_stepped_over_is_found_on_its_hump():
         assert pt.depth == pytest.approx(2.175e-3, rel=RTOL), guess
 
 
+def test_a_stable_guess_above_an_unstable_band_is_not_taken_for_stability():
+    # unstable only on [3, 4.5] mm: from a guess at 6 mm (stable up to the limit above it) the
+    # probe below the guess finds the band and the search restarts from the bottom
+    def logrho(b):
+        mm = b * 1e3
+        return 0.1 * min(mm - 3.0, 4.5 - mm)
+
+    radius, _ = radius_from(logrho)
+    assert find_critical_depth(radius, 0.01, 6e-3).depth == pytest.approx(3e-3, rel=RTOL)
+
+
 def test_stable_up_to_the_limit_gives_nan():
     radius, _ = radius_from(lambda b: -0.1 - b)
     for guess in (None, 5e-3):
@@ -90,7 +101,7 @@ def test_trace_boundary_follows_a_moving_root_with_few_evaluations():
     def radius_at(i):
         return radius_from(lambda b: math.log(b / roots[i]), mu_arg=2.0)[0]
 
-    b = trace_boundary(radius_at, speeds, 0.01, lambda w: 1e-3, lambda x: 900.0)
+    b = trace_boundary(radius_at, speeds, 0.01, lambda depth, mult: 900.0)
     np.testing.assert_allclose(b.depth, roots, rtol=2 * RTOL)
     # continuation: after the first speed, a few evaluations per speed (a scan of the same
     # accuracy would need ~ log(0.01 / 1e-4 / RTOL) / log(2) bisections after its bracket)

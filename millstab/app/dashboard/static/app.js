@@ -14,7 +14,7 @@ const DEFAULT_LOBES = {
   method: "zoa",
 };
 const state = { doc: structuredClone(DEFAULT_LOBES), kind: "lobes" };
-window.millstab = { state: "idle", result: null, figure: null, jobId: null };
+window.millstab = { state: "idle", result: null, figure: null, figures: [], jobId: null, campaignId: null };
 
 function headers(extra = {}) {
   const h = { ...extra };
@@ -143,7 +143,7 @@ function showProblem(p) {
   $("#status").textContent = placed || errs.length ? "Invalid request" : p.title;
 }
 
-async function follow(jobUrl) {
+async function follow(jobUrl, progressEl = $("#progress"), statusEl = $("#status")) {
   // server-sent events read through fetch, so that the API key header can be sent
   const r = await fetch(jobUrl + "/events", { headers: headers() });
   const reader = r.body.getReader();
@@ -159,8 +159,8 @@ async function follow(jobUrl) {
       const data = block.split("\n").filter((l) => l.startsWith("data: ")).map((l) => l.slice(6)).join("\n");
       if (!data || data === "null") continue;
       last = JSON.parse(data);
-      $("#progress").value = last.progress;
-      $("#status").textContent = `${last.state} ${(100 * last.progress).toFixed(0)} %` +
+      progressEl.value = last.progress;
+      statusEl.textContent = `${last.state} ${(100 * last.progress).toFixed(0)} %` +
         (last.chunks.total > 1 ? ` (${last.chunks.done}/${last.chunks.total} chunks)` : "");
     }
   }
@@ -182,6 +182,125 @@ function fallbackFigure(kind, result) {
     x: sig[name].map((_, i) => i / result.sample_rate_hz),
   }));
   return { data, layout: { xaxis: { title: { text: "time [s]" } } } };
+}
+
+// Every figure of a finished job: the first in #chart, the others (simulation spectrum, chip
+// thickness, surface; identification FRFs, coefficients) below it.
+async function showResult(job, loc) {
+  const result = await (await fetch(loc + "/result", { headers: headers() })).json();
+  const cr = await fetch(loc + "/chart", { headers: headers() });
+  const fig = cr.ok ? await cr.json() : fallbackFigure(job.kind, result);
+  const names = cr.ok ? (cr.headers.get("X-Chart-Figures") || "").split(",").filter(Boolean) : [];
+  await Plotly.newPlot("chart", fig.data, fig.layout || {}, { responsive: true });
+  const more = $("#more-charts");
+  more.querySelectorAll(".more-chart").forEach((d) => Plotly.purge(d));
+  more.innerHTML = "";
+  const figures = [fig];
+  for (const name of names.slice(1)) {
+    const r = await fetch(`${loc}/chart?figure=${encodeURIComponent(name)}`, { headers: headers() });
+    if (!r.ok) continue;
+    const f = await r.json();
+    const div = document.createElement("div");
+    div.className = "more-chart";
+    div.id = `chart-${name}`;
+    more.appendChild(div);
+    await Plotly.newPlot(div, f.data, f.layout || {}, { responsive: true });
+    figures.push(f);
+  }
+  const blob = new Blob([JSON.stringify(result, null, 1)], { type: "application/json" });
+  const a = $("#download");
+  a.href = URL.createObjectURL(blob);
+  a.download = `${job.kind}-${job.id}.json`;
+  a.hidden = false;
+  window.millstab.result = result;
+  window.millstab.figure = fig;
+  window.millstab.figures = figures;
+  window.millstab.chartNames = names;
+}
+
+function showTab(name) {
+  document.querySelectorAll(".tab").forEach((t) => t.classList.toggle("active", t.dataset.tab === name));
+  document.querySelectorAll(".panel").forEach((p) => p.classList.toggle("hidden", p.id !== name));
+}
+
+function esc(s) {
+  return String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
+}
+
+function showCampaign(c) {
+  const labels = Object.entries(c.labels).map(([k, v]) => `${v} ${k}`).join(", ");
+  const chans = Object.entries(c.channels).map(([k, v]) => `${k} (${v})`).join(", ") || "none";
+  const rows = [
+    ["title", c.title || "(untitled)"], ["cuts", `${c.cuts} (${labels}); with signals: ${c.cuts_with_signals}`],
+    ["channels", chans], ["FRFs", null],
+    ["workpieces", c.workpieces.join(", ") || "none"],
+    ["temperatures", c.temperatures_degc.map((t) => `${t} °C`).join(", ") || "-"],
+  ];
+  $("#campaign-summary").innerHTML = "<table>" + rows.map(([k, v]) =>
+    `<tr><td>${esc(k)}</td><td>${v === null ? (c.frfs.map(esc).join("<br>") || "none") : esc(v)}</td></tr>`).join("") +
+    "</table>";
+}
+
+async function uploadCampaign() {
+  const file = $("#campaign-file").files[0];
+  $("#campaign-errors").innerHTML = "";
+  $("#campaign-summary").innerHTML = "";
+  $("#identify").disabled = true;
+  window.millstab.campaignId = null;
+  if (!file) { $("#campaign-status").textContent = "choose a campaign zip first"; return; }
+  window.millstab.state = "uploading";
+  $("#campaign-status").textContent = "checking…";
+  const r = await fetch("/v1/campaigns", { method: "POST", body: file,
+                                           headers: headers({ "Content-Type": "application/zip" }) });
+  const body = await r.json();
+  if (r.status !== 201) {
+    for (const e of body.errors || [{ field: body.title, message: body.detail || "" }]) {
+      const li = document.createElement("li");
+      li.textContent = `${e.field}: ${e.message}`;
+      $("#campaign-errors").appendChild(li);
+    }
+    $("#campaign-status").textContent = `${body.title} (${(body.errors || []).length} problem(s))`;
+    window.millstab.state = "invalid";
+    return;
+  }
+  window.millstab.campaignId = body.id;
+  showCampaign(body);
+  $("#identify").disabled = false;
+  $("#campaign-status").textContent = "uploaded";
+  window.millstab.state = "uploaded";
+}
+
+async function identify() {
+  $("#identify").disabled = true;
+  $("#campaign-progress").value = 0;
+  window.millstab.state = "submitting";
+  try {
+    const r = await fetch("/v1/identifications", { method: "POST", headers: headers({ "Content-Type": "application/json" }),
+                                                    body: JSON.stringify({ campaign_id: window.millstab.campaignId }) });
+    const job = await r.json();
+    if (r.status !== 202) {
+      $("#campaign-status").textContent = `${job.title}: ${job.detail || ""}`;
+      window.millstab.state = "invalid";
+      return;
+    }
+    const loc = r.headers.get("Location") || job.links.self;
+    window.millstab.jobId = job.id;
+    window.millstab.state = "running";
+    const end = await follow(loc, $("#campaign-progress"), $("#campaign-status"));
+    if (!end || end.state !== "succeeded") {
+      $("#campaign-status").textContent = end ? `${end.state}${end.error ? ": " + end.error.detail : ""}` : "connection lost";
+      window.millstab.state = end ? end.state : "error";
+      return;
+    }
+    await showResult(job, loc);
+    $("#campaign-status").textContent = "succeeded";
+    window.millstab.state = "done";
+  } catch (e) {
+    $("#campaign-status").textContent = "error: " + e.message;
+    window.millstab.state = "error";
+  } finally {
+    $("#identify").disabled = !window.millstab.campaignId;
+  }
 }
 
 async function run() {
@@ -210,17 +329,7 @@ async function run() {
       window.millstab.state = end ? end.state : "error";
       return;
     }
-    const result = await (await fetch(loc + "/result", { headers: headers() })).json();
-    const cr = await fetch(loc + "/chart", { headers: headers() });
-    const fig = cr.ok ? await cr.json() : fallbackFigure(job.kind, result);
-    await Plotly.newPlot("chart", fig.data, fig.layout || {}, { responsive: true });
-    const blob = new Blob([JSON.stringify(result, null, 1)], { type: "application/json" });
-    const a = $("#download");
-    a.href = URL.createObjectURL(blob);
-    a.download = `${job.kind}-${job.id}.json`;
-    a.hidden = false;
-    window.millstab.result = result;
-    window.millstab.figure = fig;
+    await showResult(job, loc);
     $("#status").textContent = "succeeded";
     window.millstab.state = "done";
   } catch (e) {
@@ -249,6 +358,9 @@ function init() {
     try { loadDoc(JSON.parse(await file.text())); } catch (err) { $("#status").textContent = "JSON: " + err.message; }
   });
   $("#run").addEventListener("click", run);
+  document.querySelectorAll(".tab").forEach((t) => t.addEventListener("click", () => showTab(t.dataset.tab)));
+  $("#campaign-upload").addEventListener("click", uploadCampaign);
+  $("#identify").addEventListener("click", identify);
   setKind("lobes");
   loadExamples();
   window.millstab.state = "ready";
