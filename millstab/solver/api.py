@@ -69,3 +69,11 @@ def solve_simulation(
         progress=progress,
     )
     return spec.simulation_result_from(result, list(request.record))
+
+
+def solve_diagnosis(campaign, progress: Progress | None = None):
+    """Run a diagnosis on a campaign (``millstab.campaign/1``: loaded data, a folder, a zip path or
+    zip bytes) and return its report (``millstab.diagnosis/1``)."""
+    from .diagnose import diagnose
+
+    return diagnose(campaign, progress)

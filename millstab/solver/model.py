@@ -88,8 +88,15 @@ class Frf:
 
 @dataclass(frozen=True)
 class Tool:
-    """Cutter: diameter [m], flutes, helix [rad], pitch angles [rad] (one per flute, flute j to
-    j+1), runout [m] and its angle from flute 1 [rad]."""
+    """Cutter: diameter [m], flutes, helix [rad], pitch angles [rad], runout [m] and its angle
+    from flute 1 [rad].
+
+    ``pitch[j]`` is the angle from flute j to flute j+1 in cutting order: flute j+1 cuts
+    pitch[j] / Omega after flute j, removing the surface flute j left, so the regenerative delay
+    of flute j is pitch[j-1] / Omega. Flute j therefore lags flute 1 by ``flute_angles[j]``: its
+    immersion angle is phi_j = Omega t - flute_angles[j]. ``runout_angle`` is measured in the same
+    sense (the flute with flute_angles[j] = runout_angle has the longest edge).
+    """
 
     diameter: float
     flutes: int
@@ -100,7 +107,7 @@ class Tool:
 
     @property
     def flute_angles(self) -> np.ndarray:
-        """Angular position of each flute relative to flute 1 [rad]."""
+        """Angle by which each flute lags flute 1, phi_j = Omega t - flute_angles[j] [rad]."""
         return np.concatenate([[0.0], np.cumsum(self.pitch)[:-1]])
 
     @property

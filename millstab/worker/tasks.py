@@ -56,11 +56,12 @@ def run_unit_task(self, job_id: str, idx: int) -> str:
     from .execute import TimeLimitExceeded, run_unit
 
     store = _store()
-    status = store.unit_status(job_id, idx)
-    if status is None or status[0] in ("succeeded", "failed", "cancelled"):
-        return "nothing to do"
+    # claim first: one round trip to the store in the common case (a queued unit)
     unit = store.claim(worker_id(), job_id, idx)
     if unit is None:
+        status = store.unit_status(job_id, idx)
+        if status is None or status[0] in ("succeeded", "failed", "cancelled"):
+            return "nothing to do"
         # running under a live lease elsewhere: look again when the lease would have expired,
         # so that the unit is taken over if that worker dies
         raise self.retry(countdown=settings.lease_s, max_retries=None)

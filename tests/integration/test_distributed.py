@@ -12,6 +12,7 @@ import pytest
 from _service_kit import benchmark_lobe_request
 from millstab.solver import spec
 from millstab.solver.api import solve_lobes
+from millstab.solver.stability.tracer import RTOL
 from millstab.worker.redis_store import RedisStore
 from _cluster_kit import wait_job
 
@@ -22,18 +23,17 @@ def direct(body: dict) -> dict:
     return json.loads(solve_lobes(spec.LobeRequest.model_validate(body)).model_dump_json())
 
 
-def assert_same_boundary(got: dict, want: dict) -> None:
+def assert_same_boundary(got: dict, want: dict, rel: float = 1e-9) -> None:
     assert len(got["boundary"]) == len(want["boundary"])
     for g, w in zip(got["boundary"], want["boundary"]):
         assert g["spindle_speed_rpm"] == pytest.approx(w["spindle_speed_rpm"], rel=1e-12)
         if w["axial_depth_limit_mm"] is None:
             assert g["axial_depth_limit_mm"] is None
         else:
-            # same code, same speeds (to rounding): same root-finder result
-            assert g["axial_depth_limit_mm"] == pytest.approx(w["axial_depth_limit_mm"], rel=1e-9)
+            assert g["axial_depth_limit_mm"] == pytest.approx(w["axial_depth_limit_mm"], rel=rel)
 
 
-def test_chunked_job_runs_on_two_workers_and_merges(cluster, redis_url, tmp_path):
+def test_chunked_job_runs_on_two_workers_and_merges(cluster, redis_url):
     broker = f"{redis_url.rsplit('/', 1)[0]}/1"
     c = cluster(broker, chunk_speeds=100, lease_s=3)
     c.worker("w1"), c.worker("w2")
@@ -53,7 +53,9 @@ def test_chunked_job_runs_on_two_workers_and_merges(cluster, redis_url, tmp_path
             time.sleep(0.05)
         assert job["state"] == "succeeded", job
         result = client.get(f"{r.headers['location']}/result").json()
-    assert_same_boundary(result, direct(body))
+    # the speed tracer refines each depth to a bracket of relative width RTOL, continuing from the
+    # previous speed: a chunk that starts afresh may land anywhere in that bracket
+    assert_same_boundary(result, direct(body), rel=2 * RTOL)
     # the job store is the broker's Redis (no shared folder): read the claims from there
     units = RedisStore(broker).unit_rows(job["id"])
     workers = {u["claimed_by"].rsplit(":", 1)[0] for u in units}
@@ -62,7 +64,7 @@ def test_chunked_job_runs_on_two_workers_and_merges(cluster, redis_url, tmp_path
     assert len(seen_progress) >= 2  # progress was reported as chunks finished
 
 
-def test_worker_killed_mid_job_the_job_finishes_once_elsewhere(cluster, redis_url, tmp_path):
+def test_worker_killed_mid_job_the_job_finishes_once_elsewhere(cluster, redis_url):
     broker = f"{redis_url.rsplit('/', 1)[0]}/2"
     c = cluster(broker, chunk_speeds=5000, lease_s=2)
     w1, w2 = c.worker("w1"), c.worker("w2")
@@ -93,6 +95,7 @@ def test_worker_killed_mid_job_the_job_finishes_once_elsewhere(cluster, redis_ur
     assert unit["claimed_by"] != first
     assert _in_group(int(unit["claimed_by"].rsplit(":", 1)[1]), survivor.pid)
     assert unit["attempts"] == 2  # run once on each worker, completed once
+    # one unit, run whole on the survivor: the same code on the same speeds gives the same roots
     assert_same_boundary(result, direct(body))
 
 

@@ -10,6 +10,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import typer  # noqa: E402
 
+from . import diagnose  # noqa: E402
 from . import identify  # noqa: E402
 from . import lobes  # noqa: E402
 from . import serve  # noqa: E402
@@ -31,6 +32,7 @@ def _root() -> None:
 
 lobes.register(cli)
 identify.register(cli)
+diagnose.register(cli)
 serve.register(cli)
 simulate.register(cli)
 

@@ -37,7 +37,7 @@ def serve_command(
     typer.echo(f"dashboard: http://{shown}:{port}/", err=True)
     config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning"),
                             timeout_graceful_shutdown=3)
-    _PromptServer(config, app).run()
+    _prompt_server_class()(config, app).run()
 
 
 def _prompt_server_class():
@@ -78,10 +78,6 @@ def _prompt_server_class():
                     signal.signal(sig, handler)
 
     return PromptServer
-
-
-def _PromptServer(config, app):
-    return _prompt_server_class()(config, app)
 
 
 def worker_command(

@@ -57,6 +57,8 @@ class Candidate:
         ``apply(state, theta) -> ModelState``.
     parameters : callable
         ``parameters(theta) -> dict`` for the report (edge units).
+    discrete : int
+        Discrete choices made besides the parameters (a mode direction), penalised as parameters.
     """
 
     effect: str
@@ -65,10 +67,16 @@ class Candidate:
     starts: list[np.ndarray]
     apply: Callable[[ModelState, np.ndarray], ModelState]
     parameters: Callable[[np.ndarray], dict]
+    discrete: int = 0
 
     @property
     def n_params(self) -> int:
         return len(self.bounds)
+
+    @property
+    def penalised_params(self) -> int:
+        """Parameters counted by the information criterion (a discrete choice counts as one)."""
+        return self.n_params + self.discrete
 
     def clip(self, theta: np.ndarray) -> np.ndarray:
         lo, hi = np.array(self.bounds).T
@@ -159,12 +167,15 @@ def _workpiece_mode(f_chatter: float, variants: list[str], direction: str, cuts)
         return {**m, "dynamic_stiffness_n_per_m": 2 * m["stiffness_n_per_m"] * WORKPIECE_ZETA,
                 "workpieces": list(variants), "seed_frequency_hz": f_chatter}
 
-    # chatter sits a little above the natural frequency; the stiffness is scanned over the
-    # range of clamped parts (1e5 N/m, a thin bar) to machine-like (3e8 N/m)
-    starts = [np.array([0.98, lk]) for lk in np.arange(5.0, 8.51, 0.5)]
+    # chatter sits above the natural frequency: a few per cent on high lobes, up to a third on
+    # the lobe where the tooth frequency is below the mode (a low workpiece mode at high speed);
+    # the stiffness is scanned from a thin clamped bar (1e5 N/m) to machine-like (3e8 N/m)
+    # the largest peak of a recording may sit a tooth harmonic above the chatter family's
+    # member near the mode, hence starts down to half the located frequency
+    starts = [np.array([r, lk]) for r in (0.5, 0.65, 0.8, 0.95) for lk in np.arange(5.0, 8.51, 0.5)]
     return Candidate(
         effect="workpiece_mode", seed=f"chatter at {f_chatter:.0f} Hz on {len(cuts)} cuts, direction {direction}",
-        bounds=[(0.85, 1.05), (4.0, 9.0)], starts=starts, apply=apply, parameters=parameters,
+        bounds=[(0.4, 1.05), (4.0, 9.0)], starts=starts, apply=apply, parameters=parameters, discrete=1,
     )
 
 

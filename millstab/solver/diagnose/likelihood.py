@@ -28,8 +28,8 @@ from .observations import CutObservation, cut_geometry
 #: default label margin s: campaigns step the depth by 0.5 mm around limits of 1.5-3 mm, i.e.
 #: by 0.15-0.3 in ln(a); s = 0.1 makes a cut one step beyond the limit chatter with p ~ 0.9
 LABEL_MARGIN = 0.1
-#: relative standard deviation of an observed chatter frequency against the model's: the
-#: chatter frequency sits a few per cent above the natural frequency of the mode that chatters
+#: relative standard deviation of an observed chatter frequency against the model's prediction at
+#: the cut's speed (ZOA's chatter frequencies are within a few per cent of the time domain's)
 FREQ_SIGMA = 0.03
 #: cap on a chatter-frequency term (in sigmas): a peak read at a neighbouring harmonic costs at most this
 FREQ_CAP = 3.0
@@ -158,19 +158,22 @@ class Data:
     """Observation arrays of a campaign for the likelihood.
 
     ``y`` is 1 for chatter, 0 for stable, -1 unknown; ``freq`` the observed chatter frequency
-    [Hz] (NaN none); ``force`` the measured mean force (n, 3) [N] (NaN none).
+    [Hz] (NaN none); ``force`` the measured mean force (n, 3) [N] (NaN none); ``tooth`` the
+    tooth-passing frequency [Hz].
     """
 
     depth: np.ndarray
     y: np.ndarray
     freq: np.ndarray
     force: np.ndarray
+    tooth: np.ndarray
 
     @staticmethod
-    def of(obs: list[CutObservation]) -> "Data":
+    def of(obs: list[CutObservation], flutes: int = 1) -> "Data":
         y = np.array([{"chatter": 1, "stable": 0}.get(o.label, -1) for o in obs], dtype=int)
         return Data(
             depth=np.array([o.depth for o in obs]), y=y,
+            tooth=np.array([o.rpm / 60.0 * flutes for o in obs]),
             freq=np.array([o.chatter_freq if o.label == "chatter" else np.nan for o in obs]),
             force=np.array([o.mean_force for o in obs]).reshape(len(obs), 3),
         )
@@ -232,8 +235,12 @@ def negative_log_likelihood(pred: Prediction, data: Data, mask: np.ndarray | Non
         count += int(lab.sum())
     fq = mask & np.isfinite(data.freq)
     if np.any(fq):
-        fo, fp = data.freq[fq], pred.chatter_freq[fq]
-        zf = np.where(np.isfinite(fp), (fo - fp) / (FREQ_SIGMA * fo), FREQ_CAP)
+        fo, fp, ft = data.freq[fq], pred.chatter_freq[fq], data.tooth[fq]
+        # chatter shows as a family f_c + k f_tooth; the largest peak of a recording may be the
+        # neighbour of the one the model predicts, so one tooth harmonic either way is allowed
+        dev = np.min(np.abs(fo[:, None] + np.array([-1.0, 0.0, 1.0])[None, :] * ft[:, None] - fp[:, None]), axis=1)
+        with np.errstate(invalid="ignore"):
+            zf = np.where(np.isfinite(fp), dev / (FREQ_SIGMA * fp), FREQ_CAP)
         per[fq] += 0.5 * np.minimum(zf**2, FREQ_CAP**2)
         count += int(fq.sum())
     fm = mask & np.all(np.isfinite(data.force[:, :2]), axis=1)

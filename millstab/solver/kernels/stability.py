@@ -341,8 +341,9 @@ def directional_factors(theta0, dtheta, steps, averaged, flute_angles, group, la
     """Directional matrices of the regenerative and the process-damping force per unit depth.
 
     Altintas (Manufacturing Automation, 2nd ed., eq. 3.79) with the tooth pass function g: for
-    each step k (rotation angle theta0 + k dtheta [rad]) and delay group d, ``Wd[k, d]`` is the
-    sum over the group's flutes and the axial slices (angular lag ``lags`` [rad], weight
+    each step k (rotation angle theta0 + k dtheta [rad] of flute 1) and delay group d, ``Wd[k, d]``
+    is the sum over the group's flutes (flute f at phi = theta - flute_angles[f]: it lags flute 1)
+    and the axial slices (angular lag ``lags`` [rad], weight
     ``weights`` [-]) of g u v^T / K_t with u = (-cos - kr sin, sin - kr cos), v = (sin, cos), and
     ``Pn[k]`` the sum of g n n^T, n = (sin, cos). ``averaged``: mean over the step (SDM);
     otherwise the value at the step's start (FDM point sampling, mean of the one-sided limits).
@@ -362,7 +363,10 @@ def directional_factors(theta0, dtheta, steps, averaged, flute_angles, group, la
         for f in range(nf):
             d = group[f]
             for s in range(ns):
-                phi = th + flute_angles[f] - lags[s]
+                # flute f lags flute 1 by flute_angles[f] (it cuts pitch / Omega after the
+                # flute before it, whose surface it removes), and a slice higher up the
+                # helix lags its tip by lags[s]
+                phi = th - flute_angles[f] - lags[s]
                 if averaged:
                     _window_integrals(phi, phi + dtheta, entry, exit_, I)
                     iss = I[0] / dtheta

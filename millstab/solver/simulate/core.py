@@ -371,8 +371,10 @@ def simulate_cut(
                                 "enough revolutions for 64 output samples after the feed ramp")
 
     # ---- flutes: position in bins (uneven pitch rounded to the step), edge radius with runout
+    # flute j lags flute 1 by flute_angles[j] (it cuts pitch[j-1] / Omega after flute j-1); the
+    # runout angle is measured in the same sense, so flute_radius needs no sign change
     angles = tool.flute_angles
-    flute_offset = np.rint(angles / dtheta).astype(np.int64) % S
+    flute_offset = np.rint(-angles / dtheta).astype(np.int64) % S
     flute_radius = R + tool.runout * np.cos(angles - tool.runout_angle)
     uniform = tool.uniform_pitch and tool.runout == 0.0
     period_steps = S // nf if uniform else S

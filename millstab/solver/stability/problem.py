@@ -30,9 +30,12 @@ class StabilityProblem:
     modes : ModalSet
         Modes acting on the relative displacement (tool + workpiece), directions in the tool frame.
     flute_angles : ndarray
-        Angular position of each flute relative to flute 1 [rad].
+        Angle by which each flute lags flute 1 [rad]: flute j is at phi_j = Omega t -
+        flute_angles[j].
     pitch : ndarray
-        Angle from each flute to the next [rad]; the regenerative delays are pitch / omega.
+        Angle from flute j to flute j+1 in cutting order [rad]: flute j+1 cuts pitch[j] / Omega
+        after flute j, so the regenerative delay of flute j is pitch[j-1] / Omega
+        (``np.roll(pitch, 1) / Omega``).
     entry, exit : float
         Immersion angles, clockwise from +y [rad].
     K_t, K_r : float

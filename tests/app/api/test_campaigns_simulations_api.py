@@ -46,7 +46,8 @@ async def wait_done(client, location: str, timeout: float = 90.0) -> dict:
 
 
 async def test_seed_campaign_upload_summary_and_atomic_storage(client, settings):
-    r = await client.post("/v1/campaigns", content=seed_zip(), headers=ZIP)
+    blob = seed_zip()
+    r = await client.post("/v1/campaigns", content=blob, headers=ZIP)
     assert r.status_code == 201, r.text
     s = r.json()
     assert r.headers["location"] == f"/v1/campaigns/{s['id']}"
@@ -64,7 +65,7 @@ async def test_seed_campaign_upload_summary_and_atomic_storage(client, settings)
     # stored whole under the data folder, no temporary leftovers
     folder = settings.data_dir / "campaigns"
     assert sorted(p.name for p in folder.iterdir()) == [s["id"]]
-    assert (folder / s["id"] / "campaign.zip").read_bytes() == seed_zip()
+    assert (folder / s["id"] / "campaign.zip").read_bytes() == blob
 
 
 async def test_invalid_campaign_lists_every_problem_with_file_and_path(client, settings):
