@@ -1,17 +1,23 @@
 """Service throughput in the distributed mode: 200 lobe jobs through a real Redis (broker and job
 store), the API (`millstab serve`) and 1, then 2, `millstab worker` processes.
 
-Each job is an SDM lobe request of about 0.3 s of solver time (400 speeds, 120 steps per period,
+Each job is an SDM lobe request of about 0.3 s of solver time (600 speeds, 140 steps per period,
 one unit: chunking is off here), so that the solver, not the service, dominates and the speed-up
 of 2 workers over 1 measures how well the service spreads work. The API, Redis and this client
 share the machine's cores with the workers; on 2 cores 1.6-1.9x is the ceiling.
+
+The load of a shared machine drifts over a minute, so the two configurations are measured in
+alternating rounds (1, 2, 1, 2 workers; each round half the jobs, on a fresh cluster) and each
+configuration's figures are over its two rounds: a drift then biases neither.
 
 The client follows the jobs cheaply (it polls the oldest unfinished job every 0.1 s; jobs finish
 in about the order they were sent), so that polling does not steal the workers' CPU.
 
 Prints the solver time of one job measured in this process (the baseline), throughput, p50/p99
-submit latency, and the speed-up of 2 workers over 1 (measured in the same run). Timings on a
-shared machine are noisy.
+submit latency, the workers' utilisation (share of their wall time spent inside jobs, from the
+job store: what is left is per-job service overhead), and the speed-up of 2 workers over 1
+(measured in the same run). Timings on a shared machine are noisy: when other processes take
+CPU, both the solver time per job and the speed-up suffer while the utilisation stays near 1.
 
     python benchmarks/service.py [--jobs 200]
 """
@@ -42,10 +48,10 @@ REQUEST = {
                                "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
     },
     "operation": {"radial_depth_mm": 0.5, "feed_per_tooth_mm": 0.1, "milling": "down"},
-    "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 400},
+    "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 600},
     "max_axial_depth_mm": 10.0,
     "method": "sdm",
-    "discretization": 120,
+    "discretization": 140,
 }
 WARM_REQUEST = {**REQUEST, "spindle_speed_rpm": {"start": 5000.0, "stop": 25000.0, "count": 5}}
 
@@ -111,13 +117,31 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
             wait_all(c, locs, period=0.1)
             wall = time.perf_counter() - t0
             failed = sum(c.get(loc).json()["state"] != "succeeded" for loc in locs)
+        # time the workers spent inside jobs (claim to result), from the job store
+        from millstab.worker.redis_store import RedisStore
+
+        store = RedisStore(env["MILLSTAB_BROKER_URL"])
+        units = [u for loc in locs for u in store.unit_rows(loc.rsplit("/", 1)[1])]
+        busy = sum(u["finished_at"] - u["started_at"] for u in units)
+        store.close()
     finally:
         for p in reversed(procs):
             stop(p)
-    lat = sorted(latencies)
-    return {"workers": n_workers, "wall_s": wall, "jobs_per_s": n_jobs / wall,
+    return {"workers": n_workers, "wall_s": wall, "jobs": n_jobs, "latencies": latencies, "failed": failed,
+            "busy_s": busy}
+
+
+def combine(rounds: list[dict]) -> dict:
+    """One configuration's figures over its rounds."""
+    lat = sorted(x for r in rounds for x in r["latencies"])
+    wall = sum(r["wall_s"] for r in rounds)
+    jobs = sum(r["jobs"] for r in rounds)
+    return {"workers": rounds[0]["workers"], "wall_s": wall, "jobs_per_s": jobs / wall,
+            "rounds_jobs_per_s": [r["jobs"] / r["wall_s"] for r in rounds],
+            "utilisation": sum(r["busy_s"] for r in rounds) / (wall * rounds[0]["workers"]),
+            "job_s": sum(r["busy_s"] for r in rounds) / jobs,
             "p50_ms": 1e3 * statistics.median(lat), "p99_ms": 1e3 * lat[int(0.99 * (len(lat) - 1))],
-            "failed": failed}
+            "failed": sum(r["failed"] for r in rounds)}
 
 
 def wait_all(c: httpx.Client, locs: list[str], period: float) -> None:
@@ -159,8 +183,10 @@ def main() -> None:
     try:
         time.sleep(0.5)
         t_job = solver_baseline()
-        one = run(1, args.jobs, tmp, rport, 1)
-        two = run(2, args.jobs, tmp, rport, 2)
+        rounds = {1: [], 2: []}
+        for db, n_workers in enumerate((1, 2, 1, 2), start=1):
+            rounds[n_workers].append(run(n_workers, args.jobs // 2, tmp, rport, db))
+        one, two = combine(rounds[1]), combine(rounds[2])
     finally:
         redis.terminate()
         redis.wait(10)
@@ -170,9 +196,13 @@ def main() -> None:
     print(f"  solver alone, in process: {t_job:.3f} s/job = {1 / t_job:.2f} jobs/s (one core)")
     for r in (one, two):
         print(f"  {r['workers']} worker(s): {r['jobs_per_s']:6.2f} jobs/s  wall {r['wall_s']:6.1f} s  "
-              f"submit p50 {r['p50_ms']:6.1f} ms  p99 {r['p99_ms']:6.1f} ms  failed {r['failed']}")
-    print(f"  1 worker vs solver alone: {one['jobs_per_s'] * t_job:.2f} (service overhead "
-          f"{1e3 * (1 / one['jobs_per_s'] - t_job):.0f} ms/job)")
+              f"submit p50 {r['p50_ms']:6.1f} ms  p99 {r['p99_ms']:6.1f} ms  failed {r['failed']}  "
+              f"(rounds: {', '.join(f'{x:.2f}' for x in r['rounds_jobs_per_s'])} jobs/s)")
+    for r in (one, two):
+        # utilisation: the share of the workers' wall time spent inside jobs; the rest is the
+        # service's per-job overhead (dispatch, claim, result) and the ramp at start and end
+        print(f"  {r['workers']} worker(s): utilisation {r['utilisation']:.2f}, {r['job_s']:.3f} s per job "
+              f"inside the worker (solver + progress/heartbeats)")
     print(f"  speed-up 2 workers / 1 worker: {two['jobs_per_s'] / one['jobs_per_s']:.2f}x")
 
 

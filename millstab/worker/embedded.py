@@ -44,9 +44,10 @@ def _pid_alive(pid: int) -> bool:
 
 
 def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
-                warm: bool = True, current: dict | None = None) -> None:
+                warm: bool = True, current: dict | None = None, ready: threading.Event | None = None) -> None:
     """Claim and run units until ``stop`` is set; a unit running then goes back to the queue.
-    ``current`` (threads only) maps the worker id to the job it is running."""
+    ``current`` (threads only) maps the worker id to the job it is running; ``ready`` is set
+    once the kernels are warm and the worker starts claiming."""
     from .execute import run_unit
 
     if warm:
@@ -54,6 +55,8 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
 
         init_process()
     store = open_store(settings)
+    if ready is not None:
+        ready.set()
     while not stop.is_set():
         try:
             unit = store.claim(worker_id)
@@ -79,13 +82,18 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
 
 
 def _process_main(settings_json: str, worker_id: str) -> None:
-    stop = threading.Event()
-    # SIGTERM: finish promptly (the unit goes back to the queue); Ctrl-C reaches the whole
-    # foreground group, but only the server decides when its workers stop
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop, ready = threading.Event(), threading.Event()
+
+    def on_term(*_):
+        if not ready.is_set():
+            os._exit(0)  # still warming the kernels, nothing claimed: no reason to wait
+        stop.set()  # the running unit goes back to the queue at its next progress call
+
+    # Ctrl-C reaches the whole foreground group, but only the server decides when its workers stop
+    signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     settings = Settings.model_validate_json(settings_json)
-    worker_loop(settings, worker_id, stop)
+    worker_loop(settings, worker_id, stop, ready=ready)
 
 
 class EmbeddedWorkers:

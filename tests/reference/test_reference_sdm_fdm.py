@@ -24,7 +24,9 @@ import numpy as np
 import pytest
 
 from millstab.solver import spec
-from millstab.solver.stability import LobeOptions, compute_lobes
+from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
+from millstab.solver.stability.dde import Directional, time_domain_lobes
+from millstab.solver.stability.sdm import SdmEngine
 
 REF = Path("/work/shared/reference")
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
@@ -66,11 +68,75 @@ def test_published_boundary(name, method, aD):
     rel = np.abs(mine[keep] / theirs[keep] - 1)
     # the issue's tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
     # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % median, ours
-    # lower by about 1 % at most speeds, a systematic offset of the published discretization
-    # (its 20-sub-point step means explain only part of it; here the step means are exact, and
-    # the m = 40 boundary is itself within about 1 % of m = 320)
+    # lower at most speeds: the published code is a different discretization (the zeroth-order
+    # SDM with 20-point step sums), reproduced exactly by test_published_sdm_discretization
     assert np.median(rel) < 0.02
     assert np.percentile(rel, 90) < 0.05
+
+
+class _PublishedSdm(SdmEngine):
+    """The discretization of the published SDM code, on this package's step machinery.
+
+    That code is the zeroth-order semi-discretization (Insperger & Stepan 2002): over each step
+    the delayed state is the constant (x_{k-m} + x_{k-m+1}) / 2, so its step map is
+    x_{k+1} = P x_k + (1/2) R (x_{k-m} + x_{k-m+1}) with R = int exp(A (dt - s)) ds B, and the
+    step mean of h(t) is a 20-point sum at the right ends of 20 sub-intervals. Here the first
+    is R0 + R1 of the first-order map (their sum), split equally; the second replaces the exact
+    step means of the directional matrices.
+    """
+
+    def __init__(self, dde, **kwargs):
+        super().__init__(dde, **kwargs)
+        M, N = dde.steps, dde.flute_angles.size
+        dtheta = dde.period_angle / M
+        sub = np.arange(1, 21) / 20.0
+        W = np.zeros((M, 1, 2, 2))
+        for k in range(M):
+            for j in range(N):
+                phi = np.mod((k + sub) * dtheta + 2 * np.pi * j / N, 2 * np.pi)
+                g = (phi >= dde.entry) & (phi <= dde.exit)
+                sn, cs = np.sin(phi), np.cos(phi)
+                ss, sc, cc = (g * sn * sn).mean(), (g * sn * cs).mean(), (g * cs * cs).mean()
+                kr = dde.kr
+                W[k, 0] += [[-sc - kr * ss, -cc - kr * sc], [ss - kr * sc, sc - kr * cc]]
+        R = dde.reduce
+        Wd = np.ascontiguousarray(dde.K_t * np.einsum("ia,kdab,jb->kdij", R, W, R))
+        self._fixed = Directional(Wc=np.ascontiguousarray(Wd.sum(axis=1)),
+                                  Pn=np.zeros((M, dde.p, dde.p)), Wd=Wd,
+                                  cut=np.abs(W).sum(axis=(1, 2, 3)) > 0)
+
+    def assemble(self, depth):
+        super().assemble(depth)
+        half = 0.5 * (self.maps.R0 + self.maps.R1)
+        self.maps.R0[:] = half
+        self.maps.R1[:] = half
+
+
+def test_published_sdm_discretization():
+    # Why this package's SDM sits ~0.8 % below the published boundary at a/D = 0.05: with the
+    # published discretization emulated on the same machinery the boundary matches it to 3e-4
+    # (the reference interpolates |mu| = 1 between 0.05 mm depth steps). Of the offset, about
+    # 0.5 % is the zeroth- against the first-order delayed term (the published zeroth-order SDM
+    # with exact step means: median -0.5 %), the rest the 20-point sums of h(t) (first order
+    # with the 20-point sums: median -0.3 %); tau = m dt is exact for uniform pitch, no rounding.
+    ref = load("ref_sdm_1dof_aD0.05.csv")
+    omega = ref["rpm"] * 2 * np.pi / 60
+    keep = ((ref["n_transitions"] == 1) & (np.abs(ref["slope_mm_per_krpm"]) < 5.0)
+            & np.isfinite(ref["critical_depth_mm"]))
+    r = time_domain_lobes("sdm", build_problem(system(0.05)), omega, 0.010,
+                          LobeOptions(discretization=40), None, _PublishedSdm)
+    rel = np.abs(r.depth_limit[keep] * 1e3 / ref["critical_depth_mm"][keep] - 1)
+    assert keep.sum() > 120
+    assert np.max(rel) < 1e-3
+    # and this package's first-order SDM is the more accurate of the two: against the m = 320
+    # boundary on every 8th of these speeds, 0.5 % median (2.7 % max) where the published
+    # discretization is 1.1 % (5.5 %) off
+    fine = compute_lobes(system(0.05), omega[keep][::8], 0.010, "sdm",
+                         LobeOptions(discretization=320)).depth_limit
+    ours = compute_lobes(system(0.05), omega[keep][::8], 0.010, "sdm",
+                         LobeOptions(discretization=40)).depth_limit
+    published = r.depth_limit[keep][::8]
+    assert np.median(np.abs(ours / fine - 1)) < np.median(np.abs(published / fine - 1))
 
 
 @functools.lru_cache(maxsize=None)

@@ -17,6 +17,13 @@ Effects and their parameters:
 - ``cross_coupling``: the machine modes' directions turned about the tool axis by an angle
   (oblique principal directions couple x and y); identifiable only when the modes are not
   isotropic in the cutting plane;
+- ``runout``: radial runout rho [um] of the cutter, fitted to the force amplitudes at the
+  spindle harmonics between the tooth harmonics of stable cuts (:mod:`.spectrum`); the angle is
+  kept (amplitudes do not fix it);
+- ``sensor_dynamics``: a resonance (frequency, damping ratio; unit static gain) between the cut
+  and the recording, fitted to the tooth-harmonic amplitudes of stable cuts against the rigid
+  force model (a stable cut's tooth harmonics are the rigid cut's: a tooth-periodic vibration
+  leaves the chip unchanged); it changes the recorded spectrum, not the cut or its limit;
 - ``edge_forces``: edge coefficients K_te, K_re (they shift the mean forces, not the limit).
 """
 
@@ -111,10 +118,14 @@ def candidates(obs: list[CutObservation], data: Data, findings: list[Finding], s
     if "workpiece_mode" not in done:
         seeds = [f for f in findings if f.kind == "frequency" and f.significant]
         all_variants = sorted({o.variant for o in obs})
+        diameter = state.system["tool"]["diameter_mm"]
+        # in a full slot the zero-order directional matrix has equal xx and yy terms, so a mode
+        # along x and one along y predict the same: only y is tried (and no choice is penalised)
+        slot = all(o.operation.radial_depth_mm >= diameter * (1 - 1e-9) for o in obs)
         for f in seeds:
             variants = list(f.variants) if f.variants else all_variants
-            for direction in ("y", "x"):
-                out.append(_workpiece_mode(f.value, variants, direction, f.cuts))
+            for direction in (("y",) if slot else ("y", "x")):
+                out.append(_workpiece_mode(f.value, variants, direction, f.cuts, discrete=0 if slot else 1))
         if not seeds:
             notes.append("workpiece_mode: no chatter frequency away from the model's modes to seed it")
     if "cross_coupling" not in done:
@@ -124,6 +135,20 @@ def candidates(obs: list[CutObservation], data: Data, findings: list[Finding], s
         else:
             notes.append("cross_coupling: the machine modes are isotropic in the cutting plane, so a turn "
                          "of their directions changes nothing")
+    if "runout" not in done:
+        tool = state.system["tool"]
+        with_h = data.harmonics is not None and np.any(np.all(np.isfinite(data.harmonics[:, 0, :]), axis=1))
+        if tool["flutes"] >= 2 and with_h:
+            out.append(_runout(state))
+        else:
+            notes.append("runout: needs force signals of stable cuts of a cutter with two or more flutes")
+    if "sensor_dynamics" not in done:
+        n_tooth = 0 if data.tooth_harmonics is None else sum(t is not None for t in data.tooth_harmonics)
+        if n_tooth >= 2:
+            seeds = [f.value for f in findings if f.kind == "spectrum" and f.covariate == "sensor" and f.significant]
+            out.append(_sensor(seeds[0] if seeds else None))
+        else:
+            notes.append("sensor_dynamics: needs force signals of two or more stable cuts")
     if "edge_forces" not in done:
         fm = np.all(np.isfinite(data.force[:, :2]), axis=1)
         feeds = {o.operation.feed_per_tooth_mm for o, k in zip(obs, fm) if k}
@@ -151,7 +176,7 @@ def _temperature(state: ModelState, t_ref: float) -> Candidate:
     )
 
 
-def _workpiece_mode(f_chatter: float, variants: list[str], direction: str, cuts) -> Candidate:
+def _workpiece_mode(f_chatter: float, variants: list[str], direction: str, cuts, discrete: int = 1) -> Candidate:
     def mode(theta) -> dict:
         return {"frequency_hz": float(theta[0] * f_chatter), "damping_ratio": WORKPIECE_ZETA,
                 "stiffness_n_per_m": float(10 ** theta[1]), "direction": direction}
@@ -175,7 +200,7 @@ def _workpiece_mode(f_chatter: float, variants: list[str], direction: str, cuts)
     starts = [np.array([r, lk]) for r in (0.5, 0.65, 0.8, 0.95) for lk in np.arange(5.0, 8.51, 0.5)]
     return Candidate(
         effect="workpiece_mode", seed=f"chatter at {f_chatter:.0f} Hz on {len(cuts)} cuts, direction {direction}",
-        bounds=[(0.4, 1.05), (4.0, 9.0)], starts=starts, apply=apply, parameters=parameters, discrete=1,
+        bounds=[(0.4, 1.05), (4.0, 9.0)], starts=starts, apply=apply, parameters=parameters, discrete=discrete,
     )
 
 
@@ -224,6 +249,43 @@ def _cross_coupling(state: ModelState) -> Candidate:
         effect="cross_coupling", seed="machine modes turned about the tool axis",
         bounds=[(-60.0, 60.0)], starts=[np.array([a]) for a in np.arange(-60.0, 60.1, 10.0)], apply=apply,
         parameters=lambda th: {"angle_deg": float(th[0])},
+    )
+
+
+def _runout(state: ModelState) -> Candidate:
+    angle = float(state.system["tool"].get("runout_angle_deg", 0.0))
+
+    def apply(s: ModelState, theta) -> ModelState:
+        s = s.copy()
+        s.system["tool"]["runout_um"] = float(theta[0])
+        return s
+
+    return Candidate(
+        effect="runout", seed="force amplitudes at the spindle harmonics between the tooth harmonics",
+        bounds=[(0.0, 100.0)], starts=[np.array([r]) for r in (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 80.0)],
+        apply=apply,
+        # amplitudes do not fix the angle: without a spindle reference only its offset between
+        # flutes is seen, so the nominal angle is kept
+        parameters=lambda th: {"runout_um": float(th[0]), "runout_angle_deg": angle},
+    )
+
+
+def _sensor(seed_hz: float | None) -> Candidate:
+    def apply(s: ModelState, theta) -> ModelState:
+        s = s.copy()
+        s.sensor = {"resonance_hz": float(10 ** theta[0]), "damping_ratio": float(10 ** theta[1])}
+        return s
+
+    # seeded at a located amplification band, else scanned over the band of dynamometer and
+    # fixture resonances (0.5-8 kHz)
+    freqs = [seed_hz * r for r in (0.9, 1.0, 1.1)] if seed_hz else list(np.geomspace(500.0, 8000.0, 7))
+    starts = [np.array([math.log10(f), math.log10(z)]) for f in freqs for z in (0.02, 0.05, 0.15)]
+    return Candidate(
+        effect="sensor_dynamics",
+        seed=f"tooth harmonics amplified near {seed_hz:.0f} Hz" if seed_hz else "tooth-harmonic amplitudes",
+        bounds=[(math.log10(200.0), math.log10(12000.0)), (math.log10(0.005), math.log10(0.7))],
+        starts=starts, apply=apply,
+        parameters=lambda th: {"resonance_hz": float(10 ** th[0]), "damping_ratio": float(10 ** th[1])},
     )
 
 

@@ -6,14 +6,19 @@ Three kinds of residual are grouped against the cut covariates:
   of each categorical covariate (workpiece variant, temperature, feed, radial depth); a level is
   flagged when its count is improbable under the mismatch rate of the other levels (one-sided
   binomial test);
-- chatter frequencies: observed frequencies clustered in bands of a few per cent, a band not near
-  any mode of the model is flagged (the model cannot chatter there);
+- chatter frequencies: an observed frequency not near any mode of the model (allowing a tooth
+  harmonic and a half, the chatter family's spread) is one the model cannot chatter at; such
+  cuts are gathered per workpiece variant;
 - mean forces: measured over predicted per temperature and feed, a level flagged when it departs
-  from 1 by more than the scatter allows.
+  from 1 by more than the scatter allows;
+- spectra: force at spindle harmonics between the tooth harmonics of stable cuts beyond what the
+  model forces there (runout); a band where the recorded tooth harmonics stand above the force
+  law's (a sensor resonance).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +27,7 @@ from scipy import stats
 from .likelihood import Data, Prediction
 from .observations import CutObservation
 
-#: relative width of a chatter-frequency band [-]
+#: relative width under which a group of chatter frequencies is given as one frequency [-]
 BAND = 0.05
 #: a chatter frequency within this relative distance of a model mode is "near" it: chatter
 #: sits a few per cent above the mode's natural frequency, lobe by lobe
@@ -31,13 +36,19 @@ NEAR_MODE = 0.10
 P_FLAG = 0.01
 #: smallest relative departure of a level's mean forces from the law that is flagged [-]
 FORCE_FLAG = 0.03
+#: spindle-harmonic amplitude beyond the model's, relative to the largest tooth harmonic, that is
+#: flagged [-] (the ratio criterion's own threshold is 0.10)
+SPINDLE_FLAG = 0.05
+#: amplification of the recorded tooth harmonics in a band, beyond the force law's, that is
+#: flagged [-]: 30 %, several times the scatter of harmonic amplitudes of stable cuts
+SENSOR_FLAG = 0.3
 
 
 @dataclass(frozen=True)
 class Finding:
     """One located residual structure.
 
-    ``kind`` is ``"label"``, ``"frequency"`` or ``"force"``; ``covariate`` and ``level`` say
+    ``kind`` is ``"label"``, ``"frequency"``, ``"force"`` or ``"spectrum"``; ``covariate`` and ``level`` say
     where; ``value`` is the chatter frequency [Hz] of a frequency finding, the measured over
     predicted force ratio of a force finding, the mismatch count of a label finding.
     """
@@ -88,7 +99,9 @@ def locate(obs: list[CutObservation], pred: Prediction, data: Data, mode_freqs: 
     list of Finding
         Significant findings first.
     """
-    out = _label_findings(obs, pred, data) + _frequency_findings(obs, data, mode_freqs) + _force_findings(obs, pred, data)
+    out = (_label_findings(obs, pred, data) + _frequency_findings(obs, data, mode_freqs)
+           + _force_findings(obs, pred, data) + _spectrum_findings(obs, pred, data)
+           + _sensor_findings(obs, pred, data))
     return sorted(out, key=lambda f: not f.significant)
 
 
@@ -138,32 +151,31 @@ def _label_entry(obs, sel, text, where, cov, level, m, n, significant) -> Findin
 
 
 def _frequency_findings(obs, data, mode_freqs) -> list[Finding]:
-    idx = [i for i in range(len(obs)) if np.isfinite(data.freq[i])]
-    if not idx:
-        return []
-    idx.sort(key=lambda i: data.freq[i])
-    clusters, cur = [], [idx[0]]
-    for i in idx[1:]:
-        if data.freq[i] <= data.freq[cur[-1]] * (1 + BAND):
-            cur.append(i)
-        else:
-            clusters.append(cur)
-            cur = [i]
-    clusters.append(cur)
-    out = []
-    for cl in clusters:
-        f = float(np.median(data.freq[cl]))
-        rel = np.abs(mode_freqs - f) / mode_freqs if mode_freqs.size else np.array([np.inf])
-        if rel.min() <= NEAR_MODE:
+    far = []
+    for i in range(len(obs)):
+        f = data.freq[i]
+        if not np.isfinite(f):
             continue
-        order = sorted(cl, key=lambda i: obs[i].index)
-        ids = [obs[i].id for i in order]
-        variants = tuple(sorted({obs[i].variant for i in cl}))
-        nearest = f"nearest model mode {mode_freqs[np.argmin(rel)]:.0f} Hz" if mode_freqs.size else "no model mode"
-        where = f" (workpiece {', '.join(variants)})" if variants else ""
-        what = f"chatter at {f:.0f} Hz on cuts {id_span(ids)}{where}, not near any machine mode ({nearest})"
+        # a mode explains a peak within NEAR_MODE of it, or within a tooth harmonic and a half
+        # (the largest peak of the chatter family f_c + k f_tooth need not be the one at f_c)
+        reach = np.maximum(NEAR_MODE * mode_freqs, 1.5 * data.tooth[i])
+        if mode_freqs.size == 0 or not np.any(np.abs(mode_freqs - f) <= reach):
+            far.append(i)
+    by_variant: dict[str, list[int]] = {}
+    for i in far:
+        by_variant.setdefault(obs[i].variant, []).append(i)
+    out = []
+    for variant, cl in sorted(by_variant.items()):
+        fs = data.freq[cl]
+        f = float(np.median(fs))
+        ids = [obs[i].id for i in sorted(cl, key=lambda i: obs[i].index)]
+        nearest = (f"nearest model mode {mode_freqs[np.argmin(np.abs(mode_freqs - f))]:.0f} Hz"
+                   if mode_freqs.size else "no model mode")
+        band = (f"{f:.0f} Hz" if fs.max() <= fs.min() * (1 + BAND)
+                else f"{fs.min():.0f}-{fs.max():.0f} Hz (median {f:.0f} Hz)")
+        what = f"chatter at {band} on cuts {id_span(ids)} (workpiece {variant}), not near any machine mode ({nearest})"
         out.append(Finding(kind="frequency", what=what, cuts=tuple(ids), significant=len(cl) >= 2,
-                           value=f, variants=variants))
+                           value=f, variants=(variant,)))
     return out
 
 
@@ -200,3 +212,75 @@ def _force_findings(obs, pred, data) -> list[Finding]:
             out.append(Finding(kind="force", what=what, cuts=tuple(ids), significant=True, covariate=name,
                                level=f"{level:g}", value=ratio))
     return out
+
+
+def _spectrum_findings(obs, pred, data) -> list[Finding]:
+    """Forced spindle harmonics between the tooth harmonics that the model does not produce."""
+    if data.harmonics is None or data.flutes < 2:
+        return []
+    hm = np.all(np.isfinite(data.harmonics[:, 0, :]), axis=1)
+    if not hm.any():
+        return []
+    k = np.arange(1, data.harmonics.shape[2] + 1)
+    free = (k % data.flutes) != 0
+    meas = data.harmonics[:, :, free].max(axis=(1, 2))
+    model = np.zeros_like(meas) if pred.harmonics is None else pred.harmonics[:, :, free].max(axis=(1, 2))
+    tooth = data.harmonics[:, :, ~free].max(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        excess = (meas - model) / tooth
+    sel = hm & (excess > SPINDLE_FLAG)
+    if not sel.any():
+        return []
+    ids = [o.id for o, s in zip(obs, sel) if s]
+    peaks = [o.id for o, s in zip(obs, sel) if s and o.runout_peaks]
+    ratio = float(np.median(excess[sel]))
+    what = (f"force at spindle harmonics between the tooth harmonics, {ratio * 100:.0f} % of the largest tooth "
+            f"harmonic (median), on {len(ids)} of {int(hm.sum())} stable cuts with signals ({id_span(ids)}), more "
+            "than the model forces there (runout or uneven pitch)")
+    if peaks:
+        what += f"; the ratio criterion took them for chatter on {id_span(peaks)}"
+    return [Finding(kind="spectrum", what=what, cuts=tuple(ids), significant=len(ids) >= 2, value=ratio)]
+
+
+def _sensor_findings(obs, pred, data) -> list[Finding]:
+    """A frequency band where the recorded tooth harmonics stand above the force law's, relative to
+    each cut's first tooth harmonic (a wrong cutting coefficient scales them all alike)."""
+    if data.tooth_harmonics is None or pred.tooth_harmonics is None:
+        return []
+    pts = []  # (frequency, log ratio relative to the first harmonic, cut index)
+    for i, (meas, p) in enumerate(zip(data.tooth_harmonics, pred.tooth_harmonics)):
+        if meas is None or p is None:
+            continue
+        m = meas.shape[1]
+        f = np.arange(1, m + 1) * data.tooth[i]
+        for q in range(2):
+            ok = (p[q] > 0.02 * p[q].max()) & (meas[q] > 0)
+            if ok.sum() < 3 or not ok[0]:
+                continue
+            lr = np.log(meas[q][ok] / p[q][ok])
+            pts += [(fk, r - lr[0], i) for fk, r in zip(f[ok][1:], lr[1:])]
+    if len(pts) < 4:
+        return []
+    f = np.array([p[0] for p in pts])
+    r = np.array([p[1] for p in pts])
+    idx = np.array([p[2] for p in pts])
+    edges = np.geomspace(f.min(), f.max() * 1.0001, max(2, int(np.log(f.max() / f.min()) / np.log(1.25)) + 1))
+    best = None
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (f >= lo) & (f < hi)
+        if sel.sum() < 4 or len(set(idx[sel])) < 2:
+            continue
+        med = float(np.median(r[sel]))
+        if med > math.log(1 + SENSOR_FLAG) and (best is None or med > best[0]):
+            best = (med, lo, hi, sel)
+    if best is None:
+        return []
+    med, lo, hi, sel = best
+    cuts = sorted(set(idx[sel]), key=lambda i: obs[i].index)
+    ids = [obs[i].id for i in cuts]
+    centre = float(np.sqrt(lo * hi))
+    what = (f"tooth harmonics at {lo:.0f}-{hi:.0f} Hz recorded {math.exp(med):.2g} times what the force law "
+            f"gives (against each cut's first tooth harmonic) on {id_span(ids)}: a resonance between the cut "
+            "and the recording (force sensor or its mounting)")
+    return [Finding(kind="spectrum", what=what, cuts=tuple(ids), significant=True, covariate="sensor",
+                    value=centre)]

@@ -20,6 +20,16 @@ from ..identify.windows import remove_baseline, steady_window
 
 #: name of the workpiece variant of cuts that name none
 DEFAULT_VARIANT = "(default)"
+#: highest frequency of the tooth harmonics kept for the sensor check [Hz] (a dynamometer's
+#: resonance lies in the low kHz, the Kistler 9257A's near 2-3 kHz with a workpiece on it)
+SPECTRUM_MAX = 8000.0
+MAX_TOOTH_ORDERS = 40
+
+
+def tooth_orders(tooth: float, sample_rate: float) -> int:
+    """Tooth orders kept: up to SPECTRUM_MAX and 30 % of the sample rate (below the acquisition
+    filter's roll-off), at most MAX_TOOTH_ORDERS."""
+    return int(min(MAX_TOOTH_ORDERS, min(SPECTRUM_MAX, 0.3 * sample_rate) // tooth))
 
 
 @dataclass(frozen=True)
@@ -51,6 +61,16 @@ class CutObservation:
         The label written in ``campaign.json``.
     sims_ratio : float
         Ratio criterion of the signals [-]; NaN without signals.
+    harmonics : ndarray, shape (2, K) or None
+        Amplitudes of Fx, Fy at spindle orders 1..K (K = 2 flutes) over the steady window [N];
+        stable cuts with signals of a multi-flute cutter only.
+    tooth_harmonics : ndarray, shape (2, M) or None
+        Amplitudes of Fx, Fy at the tooth orders (k flutes, k = 1..M, up to :data:`SPECTRUM_MAX`
+        and 30 % of the sample rate) over the steady window [N]; stable cuts with signals.
+    runout_peaks : bool
+        The ratio criterion with only tooth harmonics forced called the cut chatter at a spindle
+        harmonic, and the cut is stable once spindle harmonics count as forced (runout's
+        signature, not chatter).
     """
 
     id: str
@@ -65,6 +85,9 @@ class CutObservation:
     mean_force: np.ndarray
     recorded_label: str | None
     sims_ratio: float
+    harmonics: np.ndarray | None = None
+    runout_peaks: bool = False
+    tooth_harmonics: np.ndarray | None = None
 
     @property
     def has_force(self) -> bool:
@@ -104,6 +127,7 @@ def observe(data: CampaignData, notes: list[str]) -> list[CutObservation]:
             continue
         label, freq, ratio = cut.label, float(cut.chatter_frequency_hz or np.nan), float("nan")
         force = np.full(3, np.nan)
+        harmonics, runout_peaks, tooth_h = None, False, None
         rec = data.recordings.get(cut.id)
         if rec is not None:
             spindle = cut.spindle_speed_rpm / 60.0
@@ -112,15 +136,30 @@ def observe(data: CampaignData, notes: list[str]) -> list[CutObservation]:
             except InvalidInputError as exc:
                 notes.append(f"cut {cut.id}: signals not used ({exc})")
             else:
+                if cls.label == "chatter" and uniform and tool.flutes > 1 and _at_spindle_harmonic(
+                        cls.chatter_freq, spindle, rec.sample_rate, cls.window):
+                    # a peak at a spindle harmonic of an evenly pitched cutter: runout forces it;
+                    # judge chatter with every spindle harmonic forced
+                    alt = classify_recording(rec.channels, rec.sample_rate, spindle, tool.flutes,
+                                             uniform_pitch=False)
+                    if alt.label == "stable":
+                        cls, runout_peaks = alt, True
                 label, ratio = cls.label, float(cls.ratio)
                 freq = float(cls.chatter_freq) if cls.label == "chatter" else float("nan")
                 if cls.label == "stable":
                     force = _mean_force(rec, spindle)
+                    if tool.flutes > 1:
+                        harmonics = spindle_harmonics(rec, spindle, 2 * tool.flutes)
+                    m = tooth_orders(spindle * tool.flutes, rec.sample_rate)
+                    if m >= 2:
+                        allh = spindle_harmonics(rec, spindle, m * tool.flutes)
+                        tooth_h = None if allh is None else allh[:, tool.flutes - 1:: tool.flutes]
         out.append(CutObservation(
             id=cut.id, index=i, spindle_speed=cut.spindle_speed_rpm * 2 * np.pi / 60.0,
             rpm=float(cut.spindle_speed_rpm), depth=cut.axial_depth_mm * 1e-3, operation=op,
             variant=cut.workpiece or DEFAULT_VARIANT, label=label, chatter_freq=freq,
-            mean_force=force, recorded_label=cut.label, sims_ratio=ratio,
+            mean_force=force, recorded_label=cut.label, sims_ratio=ratio, harmonics=harmonics,
+            runout_peaks=runout_peaks, tooth_harmonics=tooth_h,
         ))
     return out
 
@@ -137,6 +176,40 @@ def _mean_force(rec, spindle: float) -> np.ndarray:
     for n, x in zip(present, xs):
         force[names.index(n)] = float(np.mean(remove_baseline(x, win)[win.start: win.stop]))
     return force
+
+
+def _at_spindle_harmonic(freq: float, spindle: float, sample_rate: float, window: tuple[int, int]) -> bool:
+    """Whether ``freq`` [Hz] lies within two spectral bins of a spindle harmonic."""
+    if not np.isfinite(freq) or freq <= 0:
+        return False
+    bin_hz = sample_rate / max(window[1] - window[0], 1)
+    k = max(1, round(freq / spindle))
+    return abs(freq - k * spindle) <= 2 * bin_hz
+
+
+def spindle_harmonics(rec, spindle: float, orders: int) -> np.ndarray | None:
+    """Amplitudes of Fx and Fy at spindle orders 1..``orders`` over the steady window [N].
+
+    Each is the Fourier coefficient over a whole number of revolutions of the baseline-removed
+    window (the forced response of a stable cut is periodic in the revolution)."""
+    names = [n for n in ("Fx_N", "Fy_N") if n in rec.channels]
+    if len(names) < 2:
+        return None
+    xs = [np.asarray(rec.channels[n], dtype=float) for n in names]
+    win = steady_window(xs, rec.sample_rate, spindle)
+    n = win.stop - win.start
+    per_rev = rec.sample_rate / spindle
+    revs = int(n // per_rev)
+    if revs < 2:
+        return None
+    n = int(round(revs * per_rev))
+    t = np.arange(n) / rec.sample_rate
+    out = np.zeros((2, orders))
+    for q, x in enumerate(xs):
+        seg = remove_baseline(x, win)[win.start: win.start + n]
+        for k in range(1, orders + 1):
+            out[q, k - 1] = 2.0 / n * abs(np.sum(seg * np.exp(-2j * np.pi * k * spindle * t)))
+    return out
 
 
 def cut_geometry(obs: CutObservation, diameter: float) -> tuple[float, float, float]:

@@ -29,6 +29,7 @@ from .likelihood import (
     ModelState,
     Predictor,
     force_nrmse,
+    harmonic_nrmse,
     label_accuracy,
     negative_log_likelihood,
 )
@@ -65,7 +66,7 @@ class _Model(BaseModel):
 class WhereEntry(_Model):
     what: str = Field(description="The mismatch, in words, with the covariates it lies on.")
     cuts: list[str] = Field(description="Ids of the cuts that show it.")
-    kind: Literal["label", "frequency", "force"] | None = None
+    kind: Literal["label", "frequency", "force", "spectrum"] | None = None
     significant: bool = Field(True, description="Whether it stands out of the noise of the other cuts.")
 
 
@@ -84,6 +85,10 @@ class Hypothesis(_Model):
 class Metrics(_Model):
     label_accuracy: float | None = Field(description="Fraction of labelled cuts predicted right [-].")
     force_nrmse: float | None = Field(description="RMS mean-force residual over RMS mean force [-].")
+    harmonic_nrmse: float | None = Field(
+        None, description="RMS residual of the spindle harmonics between the tooth harmonics over the RMS "
+        "tooth-harmonic amplitude [-] (multi-flute cutters with force signals)."
+    )
     negative_log_likelihood: float = Field(description="Of every observation [nats].")
 
 
@@ -108,9 +113,13 @@ class CutDiagnosis(_Model):
     axial_depth_mm: float
     workpiece: str
     workpiece_temperature_degc: float
-    label: Literal["stable", "chatter"] | None = Field(description="Observed label (classified signals, else recorded).")
+    label: Literal["stable", "chatter"] | None = Field(
+        description="Observed label (classified signals, else recorded)."
+    )
     chatter_frequency_hz: float | None
-    limit_before_mm: float | None = Field(description="Nominal limit at the cut [mm]; null: none up to the search depth.")
+    limit_before_mm: float | None = Field(
+        description="Nominal limit at the cut [mm]; null: none up to the search depth."
+    )
     limit_after_mm: float | None
     predicted_before: Literal["stable", "chatter"]
     predicted_after: Literal["stable", "chatter"]
@@ -257,7 +266,7 @@ def diagnose(
 
 def _metrics(pred, arrays, nll) -> Metrics:
     return Metrics(label_accuracy=label_accuracy(pred, arrays), force_nrmse=force_nrmse(pred, arrays),
-                   negative_log_likelihood=float(nll))
+                   harmonic_nrmse=harmonic_nrmse(pred, arrays), negative_log_likelihood=float(nll))
 
 
 def _main_system(state: ModelState, obs) -> spec.System:
@@ -285,7 +294,8 @@ def _cut_row(o, arrays, i, pred0, pred1, max_depth) -> CutDiagnosis:
     )
 
 
-def _boundaries(obs, before: ModelState, after: ModelState, max_depth: float, notes: list[str]) -> list[BoundarySection]:
+def _boundaries(obs, before: ModelState, after: ModelState, max_depth: float,
+                notes: list[str]) -> list[BoundarySection]:
     groups: dict[tuple, list] = {}
     for o in obs:
         groups.setdefault(o.condition, []).append(o)

@@ -79,7 +79,8 @@ def fit_candidate(cand: Candidate, current: ModelState, predictor: Predictor, da
 
 def folds(data: Data, k: int = FOLDS, seed: int = 0) -> list[np.ndarray]:
     """Test masks of a k-fold split over the cuts that carry an observation (fixed seed)."""
-    informative = np.flatnonzero((data.y >= 0) | np.isfinite(data.freq) | np.all(np.isfinite(data.force[:, :2]), axis=1))
+    informative = np.flatnonzero(
+        (data.y >= 0) | np.isfinite(data.freq) | np.all(np.isfinite(data.force[:, :2]), axis=1))
     rng = np.random.default_rng(seed)
     perm = rng.permutation(informative)
     k = max(2, min(k, perm.size))
@@ -105,13 +106,19 @@ def cross_validated_gain(cand: Candidate, theta_full: np.ndarray, current: Model
         train = ~test
         theta, _ = fit_candidate(cand, current, predictor, data, train, starts=[theta_full], margin=margin)
         new_pred = predictor.predict(cand.apply(current, theta))
-        s_new = negative_log_likelihood(new_pred, data, train, margin).sigma
-        s_old = negative_log_likelihood(base_pred, data, train, margin).sigma
-        f_new = negative_log_likelihood(new_pred, data, test, margin, None if math.isnan(s_new) else s_new)
-        f_old = negative_log_likelihood(base_pred, data, test, margin, None if math.isnan(s_old) else s_old)
+        t_new = negative_log_likelihood(new_pred, data, train, margin)
+        t_old = negative_log_likelihood(base_pred, data, train, margin)
+        f_new = negative_log_likelihood(new_pred, data, test, margin, _known(t_new.sigma), _known(t_new.sigma_h),
+                                        _known(t_new.sigma_t))
+        f_old = negative_log_likelihood(base_pred, data, test, margin, _known(t_old.sigma), _known(t_old.sigma_h),
+                                        _known(t_old.sigma_t))
         gain += f_old.nll - f_new.nll
         count += f_new.observations
     return gain / max(count, 1)
+
+
+def _known(v: float) -> float | None:
+    return None if math.isnan(v) else v
 
 
 def bic(nll: float, n_params: int, observations: int) -> float:
@@ -127,7 +134,8 @@ def profile_interval(cand: Candidate, current: ModelState, predictor: Predictor,
 
     def rise(x: float) -> float:
         th = cand.clip([x])
-        return negative_log_likelihood(predictor.predict(cand.apply(current, th)), data, None, margin).nll - nll_min - level
+        fit = negative_log_likelihood(predictor.predict(cand.apply(current, th)), data, None, margin)
+        return fit.nll - nll_min - level
 
     lo, hi = cand.bounds[0]
     x0 = float(theta[0])

@@ -138,13 +138,15 @@ def nominal_model(system: dict, operation: dict) -> NominalModel:
 
 def simulated_campaign(nominal: NominalModel, truth: ModelState, cuts: list[PlannedCut], workpieces: dict[str, dict],
                        revolutions: int = 60, sample_rate_hz: float = 20000.0, noise_n: float = 0.5, seed: int = 0,
-                       title: str = "simulated diagnosis campaign") -> CampaignData:
+                       title: str = "simulated diagnosis campaign", sensor=None) -> CampaignData:
     """A campaign whose every cut carries force signals simulated in the time domain from ``truth``.
 
     Each cut is simulated with :func:`~millstab.solver.simulate.simulate_cut` (the seed paper's
     section 3 model) and framed as a dynamometer recording
     (:func:`~millstab.solver.identify.synthetic.recording_from_simulation`); the labels are left
-    to the classifier (``label`` null), as for a campaign nobody labelled by hand.
+    to the classifier (``label`` null), as for a campaign nobody labelled by hand. ``sensor``
+    (a :class:`~millstab.solver.simulate.SensorModel`) records the forces through a dynamometer
+    resonance.
     """
     from ..identify.synthetic import recording_from_simulation
     from ..simulate import simulate_cut
@@ -156,7 +158,7 @@ def simulated_campaign(nominal: NominalModel, truth: ModelState, cuts: list[Plan
                                                      if pc.feed_per_tooth_mm else {})})
         si = spec.system_to_si(spec.System.model_validate(truth.system_doc(pc.workpiece)), op)
         res = simulate_cut(si, pc.spindle_speed_rpm * 2 * np.pi / 60, pc.axial_depth_mm * 1e-3,
-                           revolutions=revolutions, sample_rate=sample_rate_hz, surface="angular")
+                           revolutions=revolutions, sample_rate=sample_rate_hz, surface="angular", sensor=sensor)
         recordings[pc.id] = recording_from_simulation(res, noise_n=noise_n, seed=seed + i)
         entries.append(CutEntry(
             id=pc.id, spindle_speed_rpm=pc.spindle_speed_rpm, axial_depth_mm=pc.axial_depth_mm,

@@ -51,8 +51,12 @@ _THETA9 = 2.097847961257068
 
 # ------------------------------------------------------------------------------------ dense LA
 @jit
-def lu_factor(a, piv):
-    """LU factorization with partial pivoting in place; returns 1 if singular, 0 otherwise."""
+def lu_factor(a, piv, tiny):
+    """LU factorization with partial pivoting in place (real or complex ``a``).
+
+    Returns 1 if a pivot column is exactly zero, 0 otherwise; with ``tiny`` > 0 such a pivot is
+    replaced by ``tiny`` instead (inverse iteration wants a huge, not a failed, solve).
+    """
     n = a.shape[0]
     for k in range(n):
         p = k
@@ -63,7 +67,9 @@ def lu_factor(a, piv):
                 p = i
         piv[k] = p
         if big == 0.0:
-            return 1
+            if tiny <= 0.0:
+                return 1
+            a[k, k] = tiny
         if p != k:
             for j in range(n):
                 t = a[k, j]
@@ -166,7 +172,7 @@ def expm(a, out):
     q = v - u
     r = v + u
     piv = np.empty(n, dtype=np.int64)
-    lu_factor(q, piv)
+    lu_factor(q, piv, 0.0)
     lu_solve(q, piv, r)
     for _ in range(sq):
         _matmul(r, r, tmp)
@@ -400,6 +406,19 @@ def directional_factors(theta0, dtheta, steps, averaged, flute_angles, group, la
 
 # --------------------------------------------------------------------------------- assembly
 @jit
+def _horner_step(A, h, X, c, out):
+    """out = c I + h A X: one Horner step of a series in powers of A h (``out`` is not ``X``)."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for l in range(n):
+                s += A[i, l] * X[l, j]
+            out[i, j] = h * s
+        out[i, i] += c
+
+
+@jit
 def step_exponential(A, E, dt, P, W0, W1, T2, T1, tmp, tq, tr):
     """exp(A dt), int_0^dt exp(A(dt-s)) E ds and int_0^dt exp(A(dt-s)) E (s/dt) ds.
 
@@ -434,31 +453,11 @@ def step_exponential(A, E, dt, P, W0, W1, T2, T1, tmp, tq, tr):
         T2[i, i] = 1.0 / fact
     for k in range(deg - 1, -1, -1):
         fact /= (k + 3)  # now (k + 2)!
-        for i in range(n):
-            for j in range(n):
-                s = 0.0
-                for l in range(n):
-                    s += A[i, l] * T2[l, j]
-                tmp[i, j] = h * s
-        for i in range(n):
-            for j in range(n):
-                T2[i, j] = tmp[i, j]
-            T2[i, i] += 1.0 / fact
+        _horner_step(A, h, T2, 1.0 / fact, tmp)
+        T2[:, :] = tmp
     # T1 = I + A h T2, T0 = I + A h T1
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for l in range(n):
-                s += A[i, l] * T2[l, j]
-            T1[i, j] = h * s
-        T1[i, i] += 1.0
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for l in range(n):
-                s += A[i, l] * T1[l, j]
-            P[i, j] = h * s
-        P[i, i] += 1.0
+    _horner_step(A, h, T2, 1.0, T1)
+    _horner_step(A, h, T1, 1.0, P)
     for i in range(n):
         for j in range(p):
             s1 = 0.0
@@ -480,12 +479,7 @@ def step_exponential(A, E, dt, P, W0, W1, T2, T1, tmp, tq, tr):
                     sr += P[i, l] * W1[l, j]
                 tq[i, j] = sq_ + W0[i, j]
                 tr[i, j] = sr + W0[i, j] * K + W1[i, j]
-        for i in range(n):
-            for j in range(n):
-                s = 0.0
-                for l in range(n):
-                    s += P[i, l] * P[l, j]
-                tmp[i, j] = s
+        _matmul(P, P, tmp)
         for i in range(n):
             for j in range(n):
                 P[i, j] = tmp[i, j]
@@ -660,7 +654,7 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
             rhs[:, col:col + p] = S
         else:
             rhs[:, col:col + p] = 0.0
-        if lu_factor(Fn, piv) != 0:
+        if lu_factor(Fn, piv, 0.0) != 0:
             return SINGULAR
         lu_solve(Fn, piv, rhs)
         P[k] = rhs[:, :n2]
@@ -674,6 +668,53 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
 
 
 # ---------------------------------------------------------------------------- monodromy action
+@jit(inline="always")  # called per step: no call overhead
+def _load_history(vin, n2, H, buf):
+    """State ``vin`` = [x (n2), w_{-1}, ..., w_{-H}]: the history into buf[0:H], oldest first;
+    returns a copy of x."""
+    p = buf.shape[1]
+    for j in range(H):
+        for l in range(p):
+            buf[H - 1 - j, l] = vin[n2 + j * p + l]
+    return vin[:n2].copy()
+
+
+@jit(inline="always")  # called per step: no call overhead
+def _store_history(x, buf, H, M, vout):
+    """The state after M steps: x, then the H latest delayed coordinates of buf, newest first."""
+    n2 = x.size
+    p = buf.shape[1]
+    vout[:n2] = x
+    for j in range(H):
+        for l in range(p):
+            vout[n2 + j * p + l] = buf[H + M - 1 - j, l]
+
+
+@jit(inline="always")  # called per step: no call overhead
+def _delayed(buf, row, kd, f, X0, X1):
+    """Delayed coordinates at the start (X0) and the end (X1) of the step whose current sample
+    is buf[row], for a delay of kd + f steps (0 <= f < 1): linear interpolation between the
+    stored samples (Insperger & Stepan 2004, eq. 12)."""
+    p = X0.size
+    for l in range(p):
+        X0[l] = buf[row - kd, l]
+        X1[l] = buf[row - kd + 1, l]
+    if f > 0.0:
+        for l in range(p):
+            X1[l] = (1.0 - f) * X1[l] + f * X0[l]
+            X0[l] = (1.0 - f) * X0[l] + f * buf[row - kd - 1, l]
+
+
+@jit(inline="always")  # called per step: no call overhead
+def _matvec(A, x, out):
+    """out = A x for a small dense A."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
 @jit
 def monodromy_apply(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, vin, vout, buf):
     """One period of the discrete map applied to the state ``vin`` -> ``vout``.
@@ -686,36 +727,17 @@ def monodromy_apply(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, vin, vo
     p = L.shape[0]
     nd = kdel.size
     H = hist_len
-    for j in range(H):
-        for l in range(p):
-            buf[H - 1 - j, l] = vin[n2 + j * p + l]
-    x = vin[:n2].copy()
+    x = _load_history(vin, n2, H, buf)
     xn = np.empty(n2)
     X0 = np.empty(p)
     X1 = np.empty(p)
     for k in range(M):
         row = H + k
-        for l in range(p):
-            s = 0.0
-            for j in range(n2):
-                s += L[l, j] * x[j]
-            buf[row, l] = s
-        for i in range(n2):
-            s = 0.0
-            for j in range(n2):
-                s += P[k, i, j] * x[j]
-            xn[i] = s
+        _matvec(L, x, buf[row])
+        _matvec(P[k], x, xn)
         if cut[k]:
             for d in range(nd):
-                kd = kdel[d]
-                f = fdel[d]
-                for l in range(p):
-                    X0[l] = buf[row - kd, l]
-                    X1[l] = buf[row - kd + 1, l]
-                if f > 0.0:
-                    for l in range(p):
-                        X1[l] = (1.0 - f) * X1[l] + f * X0[l]
-                        X0[l] = (1.0 - f) * X0[l] + f * buf[row - kd - 1, l]
+                _delayed(buf, row, kdel[d], fdel[d], X0, X1)
                 for i in range(n2):
                     s = 0.0
                     for l in range(p):
@@ -728,13 +750,38 @@ def monodromy_apply(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, vin, vo
                         s += Rp[k, i, l] * buf[row - 1, l]
                     xn[i] += s
         x[:] = xn
-    vout[:n2] = x
-    for j in range(H):
-        for l in range(p):
-            vout[n2 + j * p + l] = buf[H + M - 1 - j, l]
+    _store_history(x, buf, H, M, vout)
 
 
 # ------------------------------------------------------------------- low-rank (many modes)
+@jit(inline="always")  # called per step: no call overhead
+def _reduce_pair(L, Lv, x, a, c):
+    """a = L x and c = Lv x in one pass over x (the reduced coordinates and their rates)."""
+    for l in range(L.shape[0]):
+        s = 0.0
+        sv = 0.0
+        for j in range(x.size):
+            s += L[l, j] * x[j]
+            sv += Lv[l, j] * x[j]
+        a[l] = s
+        c[l] = sv
+
+
+@jit(inline="always")  # called per step: no call overhead
+def _gain_pair(Kw, Kv, k, k1, a, c, K0, dK):
+    """K0 = Kw[k] a + Kv[k] c and dK = Kw[k1] a + Kv[k1] c - K0: the cutting gain at the two
+    ends of step k applied to the reduced coordinates ``a`` = L x and their rates ``c`` = Lv x."""
+    p = a.size
+    for i in range(p):
+        s0 = 0.0
+        s1 = 0.0
+        for l in range(p):
+            s0 += Kw[k, i, l] * a[l] + Kv[k, i, l] * c[l]
+            s1 += Kw[k1, i, l] * a[l] + Kv[k1, i, l] * c[l]
+        K0[i] = s0
+        dK[i] = s1 - s0
+
+
 @jit
 def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
     """Per-step p x p matrices of the first-order full-discretization in low-rank form.
@@ -759,19 +806,12 @@ def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
                 for d in range(nd):
                     Wdl[k, d, i, j] = -b * Wd[k, d, i, j]
     for k in range(M):
-        k1 = (k + 1) % M
         if not cut[k]:
             continue
         for q in range(2):
-            for i in range(p):
-                for j in range(p):
-                    s0 = 0.0
-                    s1 = 0.0
-                    for l in range(p):
-                        s0 += Kw[k, i, l] * LPsi[q + 1, l, j] + Kv[k, i, l] * LvPsi[q + 1, l, j]
-                        s1 += Kw[k1, i, l] * LPsi[q + 1, l, j] + Kv[k1, i, l] * LvPsi[q + 1, l, j]
-                    KP[0, q, i, j] = s0
-                    KP[1, q, i, j] = s1 - s0
+            for j in range(p):
+                _gain_pair(Kw, Kv, k, (k + 1) % M, LPsi[q + 1, :, j], LvPsi[q + 1, :, j],
+                           KP[0, q, :, j], KP[1, q, :, j])
         for r in range(2):
             for q in range(2):
                 for i in range(p):
@@ -780,7 +820,7 @@ def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
         for i in range(2 * p):
             VU[i, i] += 1.0
         inv = np.eye(2 * p)
-        if lu_factor(VU, piv) != 0:
+        if lu_factor(VU, piv, 0.0) != 0:
             return SINGULAR
         lu_solve(VU, piv, inv)
         Zinv[k] = inv
@@ -800,10 +840,7 @@ def lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, 
     p = L.shape[0]
     nd = kdel.size
     H = hist_len
-    for j in range(H):
-        for l in range(p):
-            buf[H - 1 - j, l] = vin[n2 + j * p + l]
-    x = vin[:n2].copy()
+    x = _load_history(vin, n2, H, buf)
     y = np.empty(n2)
     lx = np.empty(p)
     lvx = np.empty(p)
@@ -821,15 +858,9 @@ def lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, 
     for k in range(M):
         k1 = (k + 1) % M
         row = H + k
+        _reduce_pair(L, Lv, x, lx, lvx)
         for l in range(p):
-            s = 0.0
-            sv = 0.0
-            for j in range(n2):
-                s += L[l, j] * x[j]
-                sv += Lv[l, j] * x[j]
-            lx[l] = s
-            lvx[l] = sv
-            buf[row, l] = s
+            buf[row, l] = lx[l]
         for j in range(n):
             a = x[j]
             c = x[n + j]
@@ -838,28 +869,13 @@ def lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, 
         if not cut[k]:
             x[:] = y
             continue
-        for i in range(p):
-            s0 = 0.0
-            s1 = 0.0
-            for l in range(p):
-                s0 += Kw[k, i, l] * lx[l] + Kv[k, i, l] * lvx[l]
-                s1 += Kw[k1, i, l] * lx[l] + Kv[k1, i, l] * lvx[l]
-            Kx[i] = s0
-            dKx[i] = s1 - s0
+        _gain_pair(Kw, Kv, k, k1, lx, lvx, Kx, dKx)
         for i in range(p):
             al[i] = Kx[i]
             be[i] = dKx[i] - Kx[i]
             ga[i] = -dKx[i]
         for d in range(nd):
-            kd = kdel[d]
-            f = fdel[d]
-            for l in range(p):
-                X0[l] = buf[row - kd, l]
-                X1[l] = buf[row - kd + 1, l]
-            if f > 0.0:
-                for l in range(p):
-                    X1[l] = (1.0 - f) * X1[l] + f * X0[l]
-                    X0[l] = (1.0 - f) * X0[l] + f * buf[row - kd - 1, l]
+            _delayed(buf, row, kdel[d], fdel[d], X0, X1)
             for i in range(p):
                 a0 = 0.0
                 a1 = 0.0
@@ -881,36 +897,18 @@ def lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, 
                 s += Psi[0, i, l] * al[l] + Psi[1, i, l] * be[l] + Psi[2, i, l] * ga[l]
             y[i] += s
         # Woodbury: x_{k+1} = y + [Psi_1, Psi_2] Zinv [K_k y; dK y]
-        for l in range(p):
-            s = 0.0
-            sv = 0.0
-            for j in range(n2):
-                s += L[l, j] * y[j]
-                sv += Lv[l, j] * y[j]
-            t0[l] = s
-            t1[l] = sv
+        _reduce_pair(L, Lv, y, t0, t1)
+        _gain_pair(Kw, Kv, k, k1, t0, t1, Kx, dKx)
         for i in range(p):
-            s0 = 0.0
-            s1 = 0.0
-            for l in range(p):
-                s0 += Kw[k, i, l] * t0[l] + Kv[k, i, l] * t1[l]
-                s1 += Kw[k1, i, l] * t0[l] + Kv[k1, i, l] * t1[l]
-            v2[i] = s0
-            v2[p + i] = s1 - s0
-        for i in range(2 * p):
-            s = 0.0
-            for l in range(2 * p):
-                s += Zinv[k, i, l] * v2[l]
-            z[i] = s
+            v2[i] = Kx[i]
+            v2[p + i] = dKx[i]
+        _matvec(Zinv[k], v2, z)
         for i in range(n2):
             s = 0.0
             for l in range(p):
                 s += Psi[1, i, l] * z[l] + Psi[2, i, l] * z[p + l]
             x[i] = y[i] + s
-    vout[:n2] = x
-    for j in range(H):
-        for l in range(p):
-            vout[n2 + j * p + l] = buf[H + M - 1 - j, l]
+    _store_history(x, buf, H, M, vout)
 
 
 # ------------------------------------------------------------------------------------ Arnoldi
@@ -923,49 +921,14 @@ def _ritz_vector(H, k, mr, mi):
         for j in range(k):
             A[i, j] = H[i, j]
         A[i, i] -= mu * (1.0 + 1e-10) + 1e-14
-    # complex LU with partial pivoting
     piv = np.empty(k, dtype=np.int64)
-    for c in range(k):
-        pr = c
-        big = abs(A[c, c])
-        for i in range(c + 1, k):
-            if abs(A[i, c]) > big:
-                big = abs(A[i, c])
-                pr = i
-        piv[c] = pr
-        if big == 0.0:
-            A[c, c] = 1e-300
-        if pr != c:
-            for j in range(k):
-                t = A[c, j]
-                A[c, j] = A[pr, j]
-                A[pr, j] = t
-        for i in range(c + 1, k):
-            A[i, c] /= A[c, c]
-            f = A[i, c]
-            for j in range(c + 1, k):
-                A[i, j] -= f * A[c, j]
-    y = np.ones(k, dtype=np.complex128)
+    lu_factor(A, piv, 1e-300)
+    y = np.ones((k, 1), dtype=np.complex128)
     for _ in range(2):
-        for c in range(k):
-            pr = piv[c]
-            if pr != c:
-                t = y[c]
-                y[c] = y[pr]
-                y[pr] = t
-        for i in range(k):
-            s = y[i]
-            for j in range(i):
-                s -= A[i, j] * y[j]
-            y[i] = s
-        for i in range(k - 1, -1, -1):
-            s = y[i]
-            for j in range(i + 1, k):
-                s -= A[i, j] * y[j]
-            y[i] = s / A[i, i]
+        lu_solve(A, piv, y)
         nrm = np.sqrt(np.sum(np.abs(y) ** 2))
         y /= nrm
-    return y
+    return y[:, 0]
 
 
 @jit

@@ -28,15 +28,18 @@ variable pitch (one delay group per flute); ``discretization`` steps per tooth p
 from __future__ import annotations
 
 import math
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from ..errors import ConvergenceError, InvalidInputError
 from ..kernels import stability as kern
-from .problem import StabilityProblem
-from .tracer import Multiplier, chatter_frequency
+from ..results import StabilityLobes
+from .problem import Progress, StabilityProblem
+from .tracer import Multiplier, chatter_frequency, check_speeds, spectral_map, trace_boundary
 
 #: largest number of axial slices chosen automatically for a helical cutter
 MAX_AUTO_SLICES = 40
@@ -205,6 +208,12 @@ class Directional:
     Wd: np.ndarray
     cut: np.ndarray
 
+    @property
+    def cut_at_either_end(self) -> np.ndarray:
+        """Steps with a flute in the cut at their start or their end: with coefficients
+        interpolated between the step ends (full-discretization) these couple to the delay."""
+        return self.cut | np.roll(self.cut, -1)
+
 
 def default_slices(problem: StabilityProblem, discretization: int, max_depth: float) -> int:
     """Axial slices for a helical cutter: the flute lag across one slice at ``max_depth`` stays
@@ -321,14 +330,19 @@ class StepMaps:
     use_rp: bool
     dde: PeriodicDDE
 
-    def apply(self, v: np.ndarray) -> np.ndarray:
-        """The map applied to a state vector."""
+    def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One period of the map from the state ``v``: the end state and the delayed coordinates
+        along the way, ``buf`` (H + M, p) with the history first."""
         d = self.dde
         out = np.empty(d.state_size)
         buf = np.empty((d.hist_len + d.steps, d.p))
         kern.monodromy_apply(self.P, self.R0, self.R1, self.Rp, self.cut, self.use_rp, d.kdel,
                              d.fdel, d.L, d.hist_len, np.ascontiguousarray(v, dtype=float), out, buf)
-        return out
+        return out, buf
+
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        """The map applied to a state vector."""
+        return self.run(v)[0]
 
     def dense(self) -> np.ndarray:
         """The monodromy matrix itself (for checks: it costs one map per state entry)."""
@@ -351,7 +365,8 @@ class FloquetEngine(ABC):
 
     Subclasses fill the step matrices for a depth (:meth:`assemble`); the dominant multiplier
     comes from Arnoldi on the map's action, warm-started from the previous evaluation's
-    dominant vector (neighbouring depths and speeds have nearly the same one).
+    dominant vector (neighbouring depths and speeds have nearly the same one). A subclass whose
+    map is not held as dense step matrices also overrides :meth:`arnoldi` and :meth:`run`.
 
     Parameters
     ----------
@@ -385,13 +400,20 @@ class FloquetEngine(ABC):
         """Prepare the depth-independent parts at spindle speed ``omega_spindle`` [rad/s]."""
         self.omega = float(omega_spindle)
         self.dt = self.dde.period(self.omega) / self.dde.steps
+        if self._fixed is not None:
+            self._fixed_damping = self.dde.damping_matrix(self._fixed, self.omega)
         self.prepare()
 
     def prepare(self) -> None:
         """Speed-dependent precomputation (subclasses)."""
 
-    def directional(self, depth: float) -> Directional:
-        return self._fixed if self._fixed is not None else self.dde.directional(depth, self.averaged)
+    def cutting(self, depth: float) -> tuple[Directional, np.ndarray]:
+        """Directional matrices and reduced process damping matrices at ``depth`` [m] and the
+        current speed (computed once per speed when they do not depend on the depth)."""
+        if self._fixed is not None:
+            return self._fixed, self._fixed_damping
+        d = self.dde.directional(depth, self.averaged)
+        return d, self.dde.damping_matrix(d, self.omega)
 
     def check_assembly(self, status: int, depth: float) -> None:
         """Raise if a kernel could not assemble the step matrices."""
@@ -405,20 +427,42 @@ class FloquetEngine(ABC):
     def assemble(self, depth: float) -> None:
         """Fill the step matrices at ``depth`` [m] and the current speed."""
 
+    def arnoldi(self, dim: int) -> int:
+        """Arnoldi with a ``dim``-vector subspace on the assembled map: fills ``_out``,
+        ``_xvec``, ``v0``; returns the status."""
+        m = self.maps
+        d = self.dde
+        return kern.arnoldi_dominant(
+            m.P, m.R0, m.R1, m.Rp, m.cut, m.use_rp, d.kdel, d.fdel, d.L, d.hist_len, self.v0,
+            dim, self.tol, self.max_restarts, self._out, self._xvec,
+        )
+
+    def _failed(self, status: int) -> bool:
+        # an estimate short of the tolerance is kept if its residual still bounds the error of
+        # rho well below the tracer's accuracy; beyond that the result would be a guess
+        if status == kern.OVERFLOW:
+            return False
+        return status == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5
+
+    def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One period of the assembled map from ``v`` (see :meth:`StepMaps.run`)."""
+        return self.maps.run(v)
+
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        """The assembled one-period map applied to a state vector."""
+        return self.run(v)[0]
+
     def multiplier(self, depth: float) -> Multiplier:
         """Dominant multiplier at ``depth`` [m] and the current speed."""
         self.assemble(float(depth))
-        m = self.maps
-        st = kern.arnoldi_dominant(
-            m.P, m.R0, m.R1, m.Rp, m.cut, m.use_rp, self.dde.kdel, self.dde.fdel, self.dde.L,
-            self.dde.hist_len, self.v0, self.krylov_dim, self.tol, self.max_restarts,
-            self._out, self._xvec,
-        )
+        st = self.arnoldi(self.krylov_dim)
+        if self._failed(st):
+            # many lightly damped modes crowd the multipliers near the dominant one; a subspace
+            # twice as large separates them (warm-started from the best Ritz vector so far)
+            st = self.arnoldi(min(2 * self.krylov_dim, self.dde.state_size))
         if st == kern.OVERFLOW:
             return Multiplier(math.inf, complex(math.inf, 0.0), self._xvec.copy())
-        # an estimate short of the tolerance is kept if its residual still bounds the error of
-        # rho well below the tracer's accuracy; beyond that the result would be a guess
-        if st == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5:
+        if self._failed(st):
             raise ConvergenceError(
                 f"the eigenvalues of the monodromy map did not converge at depth {depth:g} m, "
                 f"speed {self.omega:g} rad/s"
@@ -436,13 +480,7 @@ class FloquetEngine(ABC):
 
     def record(self, v: np.ndarray) -> np.ndarray:
         """Delayed coordinates w_k (M, p) along one period of the map started from real ``v``."""
-        d = self.dde
-        m = self.maps
-        out = np.empty(d.state_size)
-        buf = np.empty((d.hist_len + d.steps, d.p))
-        kern.monodromy_apply(m.P, m.R0, m.R1, m.Rp, m.cut, m.use_rp, d.kdel, d.fdel, d.L,
-                             d.hist_len, np.ascontiguousarray(v), out, buf)
-        return buf[d.hist_len:].copy()
+        return self.run(v)[1][self.dde.hist_len:].copy()
 
     def vibration_frequency(self, depth: float, mult: Multiplier) -> float:
         """Frequency [Hz] of the dominant harmonic of the Floquet solution of ``mult``.
@@ -479,3 +517,43 @@ class FloquetEngine(ABC):
         """Damped natural frequency [Hz] of the mode dominating the Floquet vector ``xvec``."""
         j = self.dde.dominant_mode(xvec)
         return float(self.dde.omega_n[j] * math.sqrt(1.0 - self.dde.zeta[j] ** 2) / (2 * math.pi))
+
+
+def time_domain_lobes(
+    method: str,
+    problem: StabilityProblem,
+    omega_spindle: np.ndarray,
+    max_depth: float,
+    options,
+    progress: Progress | None,
+    make_engine: Callable[[PeriodicDDE], FloquetEngine],
+) -> StabilityLobes:
+    """The lobe-method contract for every :class:`FloquetEngine` (sdm, fdm, krylov).
+
+    Validates the speeds, builds the periodic DDE, traces the boundary with the engine that
+    ``make_engine`` builds on it (and the spectral map if ``options.spectral_map_depths``), and
+    packages the result as ``method``.
+    """
+    t0 = time.perf_counter()
+    omega = check_speeds(omega_spindle, max_depth)
+    dde = build_dde(problem, options.discretization, options.axial_slices, max_depth)
+    engine = make_engine(dde)
+    first, second = progress, None
+    if progress is not None and options.spectral_map_depths is not None:
+        # the map costs about as much as the boundary: half of the progress each
+        def first(x):
+            progress(0.5 * x)
+
+        def second(x):
+            progress(0.5 + 0.5 * x)
+
+    b = trace_boundary(engine.radius_at(omega), omega, max_depth, engine.vibration_frequency,
+                       first)
+    smap = None
+    if options.spectral_map_depths is not None:
+        smap = spectral_map(engine.radius_at(omega), omega, max_depth, options.spectral_map_depths,
+                            second)
+    return StabilityLobes(
+        method=method, omega_spindle=omega.copy(), depth_limit=b.depth, chatter_freq=b.chatter_freq,
+        bifurcation=b.bifurcation, elapsed=time.perf_counter() - t0, spectral_map=smap,
+    )

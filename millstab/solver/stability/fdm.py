@@ -14,17 +14,13 @@ exponential per mode: A0 is block diagonal) and the depth enters the step matric
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..errors import InvalidInputError
 from ..kernels import stability as kern
 from ..results import StabilityLobes
-from .dde import FloquetEngine, build_dde
+from .dde import FloquetEngine, time_domain_lobes
 from .problem import Progress, StabilityProblem
-from .sdm import time_domain_lobes
-from .tracer import check_speeds
 
 
 class FdmEngine(FloquetEngine):
@@ -41,15 +37,11 @@ class FdmEngine(FloquetEngine):
 
     def prepare(self) -> None:
         self.Phi0, self.Psi = self.dde.step_integrals(self.dt)
-        if self._fixed is not None:
-            self._Pc = self.dde.damping_matrix(self._fixed, self.omega)
 
     def assemble(self, depth: float) -> None:
-        d = self.directional(depth)
-        Pc = self._Pc if self._fixed is not None else self.dde.damping_matrix(d, self.omega)
+        d, Pc = self.cutting(depth)
         m = self.maps
-        # a step couples to the delayed state when a flute cuts at either of its ends
-        m.cut[:] = d.cut | np.roll(d.cut, -1)
+        m.cut[:] = d.cut_at_either_end
         st = kern.fdm_assemble(depth, self.Phi0, self.Psi, self.dde.L, self.dde.Lv, d.Wc, Pc, d.Wd,
                                self.order, m.P, m.R0, m.R1, m.Rp, m.cut)
         self.check_assembly(st, depth)
@@ -66,24 +58,15 @@ def lobes_fdm(
 
     Parameters
     ----------
-    problem : StabilityProblem
-        Modes, flutes, immersion, cutting coefficients.
-    omega_spindle : ndarray
-        Spindle speeds [rad/s].
-    max_depth : float
-        Largest axial depth searched [m].
+    problem, omega_spindle, max_depth, progress
+        As in the lobe-method contract of :mod:`millstab.solver.stability`: the problem, the
+        spindle speeds [rad/s], the largest axial depth searched [m], the progress callback.
     options : LobeOptions
         ``discretization``, ``order`` (1 or 2), ``axial_slices``, ``spectral_map_depths``.
-    progress : callable, optional
-        Called with the fraction done between speeds; may raise ``Cancelled``.
 
     Returns
     -------
     StabilityLobes
     """
-    t0 = time.perf_counter()
-    omega = check_speeds(omega_spindle, max_depth)
-    dde = build_dde(problem, options.discretization, options.axial_slices, max_depth)
-    engine = FdmEngine(dde, order=options.order)
-    return time_domain_lobes("fdm", engine, omega, max_depth, options.spectral_map_depths,
-                             progress, t0)
+    return time_domain_lobes("fdm", problem, omega_spindle, max_depth, options, progress,
+                             lambda dde: FdmEngine(dde, order=options.order))

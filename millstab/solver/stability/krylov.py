@@ -19,18 +19,13 @@ Saad, Y. (2011). Numerical Methods for Large Eigenvalue Problems, 2nd ed. SIAM.
 
 from __future__ import annotations
 
-import math
-import time
-
 import numpy as np
 
-from ..errors import ConvergenceError, InvalidInputError
+from ..errors import InvalidInputError
 from ..kernels import stability as kern
 from ..results import StabilityLobes
-from .dde import FloquetEngine, build_dde
+from .dde import FloquetEngine, time_domain_lobes
 from .problem import Progress, StabilityProblem
-from .sdm import time_domain_lobes
-from .tracer import Multiplier, check_speeds
 
 #: Arnoldi subspace: many lightly damped modes put many multipliers near the dominant one
 KRYLOV_DIM = 30
@@ -63,53 +58,30 @@ class KrylovEngine(FloquetEngine):
         self.Psi = np.ascontiguousarray(Psi[:3])
         self.LPsi = np.ascontiguousarray(np.einsum("pi,jiq->jpq", d.L, self.Psi))
         self.LvPsi = np.ascontiguousarray(np.einsum("pi,jiq->jpq", d.Lv, self.Psi))
-        if self._fixed is not None:
-            self._Pc = d.damping_matrix(self._fixed, self.omega)
 
     def assemble(self, depth: float) -> None:
-        d = self.directional(depth)
-        Pc = self._Pc if self._fixed is not None else self.dde.damping_matrix(d, self.omega)
-        self.active[:] = d.cut | np.roll(d.cut, -1)
+        d, Pc = self.cutting(depth)
+        self.active[:] = d.cut_at_either_end
         st = kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi, self.active,
                                    self.Kw, self.Kv, self.Wdl, self.Zinv)
         self.check_assembly(st, depth)
 
-    def multiplier(self, depth: float) -> Multiplier:
-        self.assemble(float(depth))
+    def arnoldi(self, dim: int) -> int:
         d = self.dde
-        st = kern.arnoldi_lowrank(
+        return kern.arnoldi_lowrank(
             self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active, d.kdel, d.fdel,
-            d.L, d.Lv, d.hist_len, self.v0, self.krylov_dim, self.tol, self.max_restarts,
-            self._out, self._xvec,
+            d.L, d.Lv, d.hist_len, self.v0, dim, self.tol, self.max_restarts, self._out,
+            self._xvec,
         )
-        if st == kern.OVERFLOW:
-            return Multiplier(math.inf, complex(math.inf, 0.0), self._xvec.copy())
-        # an estimate short of the tolerance is kept if its residual still bounds the error of
-        # rho well below the tracer's accuracy; beyond that the result would be a guess
-        if st == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5:
-            raise ConvergenceError(
-                f"the eigenvalues of the monodromy map did not converge at depth {depth:g} m, "
-                f"speed {self.omega:g} rad/s"
-            )
-        return Multiplier(float(self._out[0]), complex(self._out[1], self._out[2]), self._xvec.copy())
 
-    def record(self, v: np.ndarray) -> np.ndarray:
-        d = self.dde
-        out = np.empty(d.state_size)
-        buf = np.empty((d.hist_len + d.steps, d.p))
-        kern.lowrank_apply(self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active,
-                           d.kdel, d.fdel, d.L, d.Lv, d.hist_len, np.ascontiguousarray(v), out, buf)
-        return buf[d.hist_len:].copy()
-
-    def apply(self, v: np.ndarray) -> np.ndarray:
-        """The one-period map applied to a state vector (for checks)."""
+    def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = self.dde
         out = np.empty(d.state_size)
         buf = np.empty((d.hist_len + d.steps, d.p))
         kern.lowrank_apply(self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active,
                            d.kdel, d.fdel, d.L, d.Lv, d.hist_len,
                            np.ascontiguousarray(v, dtype=float), out, buf)
-        return out
+        return out, buf
 
 
 def lobes_krylov(
@@ -123,29 +95,23 @@ def lobes_krylov(
 
     Parameters
     ----------
-    problem : StabilityProblem
-        Modes (any number), flutes, immersion, cutting coefficients.
-    omega_spindle : ndarray
-        Spindle speeds [rad/s].
-    max_depth : float
-        Largest axial depth searched [m].
+    problem, omega_spindle, max_depth, progress
+        As in the lobe-method contract of :mod:`millstab.solver.stability` (any number of
+        modes): the problem, the spindle speeds [rad/s], the largest axial depth searched [m],
+        the progress callback.
     options : LobeOptions
         ``discretization``, ``axial_slices``, ``spectral_map_depths``; ``order`` must be 1.
-    progress : callable, optional
-        Called with the fraction done between speeds; may raise ``Cancelled``.
 
     Returns
     -------
     StabilityLobes
     """
-    t0 = time.perf_counter()
     if options.order != 1:
         raise InvalidInputError("order", options.order, "1 for method krylov (first-order FDM map)")
-    omega = check_speeds(omega_spindle, max_depth)
-    dde = build_dde(problem, options.discretization, options.axial_slices, max_depth)
-    engine = KrylovEngine(dde, krylov_dim=min(KRYLOV_DIM, dde.state_size))
-    return time_domain_lobes("krylov", engine, omega, max_depth, options.spectral_map_depths,
-                             progress, t0)
+    return time_domain_lobes(
+        "krylov", problem, omega_spindle, max_depth, options, progress,
+        lambda dde: KrylovEngine(dde, krylov_dim=min(KRYLOV_DIM, dde.state_size)),
+    )
 
 
 __all__ = ["KrylovEngine", "lobes_krylov"]

@@ -152,3 +152,25 @@ def test_mid_value_sampling_keeps_second_order_with_grid_point_jumps():
                             .depth_limit / fine - 1)) for m in (40, 80, 160)]
     rates = np.log2(np.array(err[:-1]) / np.array(err[1:]))
     assert np.all(rates > 1.7), (err, rates)
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_asymmetric_pitch_agrees_with_multifrequency(order):
+    # 4 flutes 60/80/100/120 deg (not a rotation of its mirror image): flute j lags flute 1 by
+    # flute_angles[j] and removes the surface of flute j-1. The multi-frequency limits are
+    # converged to < 0.1 %. FDM samples the tooth-pass function at the grid points, so its
+    # error does not fall smoothly with m (an entry angle between two points is seen late or
+    # early); at m = 160 it stays within 1.2 % at a/D = 0.05 and 0.2 % in the slot
+    rpm = np.array([6000.0, 9000.0, 12000.0, 15000.0])
+    for aD, tol in ((0.05, 0.02), (1.0, 0.005)):
+        s = spec.System.model_validate({
+            "tool": {"diameter_mm": 10.0, "flutes": 4, "pitch_angles_deg": [60.0, 80.0, 100.0, 120.0]},
+            "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
+            "machine": {"modes": [{**MODE, "direction": "x"}]},
+        })
+        sys_ = spec.system_to_si(s, spec.Operation(radial_depth_mm=10.0 * aD, feed_per_tooth_mm=0.1,
+                                                   milling="down"))
+        ref = compute_lobes(sys_, rad(rpm), 0.02, "multifrequency", LobeOptions()).depth_limit
+        got = compute_lobes(sys_, rad(rpm), 0.02, "fdm",
+                            LobeOptions(discretization=160, order=order)).depth_limit
+        np.testing.assert_allclose(got, ref, rtol=tol)

@@ -94,3 +94,21 @@ def test_auto_picks_krylov_for_many_modes_and_matches_sdm():
 def test_only_first_order():
     with pytest.raises(InvalidInputError):
         compute_lobes(system(4), rad([9000.0]), 0.01, "krylov", LobeOptions(order=2))
+
+
+def test_asymmetric_pitch_slot_agrees_with_multifrequency():
+    # the benchmark mode (922 Hz, zeta 0.011, x) in a slot with 4 flutes 60/80/100/120 deg, whose
+    # mirror image has limits 11-49 % away at these speeds; multi-frequency is converged to
+    # < 0.1 %, the first-order FDM map at m = 160 to ~0.1 %
+    s = spec.System.model_validate({
+        "tool": {"diameter_mm": 10.0, "flutes": 4, "pitch_angles_deg": [60.0, 80.0, 100.0, 120.0]},
+        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
+        "machine": {"modes": [{"frequency_hz": 922.0, "damping_ratio": 0.011,
+                               "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
+    })
+    sys_ = spec.system_to_si(s, spec.Operation(radial_depth_mm=10.0, feed_per_tooth_mm=0.1,
+                                               milling="down"))
+    omega = rad([6000.0, 9000.0, 12000.0, 15000.0])
+    ref = compute_lobes(sys_, omega, 0.02, "multifrequency", LobeOptions()).depth_limit
+    got = compute_lobes(sys_, omega, 0.02, "krylov", LobeOptions(discretization=160)).depth_limit
+    np.testing.assert_allclose(got, ref, rtol=0.004)

@@ -323,3 +323,54 @@ def test_temperature_law_scales_the_limit_exactly():
     # tracer accuracy 1e-4 on each boundary
     np.testing.assert_allclose(warm.depth_limit * ratio, cold.depth_limit, rtol=3e-4)
     np.testing.assert_allclose(warm.chatter_freq, cold.chatter_freq, rtol=1e-3)
+
+
+#: four flutes whose reversed order is not a rotation of the original: a mirrored convention for
+#: the flute positions (flute j ahead of flute 1 instead of behind it) gives another cutter
+ASYMMETRIC_PITCH = [60.0, 80.0, 100.0, 120.0]
+PITCH_RPM = np.array([6000.0, 9000.0, 12000.0, 15000.0])
+
+
+def test_asymmetric_pitch_agrees_with_multifrequency():
+    # the multi-frequency solution (Merdol & Altintas 2004) is an independent method (harmonic
+    # balance of the same periodic DDE, converged to < 0.1 % here); it puts flute j at
+    # phi = Omega t - flute_angles[j] with delay pitch[j-1] / Omega, as the SDM must. (Flute j
+    # placed ahead of flute 1 with the delay of the pitch before it, an inconsistent pairing,
+    # was 25-150 % off at a/D = 0.05.)
+    for aD, m, tol in ((0.05, 80, 0.015), (1.0, 40, 0.025)):
+        sys_ = system(aD=aD, flutes=4, pitch=ASYMMETRIC_PITCH)
+        ref = compute_lobes(sys_, rad(PITCH_RPM), 0.02, "multifrequency", LobeOptions()).depth_limit
+        got = compute_lobes(sys_, rad(PITCH_RPM), 0.02, "sdm",
+                            LobeOptions(discretization=m)).depth_limit
+        # a/D = 0.05, m = 80: 0.8 % at 6000 rpm (two vibration periods per tooth pass), 0.2-0.3 %
+        # above; the slot at m = 40: < 1.8 %
+        np.testing.assert_allclose(got, ref, rtol=tol)
+    # the check can fail: in the slot the mirrored cutter (flutes in reverse order, i.e. flute j
+    # ahead of flute 1) has limits 11-49 % away from these
+    slot = system(aD=1.0, flutes=4, pitch=ASYMMETRIC_PITCH)
+    mirror = system(aD=1.0, flutes=4, pitch=ASYMMETRIC_PITCH[::-1])
+    a, b = (compute_lobes(x, rad(PITCH_RPM), 0.02, "multifrequency", LobeOptions()).depth_limit
+            for x in (slot, mirror))
+    assert np.min(np.abs(b / a - 1)) > 0.08
+
+
+@pytest.mark.parametrize("rpm, expected_mm", [(6000.0, 3.179), (12000.0, 5.339)])
+def test_alternating_pitch_limit_of_the_cross_check(rpm, expected_mm):
+    # 70/110/70/110 deg at a/D = 0.05: the multi-frequency limits (test_multifrequency also
+    # brackets them with an independent zeroth-order SDM written there); m = 160 is converged
+    # to ~0.2 %
+    got = lobes_sdm(build_problem(system(flutes=4, pitch=[70.0, 110.0, 70.0, 110.0])),
+                    rad([rpm]), 0.02, LobeOptions(discretization=160)).depth_limit[0]
+    assert got * 1e3 == pytest.approx(expected_mm, rel=0.005)
+
+
+def test_asymmetric_pitch_converges_to_multifrequency_at_second_order():
+    # at 6000 rpm a tooth pass holds ~2 vibration periods: the discretization error dominates.
+    # SDM's errors against the converged multi-frequency limit: about 13, 3, 0.8, 0.2 % for
+    # m = 20, 40, 80, 160 (the linear interpolation of the delayed state is O(dt^2))
+    sys_ = system(flutes=4, pitch=ASYMMETRIC_PITCH)
+    ref = compute_lobes(sys_, rad([6000.0]), 0.02, "multifrequency", LobeOptions()).depth_limit[0]
+    err = [abs(compute_lobes(sys_, rad([6000.0]), 0.02, "sdm", LobeOptions(discretization=m))
+               .depth_limit[0] / ref - 1) for m in (20, 40, 80, 160)]
+    assert all(b < a / 3.0 for a, b in zip(err, err[1:])), err
+    assert err[-1] < 0.003
