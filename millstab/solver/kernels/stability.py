@@ -952,6 +952,18 @@ def arnoldi_lowrank(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len
 
 
 @jit
+def _start_norm(v0):
+    """Norm of the start vector ``v0``; a zero or non-finite one is replaced first by a fixed
+    vector with every component non-zero (not orthogonal to any one eigenvector in practice)."""
+    nrm = np.sqrt(np.sum(v0 * v0))
+    if not nrm > 0.0 or not np.isfinite(nrm):
+        for i in range(v0.size):
+            v0[i] = 1.0 + 0.1 * np.sin(1.0 + i)
+        nrm = np.sqrt(np.sum(v0 * v0))
+    return nrm
+
+
+@jit
 def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, kdel, fdel, L,
              hist_len, v0, ncv, tol, max_restarts, out, xvec):
     """Dominant eigenvalue of the monodromy map by restarted Arnoldi on its action.
@@ -977,11 +989,7 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
     out[1] = 0.0
     out[2] = 0.0
     out[3] = np.inf
-    nrm0 = np.sqrt(np.sum(v0 * v0))
-    if not nrm0 > 0.0 or not np.isfinite(nrm0):
-        for i in range(N):
-            v0[i] = 1.0 + 0.1 * np.sin(1.0 + i)
-        nrm0 = np.sqrt(np.sum(v0 * v0))
+    nrm0 = _start_norm(v0)
     for rs in range(max_restarts + 1):
         V[0] = v0 / nrm0
         H[:, :] = 0.0
@@ -1051,11 +1059,7 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
             for i in range(k):
                 s += y[i] * V[i, l]
             xvec[l] = s
-        nrm0 = np.sqrt(np.sum(v0 * v0))
-        if not nrm0 > 0.0:
-            for i in range(N):
-                v0[i] = 1.0 + 0.1 * np.sin(1.0 + i)
-            nrm0 = np.sqrt(np.sum(v0 * v0))
+        nrm0 = _start_norm(v0)
         if done:
             status = OK
             break

@@ -47,13 +47,8 @@ class FdmEngine(FloquetEngine):
         self.check_assembly(st, depth)
 
 
-def lobes_fdm(
-    problem: StabilityProblem,
-    omega_spindle: np.ndarray,
-    max_depth: float,
-    options,
-    progress: Progress | None = None,
-) -> StabilityLobes:
+def lobes_fdm(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth: float, options,
+              progress: Progress | None = None) -> StabilityLobes:
     """Stability boundary by the full-discretization method.
 
     Parameters

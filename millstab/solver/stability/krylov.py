@@ -84,13 +84,8 @@ class KrylovEngine(FloquetEngine):
         return out, buf
 
 
-def lobes_krylov(
-    problem: StabilityProblem,
-    omega_spindle: np.ndarray,
-    max_depth: float,
-    options,
-    progress: Progress | None = None,
-) -> StabilityLobes:
+def lobes_krylov(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth: float,
+                 options, progress: Progress | None = None) -> StabilityLobes:
     """Stability boundary by matrix-free Floquet analysis of the first-order FDM map.
 
     Parameters

@@ -38,13 +38,8 @@ class SdmEngine(FloquetEngine):
                           d.Wd, m.cut, self.dt, self.P0, m.P, m.R0, m.R1)
 
 
-def lobes_sdm(
-    problem: StabilityProblem,
-    omega_spindle: np.ndarray,
-    max_depth: float,
-    options,
-    progress: Progress | None = None,
-) -> StabilityLobes:
+def lobes_sdm(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth: float, options,
+              progress: Progress | None = None) -> StabilityLobes:
     """Stability boundary by the first-order semi-discretization.
 
     Parameters

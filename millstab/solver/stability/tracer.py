@@ -364,16 +364,12 @@ def spectral_map(
 
     Parameters
     ----------
-    radius_at : callable
-        Speed index -> radius function of the depth at that speed.
-    omega_spindle : ndarray
-        Spindle speeds [rad/s].
+    radius_at, omega_spindle, progress
+        As in :func:`trace_boundary`.
     max_depth : float
         Largest depth of the grid [m].
     count : int
         Number of depths (>= 2).
-    progress : callable, optional
-        Called with the fraction done between speeds; may raise ``Cancelled``.
     """
     if count < 2:
         raise InvalidInputError("spectral_map_depths", count, "an integer >= 2")

@@ -42,9 +42,13 @@ def test_every_operation_conforms_to_its_schema(fuzz_env):
             nonlocal calls
             calls += 1
             # cross-field rules (radial depth <= diameter, stop > start, ...) are not expressible
-            # in JSON Schema, so a schema-valid body may rightly get 422: that check is excluded
-            case.call_and_validate(headers={"X-API-Key": key},
-                                   excluded_checks=[schemathesis.checks.positive_data_acceptance])
+            # in JSON Schema, so a schema-valid body may rightly get 422: that check is excluded.
+            # /healthz answers its documented 503 when the generated jobs keep every worker busy
+            # past its timeout: there, a 5xx is the right answer (its schema is still checked)
+            excluded = [schemathesis.checks.positive_data_acceptance]
+            if op.path == "/healthz":
+                excluded.append(schemathesis.checks.not_a_server_error)
+            case.call_and_validate(headers={"X-API-Key": key}, excluded_checks=excluded)
 
         check()
     assert calls >= 200

@@ -38,7 +38,8 @@ def test_each_flute_lags_flute_one_and_cuts_the_chip_of_the_pitch_before_it():
     stiff = modes((3000.0, 0.05, 1e12, (1, 0, 0)), (3000.0, 0.05, 1e12, (0, 1, 0)))
     system = cutter(PITCH_DEG, 0.5, stiff)
     omega = rpm(6000.0)
-    res = simulate_cut(system, omega, 0.002, revolutions=20, surface="angular", sample_rate=200000.0)
+    res = simulate_cut(system, omega, 0.002, revolutions=20, surface="angular",
+                       sample_rate=200000.0)
     late = res.time > 0.5 * res.time[-1]  # after the feed ramp
     chip = res.chip_thickness[late]
     expected = 1e-4 * 4 * np.roll(PITCH_DEG, 1) / 360.0

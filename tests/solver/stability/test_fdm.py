@@ -13,6 +13,8 @@ from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
 from millstab.solver.stability.dde import build_dde
 from millstab.solver.stability.fdm import FdmEngine
 
+from _slot_exact import analytic_slot_boundary
+
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
 WN = 2 * np.pi * 922.0
 
@@ -56,22 +58,6 @@ def test_arnoldi_radius_equals_dense_eigenvalues_second_order_with_damping():
     eig = np.linalg.eigvals(eng.maps.dense())
     # Arnoldi residual 1e-9 on a well separated dominant multiplier
     assert mult.rho == pytest.approx(np.abs(eig).max(), rel=1e-7)
-
-
-def analytic_slot_boundary(rpm, flutes=4, kr=1 / 3.0, Kt=6e8, k=1340049.6, zeta=0.011):
-    """Exact boundary of the 1-DOF slot with 4 flutes (constant h = K_r): D-subdivision."""
-    w = np.linspace(WN * 1.0001, WN * 1.6, 40001)
-    G = 1.0 / (k * (1 - (w / WN) ** 2 + 2j * zeta * w / WN))
-    b = -1.0 / (2 * kr * Kt * G.real)
-    c = kr * Kt * b * np.abs(G) ** 2
-    theta = np.mod(np.arctan2(G.imag / c, 1 + G.real / c), 2 * np.pi)
-    env = np.full(np.size(rpm), np.inf)
-    for j in range(40):
-        n_rpm = 60.0 / (flutes * (theta + 2 * np.pi * j) / w)
-        order = np.argsort(n_rpm)
-        inside = (rpm >= n_rpm.min()) & (rpm <= n_rpm.max())
-        env[inside] = np.minimum(env[inside], np.interp(rpm[inside], n_rpm[order], b[order]))
-    return env
 
 
 @pytest.mark.parametrize("order", [1, 2])

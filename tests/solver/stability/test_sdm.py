@@ -16,6 +16,8 @@ from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
 from millstab.solver.stability.dde import build_dde
 from millstab.solver.stability.sdm import SdmEngine, lobes_sdm
 
+from _slot_exact import analytic_slot_boundary
+
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
 WN = 2 * np.pi * 922.0
 MASS = 1340049.6 / WN**2
@@ -112,26 +114,6 @@ def test_zero_depth_radius_is_the_free_vibration_decay():
     eng = engine_at(system(aD=0.3, directions=("x", "y")), 10000, m=40, depth=0.0)
     T = 2 * np.pi / (2 * rad(10000))
     assert eng.multiplier(0.0).rho == pytest.approx(math.exp(-0.011 * WN * T), rel=1e-9)
-
-
-def analytic_slot_boundary(rpm, flutes=4, kr=1 / 3.0, Kt=6e8, k=1340049.6, zeta=0.011):
-    """Exact boundary of the 1-DOF slot with >= 4 even flutes: h(t) = K_r constant.
-
-    x'' + 2 zeta wn x' + wn^2 x = -(b K_r / m)(x - x(t - tau)) has the classic D-subdivision
-    solution b = -1 / (2 K_r Re G(i w)), tau = (theta + 2 pi j) / w along each lobe j.
-    """
-    w = np.linspace(WN * 1.0001, WN * 1.6, 40001)
-    G = 1.0 / (k * (1 - (w / WN) ** 2 + 2j * zeta * w / WN))
-    b = -1.0 / (2 * kr * Kt * G.real)
-    c = kr * Kt * b * np.abs(G) ** 2
-    theta = np.mod(np.arctan2(G.imag / c, 1 + G.real / c), 2 * np.pi)
-    env = np.full(np.size(rpm), np.inf)
-    for j in range(0, 40):
-        n_rpm = 60.0 / (flutes * (theta + 2 * np.pi * j) / w)
-        order = np.argsort(n_rpm)
-        inside = (rpm >= n_rpm.min()) & (rpm <= n_rpm.max())
-        env[inside] = np.minimum(env[inside], np.interp(rpm[inside], n_rpm[order], b[order]))
-    return env
 
 
 def test_constant_coefficient_slot_matches_the_analytic_boundary_and_converges():
