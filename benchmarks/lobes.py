@@ -14,6 +14,7 @@ Cases
   those speeds.
 - A 20-mode system (tool modes in x and y, oblique workpiece modes): 200 speeds with ``krylov``,
   against ``fdm`` (the same map with dense step matrices) as its baseline.
+- ZOA for 1000 speeds against a plain Python loop of the same algorithm (``lobes_zoa.py``).
 
 Timings are wall-clock on whatever machine runs this; on a shared machine they are noisy.
 """
@@ -33,6 +34,8 @@ from millstab.solver import spec  # noqa: E402
 from millstab.solver.stability import LobeOptions, build_problem, compute_lobes  # noqa: E402
 from millstab.solver.stability.dde import build_dde  # noqa: E402
 from millstab.solver.stability.tracer import RTOL  # noqa: E402
+
+from lobes_zoa import main as zoa_benchmark  # noqa: E402  (beside this script, on sys.path)
 
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
 RPM = np.linspace(5000, 25000, 200)
@@ -148,6 +151,9 @@ def main():
     diff = np.median(np.abs(kry.depth_limit[both] / fdm.depth_limit[both] - 1))
     print(f"{'20 modes a/D=0.5 krylov (200 sp.)':34s} {t_kry:9.3f} {t_fdm:11.2f} {t_fdm / t_kry:7.1f} "
           f"{diff:15.2e}   (baseline: dense fdm; median |rel diff|)")
+    print()
+    zoa_benchmark()
+
 
 if __name__ == "__main__":
     main()

@@ -118,8 +118,8 @@ def merge_lobes(results: list[dict]) -> dict:
 
 # ---------------------------------------------------------------------------- identification
 class IdentifyPayload:
-    """The unit of an identification job: the stored campaign's id and its zip (base64), so that
-    a worker on another machine needs no shared folder."""
+    """The unit of an identification or a diagnosis job: the stored campaign's id and its zip
+    (base64), so that a worker on another machine needs no shared folder."""
 
     @staticmethod
     def model_validate(data: dict) -> dict:
@@ -137,6 +137,15 @@ def identify(payload: dict, progress=None):
     from ..solver.api import solve_identification
 
     return solve_identification(base64.b64decode(payload["zip_base64"]), progress)
+
+
+def diagnose(payload: dict, progress=None):
+    """Run :func:`millstab.solver.api.solve_diagnosis` on the payload's campaign."""
+    import base64
+
+    from ..solver.api import solve_diagnosis
+
+    return solve_diagnosis(base64.b64decode(payload["zip_base64"]), progress)
 
 
 # ------------------------------------------------------------------------------------ health
@@ -169,6 +178,10 @@ KINDS: dict[str, JobKind] = {
     "identify": JobKind(
         request_model="millstab.worker.kinds:IdentifyPayload",
         solver="millstab.worker.kinds:identify",
+    ),
+    "diagnose": JobKind(
+        request_model="millstab.worker.kinds:IdentifyPayload",
+        solver="millstab.worker.kinds:diagnose",
     ),
     "ping": JobKind(
         request_model="millstab.worker.kinds:PingRequest",

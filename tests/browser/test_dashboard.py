@@ -151,3 +151,37 @@ def test_simulation_figures_are_shown(page, server):
     assert fx == result["signals"]["Fx_N"][::max(1, -(-n // 20000))]
     for name in names[1:]:
         assert page.evaluate(f"document.getElementById('chart-{name}').data.length") > 0, name
+
+
+def test_seed_campaign_diagnosis_shows_the_selected_effect_and_its_chart(page, server, tmp_path):
+    good_zip = tmp_path / "seed-paper-stability.zip"
+    with zipfile.ZipFile(good_zip, "w") as zf:
+        zf.writestr("seed-paper-stability/campaign.json", (SEED / "campaign.json").read_text())
+    page.click('.tab[data-tab="campaign"]')
+    assert page.is_disabled("#diagnose")
+    page.set_input_files("#campaign-file", str(good_zip))
+    page.click("#campaign-upload")
+    page.wait_for_function("window.millstab.state === 'uploaded'", timeout=20000)
+    page.click("#diagnose")
+    page.wait_for_function("window.millstab.state === 'done' || window.millstab.state === 'error' "
+                           "|| window.millstab.state === 'failed'", timeout=90000)
+    assert page.evaluate("window.millstab.state") == "done", page.inner_text("#campaign-status")
+    job_id = page.evaluate("window.millstab.jobId")
+    assert httpx.get(f"{server.url}/v1/jobs/{job_id}").json()["kind"] == "diagnose"
+    report = httpx.get(f"{server.url}/v1/jobs/{job_id}/result").json()
+    # the summary names the report's selected effects and its fit before and after
+    assert page.inner_text("#diagnosis-selected") == ", ".join(report["selected"])
+    fit = page.inner_text("#diagnosis-fit")
+    for side in ("before", "after"):
+        assert f"{report['fit'][side]['label_accuracy']:.3f}" in fit
+    # the chart: the nominal boundary (dashed) and the corrected lobes of the first condition, as
+    # the report has them; the hypotheses' bars below
+    names = page.evaluate("window.millstab.chartNames")
+    assert names[0] == "stability" and names[-1] == "hypotheses"
+    traces = page.evaluate("Object.fromEntries(document.getElementById('chart').data"
+                           ".map(t => [t.name, Array.from(t.y || [])]))")
+    first = report["boundaries"][0]
+    assert traces["nominal boundary (before)"] == [p["axial_depth_limit_mm"] for p in first["before"]["boundary"]]
+    assert traces[f"boundary ({first['after']['method']})"] == [p["axial_depth_limit_mm"] for p in first["after"]["boundary"]]
+    bars = page.evaluate("Array.from(document.getElementById('chart-hypotheses').data[0].y)")
+    assert bars == [h["delta_bic"] for h in report["hypotheses"]]

@@ -1,11 +1,13 @@
-"""Campaign uploads (``POST /v1/campaigns``) and identification jobs (``POST /v1/identifications``).
+"""Campaign uploads (``POST /v1/campaigns``), identification jobs (``POST /v1/identifications``) and
+diagnosis jobs (``POST /v1/diagnoses``).
 
 An uploaded zip is checked as a whole by the campaign reader of :mod:`millstab.solver.io`; a
 campaign with problems is refused with every problem (file, line or JSON path, message) as
 problem+json, so nothing is half-imported. An accepted one is stored under
 ``MILLSTAB_DATA_DIR/campaigns/<id>/`` (written to a temporary folder and renamed into place, so a
-reader never sees a partial campaign), owned by the caller's API key. An identification job
-carries the campaign's zip in its payload, so a worker on another machine needs no shared folder.
+reader never sees a partial campaign), owned by the caller's API key. An identification or a
+diagnosis job carries the campaign's zip in its payload, so a worker on another machine needs no
+shared folder.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from fastapi.responses import JSONResponse, Response
 
 from ..jobs import JobService
 from .deps import get_owner, get_service, get_settings
-from .models import CampaignList, CampaignSummary, IdentificationRequest, JobStatus
+from .models import CampaignList, CampaignSummary, DiagnosisRequest, IdentificationRequest, JobStatus
 from .problems import ApiProblem, responses
 from .settings import ApiSettings
 
@@ -139,7 +141,7 @@ def view(meta: dict) -> dict:
 
     out = {k: v for k, v in meta.items() if k != "owner"}
     out["created_at"] = iso(meta["created_at"])
-    out["links"] = {"self": base, "identify": "/v1/identifications"}
+    out["links"] = {"self": base, "identify": "/v1/identifications", "diagnose": "/v1/diagnoses"}
     return out
 
 
@@ -210,7 +212,7 @@ def get_campaign(campaign_id: str, owner: Owner, settings: Settings_):
 
 
 @router.delete("/v1/campaigns/{campaign_id}", status_code=204, tags=["campaigns"],
-               summary="Delete a stored campaign (identification jobs and their results stay)",
+               summary="Delete a stored campaign (identification and diagnosis jobs and their results stay)",
                responses={204: {"description": "Deleted"}, **responses(401, 404)})
 def delete_campaign(campaign_id: str, owner: Owner, settings: Settings_):
     _meta_or_404(settings, campaign_id, owner)
@@ -223,15 +225,30 @@ def delete_campaign(campaign_id: str, owner: Owner, settings: Settings_):
              responses={**responses(401, 404, 413, 422)})
 def submit_identification(body: IdentificationRequest, owner: Owner, service: Service, settings: Settings_,
                           idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
+    return _submit_on_campaign(service, settings, owner, "identify", body.campaign_id, idempotency_key)
+
+
+@router.post("/v1/diagnoses", status_code=202, response_model=JobStatus, tags=["jobs"],
+             summary="Submit a diagnosis job on a stored campaign (millstab.diagnosis/1 result)",
+             responses={**responses(401, 404, 413, 422)})
+def submit_diagnosis(body: DiagnosisRequest, owner: Owner, service: Service, settings: Settings_,
+                     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
+    return _submit_on_campaign(service, settings, owner, "diagnose", body.campaign_id, idempotency_key)
+
+
+def _submit_on_campaign(service: JobService, settings: ApiSettings, owner: str, kind: str, campaign_id: str,
+                        idempotency_key: str | None):
+    """Submit a ``kind`` job whose one unit carries the stored campaign's zip; the job's request
+    (what idempotency compares) is the campaign id alone."""
     from .routes import submit_response
 
-    _meta_or_404(settings, body.campaign_id, owner)
-    blob = campaign_store(settings).blob(body.campaign_id)
+    _meta_or_404(settings, campaign_id, owner)
+    blob = campaign_store(settings).blob(campaign_id)
     if blob is None:
-        raise ApiProblem(404, "Not found", f"no campaign {body.campaign_id}", "/problems/campaign-not-found")
-    request = {"campaign_id": body.campaign_id}
-    payload = {"campaign_id": body.campaign_id, "zip_base64": base64.b64encode(blob).decode("ascii")}
-    return submit_response(service, owner, "identify", request, idempotency_key, payloads=[payload])
+        raise ApiProblem(404, "Not found", f"no campaign {campaign_id}", "/problems/campaign-not-found")
+    request = {"campaign_id": campaign_id}
+    payload = {"campaign_id": campaign_id, "zip_base64": base64.b64encode(blob).decode("ascii")}
+    return submit_response(service, owner, kind, request, idempotency_key, payloads=[payload])
 
 
 def load_campaign(settings: ApiSettings, campaign_id: str):

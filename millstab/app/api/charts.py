@@ -15,6 +15,8 @@ CHART_BUILDERS: dict[str, tuple[str, str, bool]] = {
     "simulate": ("millstab.app.charts.simulate:simulation_figures", "millstab.solver.spec:SimulationResult", True),
     "identify": ("millstab.app.api.charts:identification_figures",
                  "millstab.solver.identify.report:IdentificationReport", True),
+    "diagnose": ("millstab.app.api.charts:diagnosis_figures",
+                 "millstab.solver.diagnose.report:DiagnosisReport", True),
 }
 
 _DTYPES = {"f8": np.float64, "f4": np.float32, "i4": np.int32, "u4": np.uint32, "i2": np.int16,
@@ -80,6 +82,19 @@ def identification_figures(report, data) -> dict:
         out["frf"] = frf_figure(report, data)
     if report.cutting is not None:
         out["coefficients"] = coefficient_figure(report)
+    return out
+
+
+def diagnosis_figures(report) -> dict:
+    """The figures of a diagnosis: the corrected lobes against the nominal boundary with the cuts,
+    one per operating condition the report gives a boundary for (``stability``, ``stability_2``,
+    ...), then the hypotheses' change of BIC (``hypotheses``, when any was fitted)."""
+    from ..charts import diagnose as charts
+
+    out = {("stability" if i == 0 else f"stability_{i + 1}"): charts.boundary_figure(report, b)
+           for i, b in enumerate(report.boundaries)}
+    if report.hypotheses:
+        out["hypotheses"] = charts.hypotheses_figure(report)
     return out
 
 

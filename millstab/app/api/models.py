@@ -18,7 +18,7 @@ class JobStatus(BaseModel):
     """The status of a job."""
 
     id: str
-    kind: str = Field(description='"lobes", "simulate" or "identify".')
+    kind: str = Field(description='"lobes", "simulate", "identify" or "diagnose".')
     state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     progress: float = Field(ge=0, le=1, description="Fraction done, 0..1.")
     chunks: Chunks
@@ -52,6 +52,14 @@ class ExampleInfo(BaseModel):
 
 class IdentificationRequest(BaseModel):
     """An identification job on a stored campaign."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    campaign_id: str = Field(min_length=1, max_length=64, description="Id from POST /v1/campaigns.")
+
+
+class DiagnosisRequest(BaseModel):
+    """A diagnosis job on a stored campaign."""
 
     model_config = ConfigDict(extra="forbid")
 

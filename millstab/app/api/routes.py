@@ -119,7 +119,8 @@ def get_result(job_id: str, owner: Owner, service: Service):
 def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[ApiSettings, Depends(get_settings)],
               figure: Annotated[str | None, Query(max_length=64, description="Which figure (simulations: "
                                                    "force, spectrum, chip_thickness, surface; identifications: "
-                                                   "stability, frf, coefficients); default the first. "
+                                                   "stability, frf, coefficients; diagnoses: stability, hypotheses); "
+                                                   "default the first. "
                                                    "The X-Chart-Figures header lists them.")] = None):
     job = _finished(service, job_id, owner)
     context = None

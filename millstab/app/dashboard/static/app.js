@@ -185,7 +185,7 @@ function fallbackFigure(kind, result) {
 }
 
 // Every figure of a finished job: the first in #chart, the others (simulation spectrum, chip
-// thickness, surface; identification FRFs, coefficients) below it.
+// thickness, surface; identification FRFs, coefficients; diagnosis conditions, hypotheses) below it.
 async function showResult(job, loc) {
   const result = await (await fetch(loc + "/result", { headers: headers() })).json();
   const cr = await fetch(loc + "/chart", { headers: headers() });
@@ -245,7 +245,8 @@ async function uploadCampaign() {
   const file = $("#campaign-file").files[0];
   $("#campaign-errors").innerHTML = "";
   $("#campaign-summary").innerHTML = "";
-  $("#identify").disabled = true;
+  $("#diagnosis-summary").innerHTML = "";
+  setCampaignButtons(false);
   window.millstab.campaignId = null;
   if (!file) { $("#campaign-status").textContent = "choose a campaign zip first"; return; }
   window.millstab.state = "uploading";
@@ -265,18 +266,43 @@ async function uploadCampaign() {
   }
   window.millstab.campaignId = body.id;
   showCampaign(body);
-  $("#identify").disabled = false;
+  setCampaignButtons(true);
   $("#campaign-status").textContent = "uploaded";
   window.millstab.state = "uploaded";
 }
 
-async function identify() {
-  $("#identify").disabled = true;
+function setCampaignButtons(enabled) {
+  $("#identify").disabled = !enabled;
+  $("#diagnose").disabled = !enabled;
+}
+
+function num(v, digits = 3) { return v == null ? "n/a" : Number(v).toFixed(digits); }
+
+// The summary of a diagnosis report: the selected effects, the fit before and after, the located
+// mismatches (millstab.diagnosis/1).
+function showDiagnosis(report) {
+  const b = report.fit.before, a = report.fit.after;
+  const rows = [["label accuracy", "label_accuracy"], ["force NRMSE", "force_nrmse"],
+                ["negative log-likelihood [nats]", "negative_log_likelihood"]];
+  const where = (report.where || []).map((w) =>
+    `<li>${esc(w.what)}${w.significant === false ? " (within noise)" : ""}</li>`).join("") || "<li>nowhere</li>";
+  $("#diagnosis-summary").innerHTML =
+    `<p>Selected: <b id="diagnosis-selected">${esc(report.selected.join(", "))}</b>` +
+    (report.mismatch_found ? "" : " (the nominal model explains the cuts)") + "</p>" +
+    `<table id="diagnosis-fit"><tr><th></th><th>nominal (before)</th><th>corrected (after)</th></tr>` +
+    rows.map(([name, k]) => `<tr><td>${esc(name)}</td><td>${num(b[k])}</td><td>${num(a[k])}</td></tr>`).join("") +
+    "</table>" + `<p>Where the nominal model misses:</p><ul>${where}</ul>`;
+}
+
+// Runs a job on the uploaded campaign (identification or diagnosis) and shows its result.
+async function campaignJob(url, kind) {
+  setCampaignButtons(false);
   $("#campaign-progress").value = 0;
+  $("#diagnosis-summary").innerHTML = "";
   window.millstab.state = "submitting";
   try {
-    const r = await fetch("/v1/identifications", { method: "POST", headers: headers({ "Content-Type": "application/json" }),
-                                                    body: JSON.stringify({ campaign_id: window.millstab.campaignId }) });
+    const r = await fetch(url, { method: "POST", headers: headers({ "Content-Type": "application/json" }),
+                                 body: JSON.stringify({ campaign_id: window.millstab.campaignId }) });
     const job = await r.json();
     if (r.status !== 202) {
       $("#campaign-status").textContent = `${job.title}: ${job.detail || ""}`;
@@ -293,15 +319,19 @@ async function identify() {
       return;
     }
     await showResult(job, loc);
+    if (kind === "diagnose") showDiagnosis(window.millstab.result);
     $("#campaign-status").textContent = "succeeded";
     window.millstab.state = "done";
   } catch (e) {
     $("#campaign-status").textContent = "error: " + e.message;
     window.millstab.state = "error";
   } finally {
-    $("#identify").disabled = !window.millstab.campaignId;
+    setCampaignButtons(!!window.millstab.campaignId);
   }
 }
+
+const identify = () => campaignJob("/v1/identifications", "identify");
+const diagnose = () => campaignJob("/v1/diagnoses", "diagnose");
 
 async function run() {
   clearMessages();
@@ -361,6 +391,7 @@ function init() {
   document.querySelectorAll(".tab").forEach((t) => t.addEventListener("click", () => showTab(t.dataset.tab)));
   $("#campaign-upload").addEventListener("click", uploadCampaign);
   $("#identify").addEventListener("click", identify);
+  $("#diagnose").addEventListener("click", diagnose);
   setKind("lobes");
   loadExamples();
   window.millstab.state = "ready";
