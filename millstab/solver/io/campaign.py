@@ -9,6 +9,8 @@ folder (or file) and a rename, so a reader never sees a partial campaign either.
 
 from __future__ import annotations
 
+import abc
+
 import io
 import json
 import os
@@ -105,11 +107,12 @@ class CampaignSummary:
 
 
 # ------------------------------------------------------------------------------------- sources
-class _Source:
+class _Source(abc.ABC):
     """Read-only access to the files of a campaign by relative POSIX path."""
 
-    def read(self, rel: str) -> bytes:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def read(self, rel: str) -> bytes:
+        """The bytes of the file at ``rel``."""
 
 
 class _FolderSource(_Source):
