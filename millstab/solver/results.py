@@ -48,6 +48,8 @@ class StabilityLobes:
         Individual lobes (frequency-domain methods).
     spectral_map : SpectralMap, optional
         Spectral radius on a grid (time-domain methods, on request).
+    warnings : tuple of str
+        What the caller should know about the accuracy of this boundary.
     """
 
     method: str
@@ -58,3 +60,4 @@ class StabilityLobes:
     elapsed: float
     lobes: tuple[LobeCurve, ...] | None = None
     spectral_map: SpectralMap | None = None
+    warnings: tuple[str, ...] = ()

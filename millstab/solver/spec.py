@@ -520,6 +520,11 @@ class LobeResult(_Model):
     lobes: list[LobeCurve] | None = Field(None, description="Lobes per lobe number (zoa).")
     spectral_map: SpectralMap | None = None
     elapsed_s: float
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="What to know about the accuracy of this boundary (e.g. speeds where the "
+        "discretization resolves the chatter vibration too coarsely).",
+    )
 
 
 def _opt(v: float, scale: float = 1.0) -> float | None:
@@ -558,7 +563,8 @@ def lobe_result_from(lobes: "model.StabilityLobes") -> LobeResult:
             spectral_radius=[[float(x) for x in row] for row in m.spectral_radius],
         )
     return LobeResult(
-        method=lobes.method, boundary=pts, lobes=curves, spectral_map=smap, elapsed_s=float(lobes.elapsed)
+        method=lobes.method, boundary=pts, lobes=curves, spectral_map=smap,
+        elapsed_s=float(lobes.elapsed), warnings=list(lobes.warnings),
     )
 
 

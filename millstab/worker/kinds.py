@@ -85,6 +85,7 @@ def merge_lobes(results: list[dict]) -> dict:
     merged: dict[str, Any] = {k: v for k, v in first.items()}
     merged["boundary"] = [p for r in results for p in r["boundary"]]
     merged["elapsed_s"] = float(sum(r.get("elapsed_s", 0.0) for r in results))
+    merged["warnings"] = [w for r in results for w in r.get("warnings", [])]
     if all(r.get("lobes") is not None for r in results):
         by_number: dict[int, dict[tuple, tuple]] = {}
         for r in results:

@@ -73,6 +73,21 @@ def test_benchmark_lobes_are_plotted_as_the_api_computes_them(page, server):
     assert float(page.get_attribute("#progress", "value") or page.evaluate("document.getElementById('progress').value")) == 1.0
 
 
+def test_a_coarse_time_domain_boundary_shows_its_warning(page, server):
+    page.select_option('[data-path="method"]', "sdm")
+    page.fill('[data-path="spindle_speed_rpm.start"]', "1500")
+    page.fill('[data-path="spindle_speed_rpm.stop"]', "2000")
+    page.fill('[data-path="spindle_speed_rpm.count"]', "3")
+    page.click("#run")
+    page.wait_for_function("window.millstab.state === 'done' || window.millstab.state === 'error'", timeout=60000)
+    assert page.evaluate("window.millstab.state") == "done", page.inner_text("#status")
+    job_id = page.evaluate("window.millstab.jobId")
+    result = httpx.get(f"{server.url}/v1/jobs/{job_id}/result").json()
+    assert result["warnings"]
+    assert page.is_visible("#result-warnings")
+    assert page.inner_text("#result-warnings") == "\n".join(f"warning: {w}" for w in result["warnings"])
+
+
 def test_invalid_field_shows_its_message_next_to_it(page):
     page.fill('[data-path="system.tool.flutes"]', "0")
     page.click("#run")

@@ -21,6 +21,8 @@ def lobes_command(
 
     req = load_request(request, spec.LobeRequest)
     result = run_solver(solve_lobes, req, label="lobes")
+    for warning in result.warnings:
+        typer.echo(f"warning: {warning}", err=True)
     write_json(result, out)
     if html is not None:
         from ..charts.lobes import lobe_figure

@@ -13,7 +13,9 @@ one, and an unknown name raises an error listing the valid ones.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +33,11 @@ METHODS: dict[str, str] = {
     "fdm": "millstab.solver.stability.fdm:lobes_fdm",
     "krylov": "millstab.solver.stability.krylov:lobes_krylov",
 }
+
+#: time-domain steps per period of the chatter vibration below which the boundary is reported as
+#: under-resolved: the second-order error is then above a few percent, and of the unconservative
+#: sign (benchmark mode at 1500 rpm: 3.3 % at 10 steps, 90 % at 2.2 steps; see test_api.py)
+MIN_STEPS_PER_VIBRATION = 10
 
 #: above this many modes, ``auto`` picks the matrix-free Floquet method (SDM's per-step
 #: exponential grows as n^3: ~6 s for 12 modes and 200 speeds, ~40 s for 20; krylov ~1-3 s)
@@ -111,7 +118,49 @@ def compute_lobes(
     problem = build_problem(system)
     name = resolve_method(method, problem)
     omega = np.ascontiguousarray(np.atleast_1d(omega_spindle), dtype=float)
-    return method_function(name)(problem, omega, float(max_depth), options, progress)
+    lobes = method_function(name)(problem, omega, float(max_depth), options, progress)
+    if name in ("sdm", "fdm", "krylov"):
+        warnings = resolution_warnings(lobes, problem.flutes, options.discretization)
+        lobes = dataclasses.replace(lobes, warnings=lobes.warnings + warnings)
+    return lobes
+
+
+def resolution_warnings(lobes: StabilityLobes, flutes: int, discretization: int) -> tuple[str, ...]:
+    """Warn where ``discretization`` steps per tooth pass resolve the chatter vibration too coarsely.
+
+    Parameters
+    ----------
+    lobes : StabilityLobes
+        A time-domain boundary.
+    flutes : int
+        Number of flutes (the step is a tooth period / ``discretization``).
+    discretization : int
+        Steps per tooth period.
+
+    Returns
+    -------
+    tuple of str
+        One message naming the speeds, the fewest steps per vibration period and the
+        discretization that resolves them all; empty when every speed is resolved.
+    """
+    tooth_period = 2 * np.pi / (flutes * lobes.omega_spindle)
+    cycles = lobes.chatter_freq * tooth_period  # chatter periods per tooth pass (NaN: no limit)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        steps = discretization / cycles
+    bad = np.isfinite(steps) & (steps < MIN_STEPS_PER_VIBRATION)
+    if not bad.any():
+        return ()
+    rpm = lobes.omega_spindle[bad] * 60 / (2 * np.pi)
+    worst = int(np.argmin(np.where(bad, steps, np.inf)))
+    # 10 % spare: the chatter frequency itself moves a little as the discretization is refined
+    needed = int(math.ceil(1.1 * MIN_STEPS_PER_VIBRATION * np.nanmax(cycles[bad])))
+    return (
+        f"discretization {discretization} resolves the chatter vibration with fewer than "
+        f"{MIN_STEPS_PER_VIBRATION} steps per period at {int(bad.sum())} of {bad.size} speeds "
+        f"({rpm.min():.0f}-{rpm.max():.0f} rpm; {steps[worst]:.1f} at "
+        f"{lobes.omega_spindle[worst] * 60 / (2 * np.pi):.0f} rpm): the depth limit there is "
+        f"over-estimated; discretization {needed} resolves them",
+    )
 
 
 __all__ = [

@@ -207,6 +207,9 @@ async function showResult(job, loc) {
     await Plotly.newPlot(div, f.data, f.layout || {}, { responsive: true });
     figures.push(f);
   }
+  const warnings = $("#result-warnings");
+  warnings.textContent = (result.warnings || []).map((w) => `warning: ${w}`).join("\n");
+  warnings.hidden = !(result.warnings || []).length;
   const blob = new Blob([JSON.stringify(result, null, 1)], { type: "application/json" });
   const a = $("#download");
   a.href = URL.createObjectURL(blob);
