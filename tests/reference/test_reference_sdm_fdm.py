@@ -66,7 +66,7 @@ def test_published_boundary(name, method, aD):
     keep = (ref["n_transitions"] == 1) & ~flank & np.isfinite(theirs)
     assert keep.sum() > 120  # most of the 201 speeds take part
     rel = np.abs(mine[keep] / theirs[keep] - 1)
-    # the tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
+    # the acceptance tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
     # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % median, ours
     # lower at most speeds: the published code is a different discretization (the zeroth-order
     # SDM with 20-point step sums), reproduced exactly by test_published_sdm_discretization

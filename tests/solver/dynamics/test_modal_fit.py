@@ -1,5 +1,5 @@
 """Synthetic truth for the modal fit: FRFs made from known modes plus noise give the modes back
-(frequency within 0.5 %, damping within 10 %, stiffness within 5 %, the issue's tolerances)."""
+(frequency within 0.5 %, damping within 10 %, stiffness within 5 %, the acceptance tolerances)."""
 
 from __future__ import annotations
 

@@ -127,7 +127,7 @@ def test_ratio_criterion_agrees_with_once_per_tooth_convergence(simulated, case)
     labels, verdicts = simulated[case]
     disagree = [(cid, labels[cid], verdicts[cid]) for cid in labels if (labels[cid] == "chatter") != verdicts[cid][1]]
     rate = 1 - len(disagree) / len(labels)
-    # the brief's requirement: at least 95 % agreement away from the boundary, for every system
+    # the acceptance criterion: at least 95 % agreement away from the boundary, for every system
     assert rate >= 0.95, f"{case}: agreement {rate:.3f}; (cut, ratio label, (growing, unconverged)) {disagree}"
     # the set spans the boundary: both verdicts occur, so agreement is not trivially won
     assert 0 < sum(v[1] for v in verdicts.values()) < len(verdicts)

@@ -45,7 +45,7 @@ def test_rigid_mean_forces_match_closed_form(flutes, helix_deg, radial_ratio, do
                      ramp_revolutions=0)
     st, ex = cut.immersion_angles(D)
     ref = closed_form_mean_force_on_workpiece(flutes, a, f, law, st, ex)
-    # 1 %: the requirement; the residual is the angular quantisation of the immersion
+    # 1 %: the acceptance criterion; the residual is the angular quantisation of the immersion
     # window (0.5 deg bins, a fraction of a percent of the immersion) and the sampling of a
     # non-integer number of periods
     scale = np.abs(ref).max()
