@@ -1,7 +1,7 @@
 """Wire models of the system spec (``millstab.system/1``) and of the lobe and simulation jobs.
 
 These pydantic models are the single definition of the JSON that every front end takes
-(``../shared/spec/system.md``, ``cli.md``). Field names carry their unit; :meth:`to_si` converts
+(``docs/spec/system.md``, ``cli.md``). Field names carry their unit; :meth:`to_si` converts
 once to the SI dataclasses of :mod:`millstab.solver.model`. Unknown fields are rejected and every
 number is checked against its physical range, so a bad request fails with the field path, the value
 and the allowed range.

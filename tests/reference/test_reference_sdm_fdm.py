@@ -1,6 +1,6 @@
 """SDM and FDM against the published codes on the classic single-mode milling benchmark.
 
-Reference: /work/shared/reference (README.md there): boundaries computed by the published MATLAB
+Reference: data/ beside this file (copies of the published results; README.md there): boundaries computed by the published MATLAB
 codes of the updated semi-discretization (Insperger & Stepan 2004) and of the first-order
 full-discretization (Ding et al. 2010), run unchanged in GNU Octave, with discretization m = 40.
 The same m is used here. Beyond the published boundaries, the two-mode version of the benchmark
@@ -28,7 +28,8 @@ from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
 from millstab.solver.stability.dde import Directional, time_domain_lobes
 from millstab.solver.stability.sdm import SdmEngine
 
-REF = Path("/work/shared/reference")
+#: copies of the published files (provenance in data/README.md)
+REF = Path(__file__).resolve().parent / "data"
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
 
 

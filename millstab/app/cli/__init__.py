@@ -1,1 +1,1 @@
-"""The ``millstab`` command line (see ``../shared/spec/cli.md``)."""
+"""The ``millstab`` command line (see ``docs/spec/cli.md``)."""

@@ -1,4 +1,4 @@
-"""The diagnosis report (``millstab.diagnosis/1``, ``../shared/spec/cli.md``).
+"""The diagnosis report (``millstab.diagnosis/1``, ``docs/spec/cli.md``).
 
 :func:`diagnose` compares every cut of a campaign with the nominal model, locates the residual
 structure, fits the candidate effects of :mod:`.effects`, selects among them (:mod:`.select`),

@@ -1,4 +1,4 @@
-"""The identification report (``millstab.identification/1``, ``../shared/spec/cli.md``): machine
+"""The identification report (``millstab.identification/1``, ``docs/spec/cli.md``): machine
 modes from the FRFs, cutting coefficients (and temperature law) from stable cuts, classification of
 every recorded cut against its label, and the stability boundary the identified model predicts
 over the campaign's speeds, with each cut's predicted label against its observed one.

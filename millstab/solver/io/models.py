@@ -1,4 +1,4 @@
-"""Wire models of the campaign format (``millstab.campaign/1``, ``../shared/spec/campaign.md``).
+"""Wire models of the campaign format (``millstab.campaign/1``, ``docs/spec/campaign.md``).
 
 Field names carry their unit; unknown fields are rejected except in the free-form workpiece
 descriptions, whose purpose is to hold whatever geometry the engineer noted.

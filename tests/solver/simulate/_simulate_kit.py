@@ -31,7 +31,7 @@ def modes(*rows) -> ModalSet:
 
 
 def benchmark_system(radial_ratio: float = 0.05, machine: ModalSet | None = None) -> MillingSystem:
-    """The classic single-mode benchmark (Insperger & Stepan; ../shared/reference/README.md)."""
+    """The classic single-mode benchmark (Insperger & Stepan; tests/reference/data/README.md)."""
     if machine is None:
         machine = modes((922.0, 0.011, 1340049.6, (1, 0, 0)))
     return MillingSystem(

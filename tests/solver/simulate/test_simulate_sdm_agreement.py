@@ -3,7 +3,7 @@
 speed the simulation must be stable 5 % below the SDM limit and chatter 5 % above it.
 
 SDM is run with 200 intervals per tooth period, where it has converged to well under 1 % on these
-systems (the published m = 40 boundary of ../shared/reference/ is several percent high at
+systems (the published m = 40 boundary of tests/reference/data/ is several percent high at
 a/D = 0.05, as its README warns). Speeds on steep lobe flanks, where 0.5 % in speed moves the limit
 by more than 3 %, are left out: there a small difference in the effective delay of the two
 discretisations would decide, not the depth. Twelve speeds per system, spread over the range.
