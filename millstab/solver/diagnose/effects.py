@@ -35,6 +35,7 @@ from typing import Callable
 
 import numpy as np
 
+from .. import spec
 from ..identify.coefficients import mean_force_design
 from .likelihood import Data, ModelState
 from .locate import Finding
@@ -204,15 +205,15 @@ def _workpiece_mode(f_chatter: float, variants: list[str], direction: str, cuts,
     )
 
 
+def _direction(mode: dict) -> np.ndarray:
+    """Unit 3-vector of a wire mode's direction."""
+    return spec.Mode.model_validate(mode).direction_vector()
+
+
 def _anisotropic(modes: list[dict]) -> bool:
     inplane = []
     for m in modes:
-        d = m["direction"]
-        v = np.zeros(3)
-        if isinstance(d, str):
-            v["xyz".index(d)] = 1.0
-        else:
-            v = np.asarray(d, dtype=float)
+        v = _direction(m)
         if np.linalg.norm(v[:2]) > 1e-9:
             inplane.append((round(m["frequency_hz"], 6), round(m["damping_ratio"], 9),
                             round(m["stiffness_n_per_m"], 3), v))
@@ -234,13 +235,7 @@ def _cross_coupling(state: ModelState) -> Candidate:
         rot = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
         modes = []
         for m in base:
-            d = m["direction"]
-            v = np.zeros(3)
-            if isinstance(d, str):
-                v["xyz".index(d)] = 1.0
-            else:
-                v = np.asarray(d, dtype=float)
-            w = rot @ v
+            w = rot @ _direction(m)
             modes.append({**m, "direction": [float(c) for c in w / np.linalg.norm(w)]})
         s.system["machine"]["modes"] = modes
         return s

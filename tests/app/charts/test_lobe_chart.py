@@ -5,20 +5,13 @@ from __future__ import annotations
 import pytest
 
 from millstab.app.charts.lobes import lobe_figure
+from _service_kit import benchmark_lobe_request
+
 from millstab.solver import spec
 from millstab.solver.api import solve_lobes
 
-REQUEST = {
-    "system": {
-        "tool": {"diameter_mm": 10.0, "flutes": 2},
-        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
-        "machine": {"modes": [{"frequency_hz": 922.0, "damping_ratio": 0.011,
-                               "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
-    },
-    "operation": {"radial_depth_mm": 0.5, "feed_per_tooth_mm": 0.1, "milling": "down"},
-    "spindle_speed_rpm": {"start": 5000, "stop": 25000, "count": 101},
-    "max_axial_depth_mm": 5.0,
-}
+# the reference benchmark at a/D = 0.05
+REQUEST = {**benchmark_lobe_request(count=101, radial_mm=0.5), "max_axial_depth_mm": 5.0}
 
 
 @pytest.fixture(scope="module")

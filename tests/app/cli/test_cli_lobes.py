@@ -13,21 +13,12 @@ from typer.testing import CliRunner
 from millstab.app.cli.main import cli
 from millstab.solver import spec
 
+from _service_kit import benchmark_lobe_request
+
 REPO = Path(__file__).resolve().parents[3]
 EXAMPLES = REPO / "millstab" / "examples"
 
-REQUEST = {
-    "system": {
-        "tool": {"diameter_mm": 10.0, "flutes": 2},
-        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
-        "machine": {"modes": [{"frequency_hz": 922.0, "damping_ratio": 0.011,
-                               "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
-    },
-    "operation": {"radial_depth_mm": 10.0, "feed_per_tooth_mm": 0.1, "milling": "down"},
-    "spindle_speed_rpm": {"start": 5000, "stop": 25000, "count": 201},
-    "max_axial_depth_mm": 10.0,
-    "method": "zoa",
-}
+REQUEST = benchmark_lobe_request(count=201)  # the reference benchmark, slotting, zoa
 
 
 def _write(tmp_path, data, name="req.json"):
