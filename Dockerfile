@@ -5,8 +5,10 @@ ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
     NUMBA_CACHE_DIR=/var/cache/millstab-numba MILLSTAB_DATA_DIR=/data
 WORKDIR /src
 COPY pyproject.toml README.md ./
-COPY millstab ./millstab
-RUN pip install . && python -m millstab.worker.warmup
+COPY app ./app
+COPY worker ./worker
+COPY solver ./solver
+RUN pip install . && python -m worker.warmup
 RUN useradd --create-home millstab && mkdir -p /data && chown -R millstab /data /var/cache/millstab-numba
 USER millstab
 VOLUME /data

@@ -30,10 +30,10 @@ sys.path.insert(0, str(ROOT / "tests" / "solver" / "diagnose"))
 
 from _diagnose_kit import SEED_CAMPAIGN, workpiece_campaign  # noqa: E402
 
-from millstab.solver.diagnose import diagnose  # noqa: E402
-from millstab.solver.diagnose.likelihood import ModelState, Predictor  # noqa: E402
-from millstab.solver.diagnose.observations import observe  # noqa: E402
-from millstab.solver.io import read_campaign  # noqa: E402
+from solver.diagnose import diagnose  # noqa: E402
+from solver.diagnose.likelihood import ModelState, Predictor  # noqa: E402
+from solver.diagnose.observations import observe  # noqa: E402
+from solver.io import read_campaign  # noqa: E402
 
 
 def median_time(func, repeat: int = 5) -> float:

@@ -25,11 +25,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from millstab.solver import spec  # noqa: E402
-from millstab.solver.dynamics import fe_thermal as ft  # noqa: E402
-from millstab.solver.dynamics import fe_workpiece as fw  # noqa: E402
+from solver import spec  # noqa: E402
+from solver.dynamics import fe_thermal as ft  # noqa: E402
+from solver.dynamics import fe_workpiece as fw  # noqa: E402
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "millstab" / "examples" / "simulate_seed_t_bar_140mm.json"
+EXAMPLE = Path(__file__).resolve().parents[1] / "app" / "examples" / "simulate_seed_t_bar_140mm.json"
 ALU = fw.Material(71.7e9, 0.33, 2810.0, rayleigh_alpha=90.0, rayleigh_beta=1.5e-6)
 
 

@@ -26,11 +26,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from millstab.solver.dynamics.multibody import TOOL_TIP, seed_machine  # noqa: E402
-from millstab.solver.identify.report import solve_identification  # noqa: E402
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign  # noqa: E402
-from millstab.solver.io import read_campaign  # noqa: E402
-from millstab.solver.model import ModalSet  # noqa: E402
+from solver.dynamics.multibody import TOOL_TIP, seed_machine  # noqa: E402
+from solver.identify.report import solve_identification  # noqa: E402
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign  # noqa: E402
+from solver.io import read_campaign  # noqa: E402
+from solver.model import ModalSet  # noqa: E402
 
 SEED = Path(__file__).resolve().parents[1] / "tests" / "data" / "seed-paper-stability"
 

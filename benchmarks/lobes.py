@@ -30,10 +30,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402
 
-from millstab.solver import spec  # noqa: E402
-from millstab.solver.stability import LobeOptions, build_problem, compute_lobes  # noqa: E402
-from millstab.solver.stability.dde import build_dde  # noqa: E402
-from millstab.solver.stability.tracer import RTOL  # noqa: E402
+from solver import spec  # noqa: E402
+from solver.stability import LobeOptions, build_problem, compute_lobes  # noqa: E402
+from solver.stability.dde import build_dde  # noqa: E402
+from solver.stability.tracer import RTOL  # noqa: E402
 
 from lobes_zoa import main as zoa_benchmark  # noqa: E402  (beside this script, on sys.path)
 

@@ -20,10 +20,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from millstab.solver import spec  # noqa: E402
-from millstab.solver.stability import build_problem  # noqa: E402
-from millstab.solver.stability.frf import directional_matrix, receptance_of  # noqa: E402
-from millstab.solver.stability.zoa import lobes_zoa  # noqa: E402
+from solver import spec  # noqa: E402
+from solver.stability import build_problem  # noqa: E402
+from solver.stability.frf import directional_matrix, receptance_of  # noqa: E402
+from solver.stability.zoa import lobes_zoa  # noqa: E402
 
 SPEEDS = 1000
 TARGET_S = 0.020

@@ -83,7 +83,7 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
     env = {k: v for k, v in os.environ.items() if not k.startswith("MILLSTAB_")}
     env.update(MILLSTAB_BROKER_URL=f"redis://127.0.0.1:{redis_port}/{db}", MILLSTAB_DATA_DIR=str(tmp / f"data{db}"),
                MILLSTAB_CHUNK_SPEEDS="100000", OPENBLAS_NUM_THREADS="1")
-    cli = [sys.executable, "-m", "millstab.app.cli.main"]
+    cli = [sys.executable, "-m", "app.cli.main"]
     port = free_port()
     procs = [start([*cli, "worker", "-n", f"b{db}w{i}@%h"], env, tmp / f"w{db}{i}.log") for i in range(n_workers)]
     procs.append(start([*cli, "serve", "--port", str(port)], env, tmp / f"api{db}.log"))
@@ -118,7 +118,7 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
             wall = time.perf_counter() - t0
             failed = sum(c.get(loc).json()["state"] != "succeeded" for loc in locs)
         # time the workers spent inside jobs (claim to result), from the job store
-        from millstab.worker.redis_store import RedisStore
+        from worker.redis_store import RedisStore
 
         store = RedisStore(env["MILLSTAB_BROKER_URL"])
         units = [u for loc in locs for u in store.unit_rows(loc.rsplit("/", 1)[1])]
@@ -156,8 +156,8 @@ def wait_all(c: httpx.Client, locs: list[str], period: float) -> None:
 
 def solver_baseline() -> float:
     """Seconds of solver time of one benchmark job, in this process, without the service."""
-    from millstab.solver import spec
-    from millstab.solver.api import solve_lobes
+    from solver import spec
+    from solver.api import solve_lobes
 
     req = spec.LobeRequest.model_validate(REQUEST)
     solve_lobes(req)  # compile / load the kernels

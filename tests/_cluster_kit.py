@@ -61,7 +61,7 @@ class Cluster:
         self.port: int | None = None
 
     def _cli(self, *args: str, log: str, env: dict | None = None) -> Proc:
-        p = Proc([sys.executable, "-m", "millstab.app.cli.main", *args], env or self.env, self.tmp / log)
+        p = Proc([sys.executable, "-m", "app.cli.main", *args], env or self.env, self.tmp / log)
         self.procs.append(p)
         return p
 
@@ -78,7 +78,7 @@ class Cluster:
         return self._cli("worker", "-n", f"{name}@%h", "--loglevel", "info", log=f"worker-{name}.log", env=env)
 
     def key(self) -> str:
-        out = subprocess.run([sys.executable, "-m", "millstab.app.cli.main", "keys", "create", "--name", "test"],
+        out = subprocess.run([sys.executable, "-m", "app.cli.main", "keys", "create", "--name", "test"],
                              env=self.env, capture_output=True, text=True, check=True)
         return out.stdout.strip()
 

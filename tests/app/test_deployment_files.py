@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from millstab.app.api.settings import ApiSettings
-from millstab.app.cli.main import cli
+from app.api.settings import ApiSettings
+from app.cli.main import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,5 +60,5 @@ def test_environment_names_real_settings_and_shares_the_store(compose):
 def test_dockerfile_installs_the_package_and_warms_kernels():
     text = (ROOT / "Dockerfile").read_text()
     assert "pip install ." in text
-    assert "python -m millstab.worker.warmup" in text
+    assert "python -m worker.warmup" in text
     assert '"millstab", "serve"' in text

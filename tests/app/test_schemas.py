@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
-from millstab.app.schemas import DEFAULT_FOLDER, schema_texts, write_schemas
+from app.schemas import DEFAULT_FOLDER, schema_texts, write_schemas
 
-REGENERATE = "regenerate with: .venv/bin/python -m millstab.app.schemas"
+REGENERATE = "regenerate with: .venv/bin/python -m app.schemas"
 
 
 def test_docs_schemas_are_up_to_date():

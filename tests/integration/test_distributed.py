@@ -10,10 +10,10 @@ import httpx
 import pytest
 
 from _service_kit import benchmark_lobe_request
-from millstab.solver import spec
-from millstab.solver.api import solve_lobes
-from millstab.solver.stability.tracer import RTOL
-from millstab.worker.redis_store import RedisStore
+from solver import spec
+from solver.api import solve_lobes
+from solver.stability.tracer import RTOL
+from worker.redis_store import RedisStore
 from _cluster_kit import wait_job
 
 pytestmark = pytest.mark.integration
@@ -115,7 +115,7 @@ def test_simulation_and_identification_run_on_a_worker_that_shares_no_folder(clu
     import zipfile
     from pathlib import Path
 
-    from millstab.solver.api import solve_simulation
+    from solver.api import solve_simulation
 
     root = Path(__file__).resolve().parents[2]
     broker = f"{redis_url.rsplit('/', 1)[0]}/3"
@@ -123,7 +123,7 @@ def test_simulation_and_identification_run_on_a_worker_that_shares_no_folder(clu
     c.worker("w1")
     c.serve()
     key = c.key()
-    sim = json.loads((root / "millstab" / "examples" / "simulate_seed_stable_16400rpm.json").read_text())
+    sim = json.loads((root / "app" / "examples" / "simulate_seed_stable_16400rpm.json").read_text())
     sim["revolutions"], sim["ramp_revolutions"] = 15, None
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
-from millstab.solver.stability.dde import Directional, time_domain_lobes
-from millstab.solver.stability.sdm import SdmEngine
+from solver import spec
+from solver.stability import LobeOptions, build_problem, compute_lobes
+from solver.stability.dde import Directional, time_domain_lobes
+from solver.stability.sdm import SdmEngine
 
 #: copies of the published files (provenance in data/README.md)
 REF = Path(__file__).resolve().parent / "data"

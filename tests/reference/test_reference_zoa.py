@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.stability import build_problem
-from millstab.solver.stability.zoa import lobes_zoa
+from solver import spec
+from solver.stability import build_problem
+from solver.stability.zoa import lobes_zoa
 
 #: copies of the published files (provenance in data/README.md)
 REFERENCE = Path(__file__).resolve().parent / "data"

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.api import solve_lobes
-from millstab.solver.stability import MIN_STEPS_PER_VIBRATION, LobeOptions, compute_lobes
+from solver import spec
+from solver.api import solve_lobes
+from solver.stability import MIN_STEPS_PER_VIBRATION, LobeOptions, compute_lobes
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "millstab" / "examples" / "lobes_benchmark.json"
+EXAMPLE = Path(__file__).resolve().parents[2] / "app" / "examples" / "lobes_benchmark.json"
 
 
 def _request(start, stop, count, discretization=40, method="sdm"):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from millstab.solver import spec
+from solver import spec
 
 SYSTEM = {
     "tool": {"diameter_mm": 8.0, "flutes": 1, "helix_angle_deg": 0.0, "pitch_angles_deg": None,
@@ -141,7 +141,7 @@ def test_conversion_to_si_happens_once_and_exactly():
 
 
 def test_lobe_result_round_trips_without_nan():
-    from millstab.solver.results import StabilityLobes
+    from solver.results import StabilityLobes
 
     lobes = StabilityLobes(
         method="zoa", omega_spindle=np.array([1000.0, 2000.0]), depth_limit=np.array([1e-3, np.nan]),

@@ -11,8 +11,8 @@ import uuid
 
 import pytest
 
-from millstab.worker.redis_store import RedisStore
-from millstab.worker.store import IdempotencyConflict, Store, request_hash
+from worker.redis_store import RedisStore
+from worker.store import IdempotencyConflict, Store, request_hash
 
 LEASE_S = 0.6  # short, so that expiry is tested in well under a second of waiting
 

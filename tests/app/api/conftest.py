@@ -6,9 +6,9 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from millstab.app.api import create_app
-from millstab.app.api.settings import ApiSettings
-from millstab.worker.embedded import EmbeddedWorkers
+from app.api import create_app
+from app.api.settings import ApiSettings
+from worker.embedded import EmbeddedWorkers
 
 
 @pytest.fixture

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.api import solve_identification, solve_simulation
+from solver import spec
+from solver.api import solve_identification, solve_simulation
 
 pytestmark = pytest.mark.anyio
 
 PROBLEM = "application/problem+json"
 SEED = Path(__file__).resolve().parents[2] / "data" / "seed-paper-stability"
-EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "app" / "examples"
 ZIP = {"content-type": "application/zip"}
 
 

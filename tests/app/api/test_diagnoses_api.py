@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from millstab.solver.api import solve_diagnosis
+from solver.api import solve_diagnosis
 
 from test_campaigns_simulations_api import SEED, ZIP, cut_markers, seed_zip, wait_done, without_elapsed
 

@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.api import solve_lobes
+from solver import spec
+from solver.api import solve_lobes
 
 pytestmark = pytest.mark.anyio
 

@@ -7,9 +7,9 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings as hsettings
 
-from millstab.app.api import create_app
-from millstab.app.api.settings import ApiSettings
-from millstab.worker.embedded import EmbeddedWorkers
+from app.api import create_app
+from app.api.settings import ApiSettings
+from worker.embedded import EmbeddedWorkers
 
 
 @pytest.fixture(scope="module")

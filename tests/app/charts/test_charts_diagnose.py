@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from millstab.app.charts.diagnose import boundary_figure, diagnosis_page, hypotheses_figure
-from millstab.solver.diagnose import diagnose
-from millstab.solver.io import read_campaign
+from app.charts.diagnose import boundary_figure, diagnosis_page, hypotheses_figure
+from solver.diagnose import diagnose
+from solver.io import read_campaign
 
 from pathlib import Path
 

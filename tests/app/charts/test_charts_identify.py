@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from millstab.app.charts.identify import coefficient_figure, frf_figure, stability_chart
-from millstab.solver.identify.report import solve_identification
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.io import read_campaign
-from millstab.solver.model import ModalSet
+from app.charts.identify import coefficient_figure, frf_figure, stability_chart
+from solver.identify.report import solve_identification
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.io import read_campaign
+from solver.model import ModalSet
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from millstab.app.charts.lobes import lobe_figure
+from app.charts.lobes import lobe_figure
 from _service_kit import benchmark_lobe_request
 
-from millstab.solver import spec
-from millstab.solver.api import solve_lobes
+from solver import spec
+from solver.api import solve_lobes
 
 # the reference benchmark at a/D = 0.05
 REQUEST = {**benchmark_lobe_request(count=101, radial_mm=0.5), "max_axial_depth_mm": 5.0}

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from millstab.app.charts.simulate import simulation_figures
-from millstab.solver import spec
-from millstab.solver.api import solve_simulation
+from app.charts.simulate import simulation_figures
+from solver import spec
+from solver.api import solve_simulation
 
-EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "app" / "examples"
 
 
 def test_figures_carry_the_result_data():

@@ -7,14 +7,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from millstab.solver.io import write_campaign
+from solver.io import write_campaign
 
 REPO = Path(__file__).resolve().parents[3]
 SEED = REPO / "tests" / "data" / "seed-paper-stability"
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "millstab.app.cli.main", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "app.cli.main", *args], capture_output=True,
                           text=True, cwd=REPO, timeout=300)
 
 
@@ -32,7 +32,7 @@ def test_diagnose_seed_campaign_writes_report_and_chart(tmp_path):
 
 
 def test_diagnose_zip_to_stdout(tmp_path):
-    from millstab.solver.io import read_campaign
+    from solver.io import read_campaign
 
     target = write_campaign(read_campaign(SEED), tmp_path / "seed.zip")
     r = _run("diagnose", str(target))

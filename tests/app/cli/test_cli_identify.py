@@ -9,15 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.io import write_campaign
-from millstab.solver.model import ModalSet
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.io import write_campaign
+from solver.model import ModalSet
 
 REPO = Path(__file__).resolve().parents[3]
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "millstab.app.cli.main", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "app.cli.main", *args], capture_output=True,
                           text=True, cwd=REPO, timeout=300)
 
 

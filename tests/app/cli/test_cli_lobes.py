@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from millstab.app.cli.main import cli
-from millstab.solver import spec
+from app.cli.main import cli
+from solver import spec
 
 from _service_kit import benchmark_lobe_request
 
 REPO = Path(__file__).resolve().parents[3]
-EXAMPLES = REPO / "millstab" / "examples"
+EXAMPLES = REPO / "app" / "examples"
 
 REQUEST = benchmark_lobe_request(count=201)  # the reference benchmark, slotting, zoa
 
@@ -87,7 +87,7 @@ def test_real_process_with_progress_bar_on_stderr(tmp_path):
     # multifrequency on 120 speeds lasts over a second: the bar appears on stderr, JSON on stdout
     req = {**REQUEST, "method": "multifrequency", "operation": {**REQUEST["operation"], "radial_depth_mm": 0.5},
            "spindle_speed_rpm": {"start": 12000, "stop": 25000, "count": 120}}
-    proc = subprocess.run([sys.executable, "-m", "millstab.app.cli.main", "lobes", str(_write(tmp_path, req))],
+    proc = subprocess.run([sys.executable, "-m", "app.cli.main", "lobes", str(_write(tmp_path, req))],
                           capture_output=True, text=True, cwd=REPO, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "lobes [" in proc.stderr and "100%" in proc.stderr

@@ -7,10 +7,10 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from millstab.app.cli.main import cli
-from millstab.solver import spec
+from app.cli.main import cli
+from solver import spec
 
-EXAMPLE = Path(__file__).resolve().parents[3] / "millstab" / "examples" / "simulate_seed_chatter_17800rpm.json"
+EXAMPLE = Path(__file__).resolve().parents[3] / "app" / "examples" / "simulate_seed_chatter_17800rpm.json"
 
 
 def test_simulate_writes_a_valid_result_and_page(tmp_path):

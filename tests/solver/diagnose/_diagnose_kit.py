@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from millstab.solver.diagnose.likelihood import ModelState
-from millstab.solver.diagnose.synthetic import PlannedCut, grid_cuts, make_campaign, nominal_model
+from solver.diagnose.likelihood import ModelState
+from solver.diagnose.synthetic import PlannedCut, grid_cuts, make_campaign, nominal_model
 
 SEED_CAMPAIGN = Path(__file__).resolve().parents[2] / "data" / "seed-paper-stability"
 SPEEDS = np.arange(15800.0, 19801.0, 400.0)  # the seed paper's speed range on a 400 rpm grid

@@ -2,7 +2,7 @@
 domain (the simulator's own runout: flute radii R + rho cos(theta_j - lambda) cutting the
 surface the earlier flutes left).
 
-The diagnosis fits runout with its own rigid chip model (:mod:`millstab.solver.diagnose.spectrum`,
+The diagnosis fits runout with its own rigid chip model (:mod:`solver.diagnose.spectrum`,
 h_j = f_z sin(phi) + r_j - r_{j-1}), an independent route to the same physics; with 10 um of
 runout against feeds of 50-100 um every flute keeps cutting, where the two agree to the
 simulator's discretisation of the surface, hence 5 %.
@@ -14,9 +14,9 @@ import copy
 
 import pytest
 
-from millstab.solver.diagnose import diagnose
-from millstab.solver.diagnose.likelihood import ModelState
-from millstab.solver.diagnose.synthetic import PlannedCut, nominal_model, simulated_campaign
+from solver.diagnose import diagnose
+from solver.diagnose.likelihood import ModelState
+from solver.diagnose.synthetic import PlannedCut, nominal_model, simulated_campaign
 
 from _diagnose_kit import seed_model
 

@@ -13,10 +13,10 @@ import copy
 
 import pytest
 
-from millstab.solver.diagnose import diagnose
-from millstab.solver.diagnose.likelihood import ModelState
-from millstab.solver.diagnose.synthetic import PlannedCut, nominal_model, simulated_campaign
-from millstab.solver.simulate import SensorModel
+from solver.diagnose import diagnose
+from solver.diagnose.likelihood import ModelState
+from solver.diagnose.synthetic import PlannedCut, nominal_model, simulated_campaign
+from solver.simulate import SensorModel
 
 from _diagnose_kit import seed_model
 

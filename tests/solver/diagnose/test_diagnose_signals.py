@@ -15,9 +15,9 @@ import copy
 
 import pytest
 
-from millstab.solver.diagnose import diagnose
-from millstab.solver.diagnose.likelihood import ModelState
-from millstab.solver.diagnose.synthetic import grid_cuts, nominal_model, simulated_campaign
+from solver.diagnose import diagnose
+from solver.diagnose.likelihood import ModelState
+from solver.diagnose.synthetic import grid_cuts, nominal_model, simulated_campaign
 
 from _diagnose_kit import WP_MODE, seed_model
 

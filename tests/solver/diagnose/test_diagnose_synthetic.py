@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.api import solve_diagnosis, solve_lobes
-from millstab.solver.diagnose import DiagnosisReport, diagnose
-from millstab.solver.diagnose.select import BIC_EVIDENCE
+from solver import spec
+from solver.api import solve_diagnosis, solve_lobes
+from solver.diagnose import DiagnosisReport, diagnose
+from solver.diagnose.select import BIC_EVIDENCE
 
 from _diagnose_kit import B_TRUE, WP_MODE, null_campaign, temperature_campaign, workpiece_campaign
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from millstab.solver.diagnose.likelihood import (
+from solver.diagnose.likelihood import (
     FORCE_FLOOR,
     FREQ_CAP,
     Data,
@@ -16,8 +16,8 @@ from millstab.solver.diagnose.likelihood import (
     label_accuracy,
     negative_log_likelihood,
 )
-from millstab.solver.diagnose.locate import id_span
-from millstab.solver.diagnose.select import bic, folds
+from solver.diagnose.locate import id_span
+from solver.diagnose.select import bic, folds
 
 
 def _data(depth, y, freq=None, force=None, tooth=None):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from millstab.solver.diagnose import diagnose
+from solver.diagnose import diagnose
 
 from _diagnose_kit import SEED_CAMPAIGN
 

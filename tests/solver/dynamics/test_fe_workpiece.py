@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from millstab.solver import spec
-from millstab.solver.dynamics import fe_thermal as ft
-from millstab.solver.dynamics import fe_workpiece as fw
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.simulate import simulate_cut
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver import spec
+from solver.dynamics import fe_thermal as ft
+from solver.dynamics import fe_workpiece as fw
+from solver.errors import InvalidInputError
+from solver.simulate import simulate_cut
+from solver.stability import LobeOptions, compute_lobes
 
-EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "app" / "examples"
 T_BAR_EXAMPLE = EXAMPLES / "simulate_seed_t_bar_140mm.json"
 
 E, NU, RHO = 71.7e9, 0.33, 2810.0
@@ -305,7 +305,7 @@ def test_tiny_meshes_and_absurd_element_sizes_give_modes_or_an_input_error():
 
 
 def test_simulation_with_fe_heat_conduction_follows_the_cut_power():
-    from millstab.solver.api import solve_simulation
+    from solver.api import solve_simulation
 
     data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
     data["system"]["workpiece"]["geometry"]["bar_height_mm"] = 60.0  # a stable cut
@@ -357,7 +357,7 @@ def test_a_cut_point_on_the_side_of_the_bar_loads_the_side_face():
 
 
 def test_lobe_example_the_140mm_bar_cuts_a_deep_workpiece_lobe_the_60mm_bar_does_not():
-    from millstab.solver.api import solve_lobes
+    from solver.api import solve_lobes
 
     data = json.loads((EXAMPLES / "lobes_seed_t_bar_60mm.json").read_text(encoding="utf-8"))
     short = solve_lobes(spec.LobeRequest.model_validate(data))

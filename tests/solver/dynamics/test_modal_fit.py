@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.dynamics.modal_fit import fit_modes, lscf_poles, synthesize_frf
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.model import Frf, ModalSet
+from solver.dynamics.modal_fit import fit_modes, lscf_poles, synthesize_frf
+from solver.errors import InvalidInputError
+from solver.model import Frf, ModalSet
 
 F = np.arange(0.0, 5000.0 + 1, 2.5)
 

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from millstab.solver.dynamics.multibody import (
+from solver.dynamics.multibody import (
     TOOL_TIP,
     Body,
     Joint,
@@ -18,9 +18,9 @@ from millstab.solver.dynamics.multibody import (
     identify_joints,
     seed_machine,
 )
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.model import Cut, CutLaw, Frf, MillingSystem, ModalSet, Tool
-from millstab.solver.stability import compute_lobes
+from solver.errors import InvalidInputError
+from solver.model import Cut, CutLaw, Frf, MillingSystem, ModalSet, Tool
+from solver.stability import compute_lobes
 
 F = np.linspace(50.0, 5000.0, 240)
 

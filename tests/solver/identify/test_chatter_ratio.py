@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.identify.chatter import CHATTER_THRESHOLD, amplitude_spectrum, chatter_ratio
+from solver.errors import InvalidInputError
+from solver.identify.chatter import CHATTER_THRESHOLD, amplitude_spectrum, chatter_ratio
 
 FS = 50_000.0
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.identify.classify import agreement, classify_recording
-from millstab.solver.identify.report import solve_identification
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.model import ModalSet
+from solver.identify.classify import agreement, classify_recording
+from solver.identify.report import solve_identification
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.model import ModalSet
 
 MODES = ModalSet(2 * np.pi * np.array([2834.0]), np.array([0.03]), np.array([1e7]), np.eye(3)[:1])
 K = np.array([796e6, 168e6, 0.0, 20e3, 15e3, 0.0])

@@ -1,7 +1,7 @@
 """The ratio criterion on recorded forces against the simulator's own growth indicator, and the
 force sign convention of recordings, synthetic campaigns and the simulator.
 
-Classification: cuts are simulated with :func:`millstab.solver.simulate.simulate_cut` (with a
+Classification: cuts are simulated with :func:`solver.simulate.simulate_cut` (with a
 dynamometer model: resonance, noise, 16-bit quantisation) at six speeds and at depths from well
 below to well above the semi-discretization boundary, framed as dynamometer recordings (idle
 time, amplifier offset and drift) and put into a campaign; ``solve_identification`` classifies
@@ -26,24 +26,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.identify.coefficients import mean_force_design, rigid_cut_forces
-from millstab.solver.identify.report import solve_identification
-from millstab.solver.identify.synthetic import (
+from solver import spec
+from solver.identify.coefficients import mean_force_design, rigid_cut_forces
+from solver.identify.report import solve_identification
+from solver.identify.synthetic import (
     SyntheticCut,
     SyntheticTruth,
     make_campaign,
     recording_from_simulation,
 )
-from millstab.solver.identify.windows import remove_baseline, steady_window
-from millstab.solver.io.campaign import CampaignData
-from millstab.solver.io.models import Campaign, CutEntry, NominalModel, SignalsEntry
-from millstab.solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
-from millstab.solver.simulate import SensorModel, growth_indicator, simulate_cut
-from millstab.solver.simulate.core import CONVERGED_FRACTION, GROWTH_THRESHOLD
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver.identify.windows import remove_baseline, steady_window
+from solver.io.campaign import CampaignData
+from solver.io.models import Campaign, CutEntry, NominalModel, SignalsEntry
+from solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
+from solver.simulate import SensorModel, growth_indicator, simulate_cut
+from solver.simulate.core import CONVERGED_FRACTION, GROWTH_THRESHOLD
+from solver.stability import LobeOptions, compute_lobes
 
-EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "app" / "examples"
 #: SDM with 100 intervals per tooth period: converged to well under 1 % on these systems, far
 #: inside the +-15 % band that separates the cuts judged from the boundary
 SDM = LobeOptions(discretization=100)

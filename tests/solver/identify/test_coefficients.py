@@ -7,17 +7,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.identify.coefficients import (
+from solver.errors import InvalidInputError
+from solver.identify.coefficients import (
     MeanForceSample,
     fit_cutting_coefficients,
     fit_temperature_law,
     mean_force_design,
     rigid_cut_forces,
 )
-from millstab.solver.identify.report import solve_identification
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.model import ModalSet
+from solver.identify.report import solve_identification
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.model import ModalSet
 
 K = np.array([796e6, 168e6, 60e6, 20e3, 15e3, 4e3])
 

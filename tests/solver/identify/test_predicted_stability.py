@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.app.charts.identify import identification_page, predicted_stability_charts
-from millstab.solver import spec
-from millstab.solver.api import solve_lobes
-from millstab.solver.identify.report import solve_identification
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.io import read_campaign
-from millstab.solver.io.campaign import CampaignData
-from millstab.solver.io.models import NominalModel
-from millstab.solver.model import ModalSet
-from millstab.solver.stability import compute_lobes
+from app.charts.identify import identification_page, predicted_stability_charts
+from solver import spec
+from solver.api import solve_lobes
+from solver.identify.report import solve_identification
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.io import read_campaign
+from solver.io.campaign import CampaignData
+from solver.io.models import NominalModel
+from solver.model import ModalSet
+from solver.stability import compute_lobes
 
 SEED_CAMPAIGN = Path(__file__).resolve().parents[2] / "data" / "seed-paper-stability"
 K_TRUE = np.array([700e6, 200e6, 0.0, 15e3, 10e3, 0.0])

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.io import CampaignError, read_campaign, summarize, write_campaign
-from millstab.solver.io.campaign import campaign_zip_bytes
-from millstab.solver.io.frf import read_frf_csv, read_frf_uff, write_frf_csv, write_frf_uff
-from millstab.solver.io.problems import FileProblems
-from millstab.solver.io.signals import read_signals, write_signals
-from millstab.solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
-from millstab.solver.model import ModalSet
+from solver import spec
+from solver.io import CampaignError, read_campaign, summarize, write_campaign
+from solver.io.campaign import campaign_zip_bytes
+from solver.io.frf import read_frf_csv, read_frf_uff, write_frf_csv, write_frf_uff
+from solver.io.problems import FileProblems
+from solver.io.signals import read_signals, write_signals
+from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+from solver.model import ModalSet
 
 REPO = Path(__file__).resolve().parents[3]
 BUNDLED = REPO / "tests" / "data"
@@ -256,7 +256,7 @@ def test_json_line_index_against_an_indented_dump():
     # json.dumps(indent=1) puts every member and every element on its own line, in document
     # order: the index must give strictly increasing lines along the walk, and each member's line
     # must begin with its key; strings with braces, commas and escaped quotes must not confuse it
-    from millstab.solver.io.problems import json_line_index
+    from solver.io.problems import json_line_index
 
     doc = {"a": [1, {"b": "x,}]\"{", "c": [[], {}]}, "tail"], "d": {"e": None, "f": [True, 2.5e-3]}, "g": "\\"}
     text = json.dumps(doc, indent=1)

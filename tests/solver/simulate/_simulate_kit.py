@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from millstab.solver import spec
-from millstab.solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
+from solver import spec
+from solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
 
-EXAMPLES = Path(__file__).resolve().parents[3] / "millstab" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "app" / "examples"
 
 
 def rpm(n: float) -> float:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
-from millstab.solver.simulate import SensorModel, ThermalModel, apply_sensor, simulate_cut
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver.errors import InvalidInputError
+from solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
+from solver.simulate import SensorModel, ThermalModel, apply_sensor, simulate_cut
+from solver.stability import LobeOptions, compute_lobes
 
 from _simulate_kit import benchmark_system, modes, rpm
 

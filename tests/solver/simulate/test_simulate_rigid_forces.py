@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
-from millstab.solver.simulate import simulate_cut
+from solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool
+from solver.simulate import simulate_cut
 
 from _simulate_kit import rpm
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.model import Cut, CutLaw, MillingSystem, Tool
-from millstab.solver.simulate import simulate_cut
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver.model import Cut, CutLaw, MillingSystem, Tool
+from solver.simulate import simulate_cut
+from solver.stability import LobeOptions, compute_lobes
 
 from _simulate_kit import benchmark_system, modes, rpm
 

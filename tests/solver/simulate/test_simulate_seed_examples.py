@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.api import solve_simulation
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver import spec
+from solver.api import solve_simulation
+from solver.stability import LobeOptions, compute_lobes
 
 from _simulate_kit import example_request, rpm
 

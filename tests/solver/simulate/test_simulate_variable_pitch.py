@@ -1,6 +1,6 @@
 """Uneven flute pitch in the simulation: flute order and the stable/chatter transition.
 
-Convention (millstab.solver.model.Tool): pitch[j] is the angle from flute j to flute j+1 in
+Convention (solver.model.Tool): pitch[j] is the angle from flute j to flute j+1 in
 cutting order, so flute j lags flute 1 by flute_angles[j] (phi_j = Omega t - flute_angles[j]) and
 removes the surface that flute j-1 left pitch[j-1] / Omega earlier. The cutter 60/80/100/120 deg
 is not a rotation of its mirror image, so a simulation with the flutes in the opposite order
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from millstab.solver.model import Cut, CutLaw, MillingSystem, Tool
-from millstab.solver.simulate import simulate_cut
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver.model import Cut, CutLaw, MillingSystem, Tool
+from solver.simulate import simulate_cut
+from solver.stability import LobeOptions, compute_lobes
 
 from _simulate_kit import modes, rpm
 

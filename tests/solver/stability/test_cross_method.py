@@ -10,8 +10,8 @@
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.stability import LobeOptions, compute_lobes
+from solver import spec
+from solver.stability import LobeOptions, compute_lobes
 
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
 

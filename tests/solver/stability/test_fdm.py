@@ -7,11 +7,11 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from millstab.solver import spec
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
-from millstab.solver.stability.dde import build_dde
-from millstab.solver.stability.fdm import FdmEngine
+from solver import spec
+from solver.errors import InvalidInputError
+from solver.stability import LobeOptions, build_problem, compute_lobes
+from solver.stability.dde import build_dde
+from solver.stability.fdm import FdmEngine
 
 from _slot_exact import analytic_slot_boundary
 

@@ -4,12 +4,12 @@ eigenvalues, and the boundary against the full-discretization for many modes."""
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
-from millstab.solver.stability.dde import build_dde
-from millstab.solver.stability.fdm import FdmEngine
-from millstab.solver.stability.krylov import KrylovEngine
+from solver import spec
+from solver.errors import InvalidInputError
+from solver.stability import LobeOptions, build_problem, compute_lobes
+from solver.stability.dde import build_dde
+from solver.stability.fdm import FdmEngine
+from solver.stability.krylov import KrylovEngine
 
 
 def many_modes(count, seed=3):

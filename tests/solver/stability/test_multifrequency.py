@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.stability import LobeOptions, build_problem
-from millstab.solver.stability import multifrequency as mf
-from millstab.solver.stability.multifrequency import lobes_multifrequency
-from millstab.solver.stability.zoa import lobes_zoa
+from solver import spec
+from solver.stability import LobeOptions, build_problem
+from solver.stability import multifrequency as mf
+from solver.stability.multifrequency import lobes_multifrequency
+from solver.stability.zoa import lobes_zoa
 
 REFERENCE = Path(__file__).resolve().parents[2] / "reference" / "data"
 MODE = {"frequency_hz": 922.0, "damping_ratio": 0.011, "stiffness_n_per_m": 1340049.6}
@@ -221,14 +221,14 @@ def test_measured_frf_gives_the_modal_result():
 
 
 def test_invalid_harmonics_are_rejected():
-    from millstab.solver.errors import InvalidInputError
+    from solver.errors import InvalidInputError
 
     with pytest.raises(InvalidInputError, match="harmonics"):
         lobes_multifrequency(_problem(), _rad([10000.0]), 0.01, LobeOptions(harmonics=-1))
 
 
 def test_speeds_too_low_for_the_harmonic_window_are_refused():
-    from millstab.solver.errors import InvalidInputError
+    from solver.errors import InvalidInputError
 
     with pytest.raises(InvalidInputError, match="spindle_speed_rpm.start.*use zoa or sdm"):
         lobes_multifrequency(_problem(), _rad([100.0, 10000.0]), 0.01)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from millstab.solver import spec
-from millstab.solver.stability import build_problem, resolve_method
-from millstab.solver.errors import InvalidInputError
+from solver import spec
+from solver.stability import build_problem, resolve_method
+from solver.errors import InvalidInputError
 
 SYSTEM = {
     "tool": {"diameter_mm": 8.0, "flutes": 2},

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from millstab.solver import spec
-from millstab.solver.errors import Cancelled, InvalidInputError
-from millstab.solver.stability import LobeOptions, build_problem, compute_lobes
-from millstab.solver.stability.dde import build_dde
-from millstab.solver.stability.sdm import SdmEngine, lobes_sdm
+from solver import spec
+from solver.errors import Cancelled, InvalidInputError
+from solver.stability import LobeOptions, build_problem, compute_lobes
+from solver.stability.dde import build_dde
+from solver.stability.sdm import SdmEngine, lobes_sdm
 
 from _slot_exact import analytic_slot_boundary
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from millstab.solver.stability.tracer import (
+from solver.stability.tracer import (
     RTOL,
     Multiplier,
     chatter_frequency,

@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from millstab.solver import spec
-from millstab.solver.errors import InvalidInputError
-from millstab.solver.kernels import frequency as kern
-from millstab.solver.model import Frf, ModalSet
-from millstab.solver.stability import build_problem
-from millstab.solver.stability.frf import directional_matrix
-from millstab.solver.stability.zoa import lobes_zoa, oriented_receptance
+from solver import spec
+from solver.errors import InvalidInputError
+from solver.kernels import frequency as kern
+from solver.model import Frf, ModalSet
+from solver.stability import build_problem
+from solver.stability.frf import directional_matrix
+from solver.stability.zoa import lobes_zoa, oriented_receptance
 
 FN, ZETA, K = 922.0, 0.011, 1340049.6
 KT, KR = 600e6, 200e6

@@ -1,0 +1,102 @@
+"""RFC 9457 problem details: the one shape of every error response."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from worker.execute import problem
+
+PROBLEM_JSON = "application/problem+json"
+
+
+class FieldError(BaseModel):
+    field: str = Field(description="Dotted path of the offending field, e.g. system.tool.flutes; for a "
+                       "campaign, its file and line or JSON path.")
+    message: str
+    value: Any = None
+    file: str | None = Field(None, description="Campaigns: the file inside the campaign.")
+    where: str | None = Field(None, description="Campaigns: line or JSON path in that file ('' for the whole file).")
+
+
+class Problem(BaseModel):
+    """Problem details (RFC 9457)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str = Field("about:blank", description="A URI reference naming the kind of problem.")
+    title: str
+    status: int
+    detail: str | None = None
+    instance: str | None = None
+    errors: list[FieldError] | None = Field(None, description="One entry per invalid field (422).")
+
+
+class ApiProblem(Exception):
+    """Raised by a route to answer with a problem."""
+
+    def __init__(self, status: int, title: str, detail: str, type_: str = "about:blank",
+                 headers: dict[str, str] | None = None, **extra):
+        self.body = problem(status, title, detail, type_, **extra)
+        self.headers = headers
+        super().__init__(detail)
+
+
+def problem_response(body: dict, headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse(body, status_code=body["status"], media_type=PROBLEM_JSON, headers=headers)
+
+
+def responses(*codes: int) -> dict:
+    """OpenAPI ``responses`` entries declaring problem bodies for ``codes``."""
+    return {c: {"model": Problem, "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+            for c in codes}
+
+
+_TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not found",
+           405: "Method not allowed", 406: "Not acceptable", 409: "Conflict", 413: "Request body too large",
+           415: "Unsupported media type", 422: "Invalid request", 500: "Internal server error",
+           503: "Service unavailable"}
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers that turn every error into problem+json."""
+
+    @app.exception_handler(ApiProblem)
+    async def _api_problem(request: Request, exc: ApiProblem):
+        return problem_response({**exc.body, "instance": request.url.path}, exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errors = []
+        for e in exc.errors():
+            loc = list(e.get("loc", ()))
+            if loc and loc[0] == "body":
+                loc = loc[1:]
+            got = e.get("input")
+            if isinstance(got, (dict, list)):
+                got = type(got).__name__
+            elif not isinstance(got, (str, int, float, bool, type(None))):
+                got = str(got)
+            errors.append({"field": ".".join(str(p) for p in loc) or "(body)",
+                           "message": str(e.get("msg", "")).removeprefix("Value error, "), "value": got})
+        body = problem(422, "Invalid request", "; ".join(f"{x['field']}: {x['message']}" for x in errors),
+                       "/problems/invalid-input", errors=errors, instance=request.url.path)
+        return problem_response(body)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        title = _TITLES.get(exc.status_code, "Error")
+        detail = exc.detail if isinstance(exc.detail, str) else title
+        return problem_response(problem(exc.status_code, title, detail, instance=request.url.path),
+                                getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception):
+        # never a stack trace on the wire
+        return problem_response(problem(500, "Internal server error", f"{type(exc).__name__}",
+                                        instance=request.url.path))

@@ -1,0 +1,33 @@
+"""Settings of the API process (``MILLSTAB_*`` environment variables).
+
+Everything the workers also need is in :class:`worker.config.Settings`; this class adds
+what only the API reads.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from worker.config import Settings
+
+
+class ApiSettings(Settings):
+    """Settings of the REST API and dashboard."""
+
+    max_body_bytes: int = Field(
+        2 * 1024 * 1024, ge=1024, description="Largest accepted request body [bytes]; larger bodies get 413."
+    )
+    max_campaign_bytes: int = Field(
+        50 * 1024 * 1024, ge=1024,
+        description="Largest accepted campaign zip (POST /v1/campaigns) [bytes]; larger uploads get 413.",
+    )
+    keyless_localhost: bool = Field(
+        True,
+        description="Embedded mode only: accept requests without an API key from 127.0.0.1/::1 "
+        "(they share the owner 'local'). Requests from elsewhere always need a key; the "
+        "distributed mode always needs keys.",
+    )
+    health_timeout_s: float = Field(
+        10.0, gt=0, description="GET /healthz fails when no worker has run its probe job within this time [s]."
+    )
+    page_size_max: int = Field(100, ge=1, le=10000, description="Largest page of GET /v1/jobs.")

@@ -1,0 +1,112 @@
+"""Charts of a simulation result: force versus time, force spectrum with tooth harmonics and
+chatter peaks marked, chip thickness evolution, and the dexel surface map."""
+
+from __future__ import annotations
+
+import plotly.graph_objects as go
+
+from solver import spec
+
+#: most points drawn per time trace (a 1 s recording at 50 kHz would make a heavy page)
+MAX_TRACE_POINTS = 20_000
+
+
+def _stride(n: int, limit: int = MAX_TRACE_POINTS) -> int:
+    return max(1, -(-n // limit))
+
+
+def force_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Figure:
+    """Recorded forces on the workpiece versus time.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A simulation result.
+    time_units : str
+        ``"ms"`` or ``"s"``.
+    """
+    scale = {"ms": 1e3, "s": 1.0}[time_units]
+    fig = go.Figure()
+    for name in ("Fx_N", "Fy_N", "Fz_N"):
+        y = result.signals.get(name)
+        if not y:
+            continue
+        k = _stride(len(y))
+        t = [i * scale / result.sample_rate_hz for i in range(0, len(y), k)]
+        fig.add_trace(go.Scatter(x=t, y=y[::k], mode="lines", name=name.replace("_N", "")))
+    fig.update_layout(title="Force on the workpiece", xaxis_title=f"time [{time_units}]",
+                      yaxis_title="force [N]")
+    return fig
+
+
+def spectrum_figure(result: spec.SimulationResult) -> go.Figure:
+    """Force amplitude spectrum with the tooth harmonics and the chatter peaks marked."""
+    fig = go.Figure()
+    s = result.spectrum
+    if s is None:
+        return fig
+    fig.add_trace(go.Scatter(x=s.frequency_hz, y=s.amplitude_n, mode="lines", name=f"|{s.channel[:2]}|"))
+    for kind, symbol, color in (("tooth", "triangle-down", "#2ca02c"), ("chatter", "x", "#d62728")):
+        pk = [p for p in s.peaks if p.kind == kind]
+        if pk:
+            fig.add_trace(go.Scatter(
+                x=[p.frequency_hz for p in pk], y=[p.amplitude_n for p in pk], mode="markers",
+                marker=dict(symbol=symbol, size=10, color=color),
+                name="tooth harmonics" if kind == "tooth" else "chatter peaks"))
+    verdict = "stable" if result.stable else f"chatter at {result.chatter_frequency_hz:.0f} Hz"
+    fig.update_layout(
+        title=f"Force spectrum ({verdict}, ratio {result.indicators.sims_ratio:.3f})",
+        xaxis_title="frequency [Hz]", yaxis_title="amplitude [N]")
+    return fig
+
+
+def chip_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Figure:
+    """Uncut chip thickness of each flute versus time."""
+    scale = {"ms": 1e3, "s": 1.0}[time_units]
+    fig = go.Figure()
+    chips = result.chip_thickness_per_flute_mm
+    if chips is None and "chip_thickness_mm" in result.signals:
+        chips = [result.signals["chip_thickness_mm"]]
+    for j, c in enumerate(chips or []):
+        k = _stride(len(c))
+        t = [i * scale / result.sample_rate_hz for i in range(0, len(c), k)]
+        fig.add_trace(go.Scatter(x=t, y=c[::k], mode="lines", name=f"flute {j + 1}"))
+    fig.update_layout(title="Uncut chip thickness", xaxis_title=f"time [{time_units}]",
+                      yaxis_title="chip thickness [mm]")
+    return fig
+
+
+def surface_figure(result: spec.SimulationResult) -> go.Figure:
+    """Dexel map of each machined wall: material left (positive) or gouged, over feed x height."""
+    fig = go.Figure()
+    s = result.surface
+    if s is None:
+        return fig
+    for w in s.walls:
+        fig.add_trace(go.Heatmap(x=s.x_mm, y=s.z_mm, z=w.deviation_um, colorscale="RdBu",
+                                 zmid=0.0, name=w.name, colorbar=dict(title="[um]")))
+    fig.update_layout(title="Machined wall (dexel heights)", xaxis_title="x along the feed [mm]",
+                      yaxis_title="z above the tool tip [mm]")
+    return fig
+
+
+def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
+    """All charts of a simulation result, by name."""
+    figs = {
+        "force": force_figure(result),
+        "spectrum": spectrum_figure(result),
+        "chip_thickness": chip_figure(result),
+    }
+    if result.surface is not None:
+        figs["surface"] = surface_figure(result)
+    return figs
+
+
+def simulation_page(result: spec.SimulationResult) -> str:
+    """A self-contained HTML page with every chart (plotly.js inlined once)."""
+    parts = []
+    for i, fig in enumerate(simulation_figures(result).values()):
+        parts.append(fig.to_html(include_plotlyjs=(i == 0), full_html=False))
+    title = "millstab simulation"
+    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title></head>"
+            f"<body><h1>{title}</h1>" + "".join(parts) + "</body></html>")

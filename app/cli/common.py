@@ -1,0 +1,115 @@
+"""What every CLI command shares: reading and validating JSON, writing results, exit codes,
+a progress bar on stderr."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import TypeVar
+
+import typer
+from pydantic import BaseModel, ValidationError
+
+from solver.errors import InvalidInputError
+
+M = TypeVar("M", bound=BaseModel)
+
+EXIT_INVALID = 2
+EXIT_FAILURE = 1
+
+
+def format_validation_error(err: ValidationError) -> str:
+    """One line per problem: ``path: message (got value)``."""
+    lines = []
+    for e in err.errors():
+        path = ".".join(str(p) for p in e["loc"]) or "(document)"
+        got = e.get("input")
+        shown = json.dumps(got)[:80] if not isinstance(got, (dict, list)) else type(got).__name__
+        msg = e["msg"].removeprefix("Value error, ")
+        lines.append(f"{path}: {msg} (got {shown})")
+    return "\n".join(lines)
+
+
+def fail(message: str, code: int = EXIT_INVALID) -> None:
+    """Print ``message`` on stderr and exit with ``code``."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def load_request(path: Path, model: type[M]) -> M:
+    """Read ``path`` as JSON and validate it as ``model``; exit 2 with a clear message if invalid."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        fail(f"{path}: cannot read ({exc.strerror or exc})")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        fail(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        fail(f"{path} is not a valid {model.__name__}:\n{format_validation_error(exc)}")
+
+
+def write_json(data: BaseModel | dict, out: Path | None) -> None:
+    """Write ``data`` as JSON to ``out`` (atomically) or to stdout."""
+    if isinstance(data, BaseModel):
+        text = data.model_dump_json(indent=1)
+    else:
+        text = json.dumps(data, indent=1)
+    if out is None:
+        sys.stdout.write(text + "\n")
+        return
+    write_text_atomic(Path(out), text + "\n")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename: never half-written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+class ProgressBar:
+    """A progress callback that draws a bar on stderr once the work has lasted a second."""
+
+    def __init__(self, label: str, delay_s: float = 1.0, width: int = 30):
+        self.label = label
+        self.delay_s = delay_s
+        self.width = width
+        self.start = time.perf_counter()
+        self.shown = False
+        self.enabled = True
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled or time.perf_counter() - self.start < self.delay_s:
+            return
+        fraction = min(max(fraction, 0.0), 1.0)
+        filled = int(round(self.width * fraction))
+        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {fraction:4.0%}")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def run_solver(func, *args, label: str = "working"):
+    """Call a solver function with a progress bar; map solver errors to exit codes."""
+    bar = ProgressBar(label)
+    try:
+        return func(*args, progress=bar)
+    except InvalidInputError as exc:
+        bar.close()
+        fail(str(exc), EXIT_INVALID)
+    except ValidationError as exc:
+        bar.close()
+        fail(format_validation_error(exc), EXIT_INVALID)
+    finally:
+        bar.close()

@@ -1,0 +1,32 @@
+"""``millstab simulate REQUEST.json --out RESULT.json --html CHART.html``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import load_request, run_solver, write_json, write_text_atomic
+
+
+def simulate_command(
+    request: Path = typer.Argument(..., help="A simulation request (millstab.simulate/1), JSON."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the result JSON here (default stdout)."),
+    html: Optional[Path] = typer.Option(None, "--html", help="Write a self-contained Plotly page here."),
+) -> None:
+    """Time-domain simulation of one cut: forces, vibration, chip, surface and chatter indicators."""
+    from solver import spec
+    from solver.api import solve_simulation
+
+    req = load_request(request, spec.SimulationRequest)
+    result = run_solver(solve_simulation, req, label="simulate")
+    write_json(result, out)
+    if html is not None:
+        from ..charts.simulate import simulation_page
+
+        write_text_atomic(html, simulation_page(result))
+
+
+def register(cli: typer.Typer) -> None:
+    cli.command("simulate")(simulate_command)

@@ -1,3 +1,0 @@
-"""millstab: milling stability prediction, simulation and identification."""
-
-__version__ = "0.1.0"

@@ -1,5 +1,0 @@
-"""numba kernels: the only place in millstab with ``@njit``.
-
-Every kernel is decorated with :func:`millstab.solver.kernels._jit.jit` so that compilation is
-cached on disk (``cache=True``) and happens once per machine, not once per process.
-"""

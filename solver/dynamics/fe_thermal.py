@@ -1,0 +1,271 @@
+"""Finite-element heat conduction in a clamped workpiece, heated by the cut.
+
+The seed paper's heat equation (section 3.3, eq. 5) without the thermo-elastic coupling term,
+rho c_v Theta_t = kappa Laplace(Theta) + s, with Theta = 0 on the clamped face Gamma_T (eq. 7: the
+large machine table holds the reference temperature) and the other faces insulated (convection
+to air moves a negligible share of the heat over a cut of seconds). The heat of the cut enters
+uniformly over the same cut region that carries the cutting force in
+:mod:`~solver.dynamics.fe_workpiece`, and the edge temperature is the mean over it.
+
+Semi-discretely C Theta' + K Theta = w Q(t) and T_edge = T0 + w^T Theta, with w the region
+weights. Two reductions feed the simulation's lumped balance C_eff T' = eta P - G (T - T0):
+G = 1 / R with the steady resistance R = w^T K^-1 w, and C_eff = tau / R with tau either the mean
+time of the step response, w^T K^-1 C K^-1 w / R (exact, no eigenvectors), or the time constant
+that reproduces the finite-element step response at the end of the simulated cut.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import InvalidInputError
+from .fe_workpiece import (
+    Material,
+    TBar,
+    assemble,
+    clamped_nodes,
+    cut_region,
+    mesh_and_basis,
+    validate_material,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class ThermalFeModel:
+    """Assembled heat conduction of a clamped workpiece (free dofs only).
+
+    Parameters
+    ----------
+    geometry : TBar
+    material : Material
+    free : ndarray of int
+        Scalar dofs off the clamped face.
+    K : scipy.sparse.csc_matrix
+        Conductance matrix [W/K].
+    C : scipy.sparse.csc_matrix
+        Heat capacity matrix [J/K].
+    """
+
+    geometry: TBar
+    material: Material
+    free: np.ndarray
+    K: sp.csc_matrix
+    C: sp.csc_matrix
+
+
+@dataclass(frozen=True)
+class ThermalResponse:
+    """Edge temperature response of the workpiece to heat entering at the cut region.
+
+    Parameters
+    ----------
+    resistance : float
+        Steady rise of the edge temperature per watt [K/W].
+    mean_time : float
+        Mean time of the step response, integral of (1 - s(t)/s_inf) dt [s].
+    slowest_time_constant : float
+        Time constant of the slowest conduction mode [s].
+    """
+
+    resistance: float
+    mean_time: float
+    slowest_time_constant: float
+
+
+@dataclass(frozen=True)
+class EdgeTemperature:
+    """Edge temperature over time.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Times [s].
+    temperature : ndarray, shape (n,)
+        Mean temperature of the cut region [degC].
+    """
+
+    time: np.ndarray
+    temperature: np.ndarray
+
+
+@functools.lru_cache(maxsize=16)
+def thermal_model(geometry: TBar, material: Material) -> ThermalFeModel:
+    """Assemble the heat conduction of the clamped workpiece (cached by geometry and material).
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material; conductivity, density and specific heat are used [SI].
+
+    Returns
+    -------
+    ThermalFeModel
+    """
+    from skfem import BilinearForm
+    from skfem.helpers import dot, grad
+
+    validate_material(material)
+    mesh, sb = mesh_and_basis(geometry)
+    kappa = material.conductivity
+    rho_c = material.density * material.specific_heat
+
+    @BilinearForm
+    def conduction(u, v, w):
+        return kappa * dot(grad(u), grad(v))
+
+    @BilinearForm
+    def capacity(u, v, w):
+        return rho_c * u * v
+
+    K, C = assemble(mesh, sb, (conduction, capacity), vector=False, key=("heat", kappa, rho_c))
+    free = np.setdiff1d(np.arange(sb.N), clamped_nodes(geometry, sb))
+    return ThermalFeModel(geometry, material, free, K[free][:, free].tocsc(), C[free][:, free].tocsc())
+
+
+@functools.lru_cache(maxsize=64)
+def _response(geometry: TBar, material: Material, cut_point: tuple, cut_radius: float) -> ThermalResponse:
+    m = thermal_model(geometry, material)
+    w = cut_region(geometry, cut_point, cut_radius).weights[m.free]
+    u = spla.splu(m.K).solve(w)
+    R = float(w @ u)
+    tau = float(u @ (m.C @ u)) / R
+    lam = spla.eigsh(m.K, k=1, M=m.C, sigma=0.0, which="LM", return_eigenvectors=False)
+    return ThermalResponse(resistance=R, mean_time=tau, slowest_time_constant=float(1.0 / lam.min()))
+
+
+def thermal_response(
+    geometry: TBar, material: Material, cut_point=(0.0, 0.0, 0.0), cut_radius: float = 0.004
+) -> ThermalResponse:
+    """Steady resistance and time scales of the edge temperature.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI].
+    cut_point : array_like, shape (3,)
+        Cut point, workpiece frame [m].
+    cut_radius : float
+        Radius of the heated region [m].
+
+    Returns
+    -------
+    ThermalResponse
+    """
+    P = tuple(float(v) for v in np.asarray(cut_point, dtype=float).reshape(-1))
+    cut_region(geometry, P, cut_radius)  # validates the point and the radius
+    return _response(geometry, material, P, float(cut_radius))
+
+
+def edge_temperature(
+    geometry: TBar,
+    material: Material,
+    time,
+    heat_rate,
+    cut_point=(0.0, 0.0, 0.0),
+    cut_radius: float = 0.004,
+    preheat: float = 25.0,
+) -> EdgeTemperature:
+    """Edge temperature under a heat input history, by backward-Euler finite elements.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI].
+    time : array_like, shape (n,)
+        Increasing times, starting where the workpiece is at ``preheat`` [s].
+    heat_rate : array_like, shape (n,) or float
+        Heat flowing into the workpiece, held over each step at its value at the step's end [W].
+    cut_point : array_like, shape (3,)
+        Cut point, workpiece frame [m].
+    cut_radius : float
+        Radius of the heated region [m].
+    preheat : float
+        Initial and clamp temperature T0 [degC].
+
+    Returns
+    -------
+    EdgeTemperature
+    """
+    t = np.ascontiguousarray(np.atleast_1d(np.asarray(time, dtype=float)))
+    q = np.broadcast_to(np.asarray(heat_rate, dtype=float), t.shape).copy()
+    if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise InvalidInputError("time", t.tolist()[:5], "at least two finite, increasing times")
+    if not np.all(np.isfinite(q)):
+        raise InvalidInputError("heat_rate", q.tolist()[:5], "finite heat rates [W]")
+    if not math.isfinite(preheat):
+        raise InvalidInputError("preheat", preheat, "a finite temperature [degC]")
+    m = thermal_model(geometry, material)
+    w = cut_region(geometry, cut_point, cut_radius).weights[m.free]
+    theta = np.zeros(w.size)
+    out = np.empty(t.size)
+    out[0] = 0.0
+    lu, lu_dt = None, None
+    for i in range(1, t.size):
+        dt = t[i] - t[i - 1]
+        if lu is None or not math.isclose(dt, lu_dt, rel_tol=1e-9):
+            # uniform steps (the usual case) factorise once
+            lu, lu_dt = spla.splu((m.C / dt + m.K).tocsc()), dt
+        theta = lu.solve(m.C @ theta / dt + w * q[i])
+        out[i] = w @ theta
+    return EdgeTemperature(time=t, temperature=preheat + out)
+
+
+def lumped_thermal_model(
+    geometry: TBar,
+    material: Material,
+    heat_fraction: float,
+    cut_point=(0.0, 0.0, 0.0),
+    cut_radius: float = 0.004,
+    duration: float | None = None,
+):
+    """The simulation's lumped heat balance fitted to the finite-element edge temperature.
+
+    Parameters
+    ----------
+    geometry : TBar
+        Geometry [m].
+    material : Material
+        Material [SI].
+    heat_fraction : float
+        Fraction of the cutting power entering the workpiece [-].
+    cut_point : array_like, shape (3,)
+        Cut point, workpiece frame [m].
+    cut_radius : float
+        Radius of the heated region [m].
+    duration : float, optional
+        Length of the cut [s]. Given: the time constant reproduces the finite-element step
+        response at this time (right over the simulated cut); None: the mean time of the step
+        response (right over long times).
+
+    Returns
+    -------
+    solver.simulate.ThermalModel
+        Conductance 1/R and heat capacity tau/R.
+    """
+    from ..simulate import ThermalModel
+
+    if not (math.isfinite(heat_fraction) and 0 <= heat_fraction <= 1):
+        raise InvalidInputError("thermal.heat_fraction", heat_fraction, "in [0, 1]")
+    r = thermal_response(geometry, material, cut_point, cut_radius)
+    tau = r.mean_time
+    if duration is not None:
+        if not (math.isfinite(duration) and duration > 0):
+            raise InvalidInputError("duration", duration, "> 0 s")
+        times = np.linspace(0.0, duration, 201)
+        rise = edge_temperature(geometry, material, times, 1.0, cut_point, cut_radius, 0.0).temperature[-1]
+        frac = min(rise / r.resistance, 1.0 - 1e-12)
+        tau = duration / -math.log1p(-frac)
+    return ThermalModel(heat_fraction=float(heat_fraction), heat_capacity=tau / r.resistance,
+                        conductance=1.0 / r.resistance)

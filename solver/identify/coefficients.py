@@ -1,0 +1,351 @@
+"""Cutting coefficients from the mean forces of stable cuts (Altintas' mechanistic method) and the
+temperature law of the seed paper.
+
+Altintas (*Manufacturing Automation*, 2nd ed., 2012, section 2.4, eqs. 2.42-2.43 and 2.47) shows
+that, for the linear law F_t = K_tc a h + K_te a (likewise r and a) with h = c sin φ, the forces
+averaged over one revolution are linear in the feed per tooth c. He fits a line F̄_q = F̄_qc c + F̄_qe
+per component over several feeds (slotting) and reads the six coefficients off slopes and
+intercepts. Here the same relation is written for any immersion as a linear system in the six
+coefficients and solved by least squares over every stable cut, components and depths together,
+which reduces to Altintas' formulas for slots and gives 95 % intervals from the residual scatter.
+
+Sign convention: the recorded forces are those on the workpiece (campaign.md: the dynamometer under
+it), the opposite of the forces on the tool, which are (Altintas; the same convention as the
+time-domain simulator, :mod:`solver.kernels.simulate`)::
+
+    F_x,tool = -F_t cos φ - F_r sin φ,   F_y,tool = F_t sin φ - F_r cos φ,   F_z,tool = -F_a
+
+with φ measured clockwise from +y, x the feed direction: a positive K_a pushes the workpiece
+along +z. A campaign recorded on the dynamometer and a simulation of the same cut therefore give
+the same signs, and coefficients identified from either feed back into the other unchanged.
+
+The temperature law is eq. (9) of the seed paper, K(T) = K_std (c T)^(-b), applied to every
+coefficient alike. Only K_std c^(-b) and b are identifiable from forces (c and K_std trade off
+exactly), so c is fixed to 1 / T_ref, making K_std the coefficient at the reference temperature
+T_ref (the coldest cut).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+from scipy.optimize import least_squares
+
+from ..errors import InvalidInputError
+
+#: names of the six coefficients, in the order of every coefficient vector here
+COEFFICIENTS = ("K_t", "K_r", "K_a", "K_te", "K_re", "K_ae")
+
+
+@dataclass(frozen=True)
+class MeanForceSample:
+    """Mean forces of one stable cut with its geometry (SI).
+
+    Parameters
+    ----------
+    cut_id : str
+    flutes : int
+    axial_depth : float
+        [m].
+    feed_per_tooth : float
+        [m].
+    entry, exit : float
+        Immersion angles, clockwise from +y [rad].
+    temperature : float
+        Workpiece temperature [degC].
+    force : ndarray, shape (3,)
+        Mean Fx, Fy, Fz on the workpiece [N]; NaN where the channel was not recorded.
+    """
+
+    cut_id: str
+    flutes: int
+    axial_depth: float
+    feed_per_tooth: float
+    entry: float
+    exit: float
+    temperature: float
+    force: np.ndarray
+
+
+@dataclass(frozen=True)
+class CuttingCoefficients:
+    """Fitted coefficients of the linear law.
+
+    Parameters
+    ----------
+    values : ndarray, shape (6,)
+        K_t, K_r, K_a [N/m²] and K_te, K_re, K_ae [N/m] (at the reference temperature when a
+        temperature law was fitted). NaN for a coefficient no recorded channel determines.
+    intervals : ndarray, shape (6, 2)
+        95 % confidence intervals [same units].
+    identified : ndarray of bool, shape (6,)
+        Which coefficients the data determine (K_a, K_ae need Fz).
+    residual_rms : float
+        RMS of the mean-force residuals [N].
+    cuts : int
+        Cuts used.
+    dof : int
+        Degrees of freedom of the residual.
+    """
+
+    values: np.ndarray
+    intervals: np.ndarray
+    identified: np.ndarray
+    residual_rms: float
+    cuts: int
+    dof: int
+
+    def get(self, name: str) -> float:
+        """Value of one coefficient by name (``"K_t"``...)."""
+        return float(self.values[COEFFICIENTS.index(name)])
+
+
+@dataclass(frozen=True)
+class TemperatureLawFit:
+    """Seed paper eq. (9) fitted to cuts at several temperatures.
+
+    Parameters
+    ----------
+    exponent_b : float
+        b [-].
+    scale_c : float
+        c = 1 / T_ref [1/degC].
+    reference_temperature : float
+        T_ref [degC]; the coefficients are K_std = K(T_ref).
+    b_interval : tuple of float
+        95 % interval of b.
+    coefficients : CuttingCoefficients
+        K_std with intervals.
+    temperatures : ndarray
+        Distinct temperatures of the cuts used [degC].
+    """
+
+    exponent_b: float
+    scale_c: float
+    reference_temperature: float
+    b_interval: tuple[float, float]
+    coefficients: CuttingCoefficients
+    temperatures: np.ndarray
+
+
+def mean_force_design(flutes: int, axial_depth: float, feed: float, entry: float, exit_: float) -> np.ndarray:
+    """Matrix D (3 x 6) with mean workpiece force [Fx, Fy, Fz] = D @ [K_t, K_r, K_a, K_te, K_re, K_ae].
+
+    Parameters
+    ----------
+    flutes : int
+    axial_depth : float
+        [m].
+    feed : float
+        Feed per tooth [m].
+    entry, exit_ : float
+        Immersion angles [rad].
+
+    Returns
+    -------
+    ndarray, shape (3, 6)
+        [N per unit coefficient].
+
+    Notes
+    -----
+    Altintas (2012) eqs. (2.42)-(2.43) integrated from entry to exit, times -1 for the workpiece
+    (with F_z,tool = -F_a, the simulator's convention).
+    """
+    k = flutes * axial_depth / (2 * np.pi)
+
+    def at(p):
+        c2, s2 = np.cos(2 * p), np.sin(2 * p)
+        return np.array([
+            [feed * c2 / 4, -feed * (2 * p - s2) / 4, 0.0, -np.sin(p), np.cos(p), 0.0],
+            [feed * (2 * p - s2) / 4, feed * c2 / 4, 0.0, -np.cos(p), -np.sin(p), 0.0],
+            [0.0, 0.0, feed * np.cos(p), 0.0, 0.0, -p],
+        ])
+
+    return -k * (at(exit_) - at(entry))
+
+
+def rigid_cut_forces(
+    t: np.ndarray,
+    spindle_freq: float,
+    flutes: int,
+    axial_depth: float,
+    feed: float,
+    entry: float,
+    exit_: float,
+    coefficients: np.ndarray,
+) -> np.ndarray:
+    """Instantaneous workpiece forces of a rigid cut (no vibration), straight flutes, uniform pitch.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times [s].
+    spindle_freq : float
+        [Hz].
+    flutes : int
+    axial_depth, feed : float
+        [m].
+    entry, exit_ : float
+        Immersion angles [rad].
+    coefficients : ndarray, shape (6,)
+        K_t, K_r, K_a [N/m²], K_te, K_re, K_ae [N/m].
+
+    Returns
+    -------
+    ndarray, shape (3, len(t))
+        Fx, Fy, Fz on the workpiece [N].
+    """
+    Kt, Kr, Ka, Kte, Kre, Kae = coefficients
+    out = np.zeros((3, t.size))
+    for j in range(flutes):
+        phi = np.mod(2 * np.pi * spindle_freq * t + 2 * np.pi * j / flutes, 2 * np.pi)
+        on = (phi >= entry) & (phi <= exit_)
+        h = feed * np.sin(phi)
+        ft = (Kt * h + Kte) * axial_depth * on
+        fr = (Kr * h + Kre) * axial_depth * on
+        fa = (Ka * h + Kae) * axial_depth * on
+        out[0] -= -ft * np.cos(phi) - fr * np.sin(phi)
+        out[1] -= ft * np.sin(phi) - fr * np.cos(phi)
+        out[2] += fa  # F_z,tool = -F_a
+    return out
+
+
+def _assemble(samples: list[MeanForceSample], factor: np.ndarray | None = None):
+    rows, ys = [], []
+    for i, s in enumerate(samples):
+        D = mean_force_design(s.flutes, s.axial_depth, s.feed_per_tooth, s.entry, s.exit)
+        if factor is not None:
+            D = D * factor[i]
+        for q in range(3):
+            if np.isfinite(s.force[q]):
+                rows.append(D[q])
+                ys.append(s.force[q])
+    return np.array(rows).reshape(-1, 6), np.array(ys)
+
+
+def _check(samples: list[MeanForceSample]) -> np.ndarray:
+    if len(samples) < 2:
+        raise InvalidInputError("cuts", f"{len(samples)} stable cuts with forces", "at least 2")
+    feeds = {round(s.feed_per_tooth, 12) for s in samples}
+    if len(feeds) < 2:
+        raise InvalidInputError(
+            "cuts.feed_per_tooth_mm", f"one feed ({next(iter(feeds)) * 1e3:g} mm)",
+            "stable cuts at two or more feeds (cutting and edge forces separate only over the feed)",
+        )
+    has = np.array([np.any([np.isfinite(s.force[q]) for s in samples]) for q in range(3)])
+    if not (has[0] or has[1]):
+        raise InvalidInputError("signals", "no Fx_N or Fy_N", "mean Fx and/or Fy of the cuts")
+    return np.array([has[0] or has[1]] * 2 + [has[2]] + [has[0] or has[1]] * 2 + [has[2]])
+
+
+def _solve(X: np.ndarray, y: np.ndarray, ident: np.ndarray, cuts: int) -> CuttingCoefficients:
+    cols = np.flatnonzero(ident)
+    A = X[:, cols]
+    # columns differ by orders of magnitude (N/m² vs N/m); scale for a well-conditioned solve
+    sc = np.linalg.norm(A, axis=0)
+    sc[sc == 0] = 1.0
+    As = A / sc
+    theta_s, *_ = np.linalg.lstsq(As, y, rcond=None)
+    theta = theta_s / sc
+    r = y - A @ theta
+    dof = max(y.size - cols.size, 0)
+    values = np.full(6, np.nan)
+    values[cols] = theta
+    intervals = np.full((6, 2), np.nan)
+    if dof > 0:
+        s2 = float(r @ r) / dof
+        cov = np.linalg.pinv(As.T @ As) * s2 / np.outer(sc, sc)
+        half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
+        intervals[cols, 0] = theta - half
+        intervals[cols, 1] = theta + half
+    return CuttingCoefficients(
+        values=values, intervals=intervals, identified=ident.copy(),
+        residual_rms=float(np.sqrt(np.mean(r**2))) if r.size else 0.0, cuts=cuts, dof=dof,
+    )
+
+
+def fit_cutting_coefficients(samples: list[MeanForceSample]) -> CuttingCoefficients:
+    """Six coefficients of the linear law by least squares on the mean forces of stable cuts.
+
+    Parameters
+    ----------
+    samples : list of MeanForceSample
+        Stable cuts at two or more feeds (all at one temperature, or use
+        :func:`fit_temperature_law`).
+
+    Returns
+    -------
+    CuttingCoefficients
+
+    Raises
+    ------
+    InvalidInputError
+        Fewer than two cuts or a single feed.
+    """
+    ident = _check(samples)
+    X, y = _assemble(samples)
+    return _solve(X, y, ident, len(samples))
+
+
+def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None) -> TemperatureLawFit:
+    """Coefficients and the exponent b of K(T) = K_std (T / T_ref)^(-b) (seed paper eq. 9, c = 1/T_ref).
+
+    Parameters
+    ----------
+    samples : list of MeanForceSample
+        Stable cuts at two or more feeds and two or more temperatures (> 0 degC).
+    reference_temperature : float, optional
+        T_ref [degC]; default the lowest temperature of the cuts.
+
+    Returns
+    -------
+    TemperatureLawFit
+    """
+    ident = _check(samples)
+    temps = np.array([s.temperature for s in samples])
+    if np.unique(np.round(temps, 9)).size < 2:
+        raise InvalidInputError("cuts.workpiece_temperature_degc", "one temperature", "cuts at two or more temperatures")
+    if np.any(temps <= 0):
+        raise InvalidInputError("cuts.workpiece_temperature_degc", float(temps.min()), "> 0 degC (the law needs c T > 0)")
+    t_ref = float(temps.min()) if reference_temperature is None else float(reference_temperature)
+    if not t_ref > 0:
+        raise InvalidInputError("reference_temperature", t_ref, "> 0 degC")
+    lr = np.log(temps / t_ref)
+
+    def profile(b):
+        X, y = _assemble(samples, np.exp(-b * lr))
+        return _solve(X, y, ident, len(samples)), X, y
+
+    # the residual is linear in K and smooth in b: scan b, then polish (b, K) together
+    grid = np.linspace(-1.0, 3.0, 81)
+    rss = [profile(b)[0].residual_rms for b in grid]
+    b0 = float(grid[int(np.argmin(rss))])
+    cols = np.flatnonzero(ident)
+    k0 = profile(b0)[0].values[cols]
+    sc = np.maximum(np.abs(k0), 1e-12)
+
+    def resid(p):
+        b, k = p[0], p[1:] * sc
+        X, y = _assemble(samples, np.exp(-b * lr))
+        return X[:, cols] @ k - y
+
+    sol = least_squares(resid, np.concatenate([[b0], k0 / sc]), method="lm")
+    b = float(sol.x[0])
+    coef, _, _ = profile(b)
+    J = sol.jac
+    dof = max(J.shape[0] - J.shape[1], 1)
+    s2 = float(sol.fun @ sol.fun) / dof
+    cov = np.linalg.pinv(J.T @ J) * s2
+    half_b = float(stats.t.ppf(0.975, dof) * np.sqrt(max(cov[0, 0], 0.0)))
+    # the intervals of K_std from the joint fit (they include the uncertainty of b)
+    half_k = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov)[1:], 0.0)) * sc
+    intervals = np.full((6, 2), np.nan)
+    intervals[cols, 0] = coef.values[cols] - half_k
+    intervals[cols, 1] = coef.values[cols] + half_k
+    coef = CuttingCoefficients(coef.values, intervals, coef.identified, coef.residual_rms, coef.cuts, dof)
+    return TemperatureLawFit(
+        exponent_b=b, scale_c=1.0 / t_ref, reference_temperature=t_ref,
+        b_interval=(b - half_b, b + half_b), coefficients=coef, temperatures=np.unique(temps),
+    )

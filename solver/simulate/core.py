@@ -1,0 +1,575 @@
+"""The coupled time-domain milling simulation (seed paper, section 3).
+
+:func:`simulate_cut` sets up the angular surface memory, the modal step matrices and the output
+buffers, runs :func:`solver.kernels.simulate.simulate_steps` in chunks (so that progress
+is reported and a run can be cancelled), applies the sensor model and computes the chatter
+indicators. See the kernel module for the model and its conventions.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal as sps
+from scipy.linalg import expm
+
+from ..errors import InvalidInputError
+from ..kernels import simulate as kern
+from ..model import MillingSystem, ModalSet
+from ..stability.problem import Progress
+from .indicators import (
+    SpectrumPeak,
+    growth_indicator,
+    spectrum_indicators,
+    vibration_chatter_freq,
+)
+from .sensor import SensorModel, apply_sensor
+
+#: internal steps per period of the highest mode (exact modal stepping; the limit is the coupling)
+STEPS_PER_MODE_PERIOD = 50
+#: smallest number of angle bins per revolution (resolution of the immersion window) [-]
+MIN_STEPS_PER_REV = 360
+#: largest number of internal steps of one run
+MAX_STEPS = 400_000_000
+#: largest number of output samples of one run
+MAX_SAMPLES = 50_000_000
+#: largest axial slice spacing of the helix lag, when the slice count is chosen [rad]
+SLICE_LAG = math.radians(1.0)
+#: dexel spacing along the feed, as a fraction of the feed per tooth
+DEXEL_PER_FEED = 16
+#: most dexels along the feed per slice
+MAX_DEXELS = 20_000
+#: once-per-period deviations that do not decay at least this much between the last two
+#: quarters of the run are chatter: growing, or saturated on a small limit cycle by the tool
+#: leaving the cut (just above the limit the ratio criterion may still read below 0.10)
+GROWTH_THRESHOLD = 0.95
+#: once-per-period deviations below this fraction of the feed per tooth have converged
+CONVERGED_FRACTION = 1e-8
+
+
+@dataclass(frozen=True)
+class ThermalModel:
+    """Lumped heat balance of the workpiece: C dT/dt = eta P_cut - G (T - T_preheat).
+
+    Parameters
+    ----------
+    heat_fraction : float
+        Fraction eta of the cutting power that flows into the workpiece [-].
+    heat_capacity : float
+        Heat capacity C of the workpiece [J/K].
+    conductance : float
+        Conductance G to the preheat temperature (clamping, heating plate, air) [W/K].
+    """
+
+    heat_fraction: float
+    heat_capacity: float
+    conductance: float
+
+
+@dataclass(frozen=True)
+class SurfaceWall:
+    """A machined wall of the dexel model.
+
+    Parameters
+    ----------
+    name : str
+        ``"y_minus"`` (the wall at y = -R, generated at phi = pi) or ``"y_plus"`` (y = +R, phi = 0).
+    deviation : ndarray, shape (nz, nd)
+        Material left on the wall relative to the nominal wall, per slice and dexel [m]: positive
+        where the tool left material (undercut), negative where it gouged.
+    """
+
+    name: str
+    deviation: np.ndarray
+
+
+@dataclass(frozen=True)
+class DexelSurface:
+    """The walls left by the cut, as dexel heights.
+
+    Parameters
+    ----------
+    x : ndarray, shape (nd,)
+        Dexel positions along the feed, in the workpiece frame [m].
+    z : ndarray, shape (nz,)
+        Height of each axial slice above the tool tip [m].
+    walls : tuple of SurfaceWall
+        The finished walls of the cut (the side(s) of the immersion that reach phi = 0 or pi).
+    """
+
+    x: np.ndarray
+    z: np.ndarray
+    walls: tuple[SurfaceWall, ...]
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated cut.
+
+    Parameters
+    ----------
+    spindle_speed : float
+        [rad/s].
+    depth : float
+        Axial depth of cut [m].
+    sample_rate : float
+        Output sampling rate [Hz].
+    time : ndarray, shape (n,)
+        Output sample times [s].
+    force : ndarray, shape (n, 3)
+        Fx, Fy, Fz on the workpiece as the sensor records them [N] (the true force without a
+        sensor).
+    force_true : ndarray, shape (n, 3)
+        Fx, Fy, Fz on the workpiece, before the sensor [N].
+    tool_displacement, workpiece_displacement : ndarray, shape (n, 3)
+        Displacement of the tool point and of the workpiece at the cut point [m].
+    chip_thickness : ndarray, shape (n, flutes)
+        Uncut chip thickness of each flute (the largest over its slices) [m].
+    temperature : ndarray, shape (n,)
+        Workpiece temperature at the cutting edge [degC].
+    once_per_period : ndarray, shape (p, 3)
+        Relative tool-workpiece displacement sampled once per forcing period [m].
+    period : float
+        Forcing period: the tooth period, or a revolution with uneven pitch or runout [s].
+    tooth_freq, spindle_freq : float
+        Tooth-passing and spindle frequency [Hz].
+    ramp_time : float
+        Time over which the feed builds up (soft entry) [s].
+    stable : bool
+        The cut is stable: ratio criterion at most 0.10 and the once-per-period deviations dying
+        out (growth at most 0.95, or below the convergence floor).
+    sims_ratio : float
+        The seed paper's ratio criterion on the recorded force [-].
+    chatter_freq : float
+        Chatter frequency: the largest non-forced peak of the relative tool-workpiece vibration
+        [Hz] (NaN for a stable cut).
+    force_chatter_freq : float
+        The largest non-forced peak of the force spectrum [Hz] (NaN for a stable cut); with a
+        strongly modulated chip this may be a companion f_c + k f_tooth of the chatter frequency.
+    growth : float
+        RMS of the once-per-period deviations over the last quarter of the run over that of the
+        quarter before [-].
+    multiplier : float
+        Growth per forcing period implied by ``growth`` (an estimate of |mu|) [-].
+    spectrum_channel : str
+        Channel of the spectrum (``"Fx"`` or ``"Fy"``, the one with the larger ratio).
+    spectrum_freq, spectrum_amplitude : ndarray
+        Amplitude spectrum of that channel after the ramp [Hz], [N].
+    peaks : tuple of SpectrumPeak
+        Tooth harmonics and chatter peaks of that spectrum.
+    mean_force : ndarray, shape (3,)
+        Mean force on the workpiece after the ramp [N].
+    surface : DexelSurface or None
+        The machined walls (``surface="dexel"``).
+    dt : float
+        Internal step [s].
+    steps_per_rev : int
+        Internal steps (angle bins) per revolution.
+    axial_slices : int
+        Axial slices.
+    elapsed : float
+        Wall time [s].
+    """
+
+    spindle_speed: float
+    depth: float
+    sample_rate: float
+    time: np.ndarray
+    force: np.ndarray
+    force_true: np.ndarray
+    tool_displacement: np.ndarray
+    workpiece_displacement: np.ndarray
+    chip_thickness: np.ndarray
+    temperature: np.ndarray
+    once_per_period: np.ndarray
+    period: float
+    tooth_freq: float
+    spindle_freq: float
+    ramp_time: float
+    stable: bool
+    sims_ratio: float
+    chatter_freq: float
+    force_chatter_freq: float
+    growth: float
+    multiplier: float
+    spectrum_channel: str
+    spectrum_freq: np.ndarray
+    spectrum_amplitude: np.ndarray
+    peaks: tuple[SpectrumPeak, ...]
+    mean_force: np.ndarray
+    surface: DexelSurface | None
+    dt: float
+    steps_per_rev: int
+    axial_slices: int
+    elapsed: float
+
+
+def modal_step(modes: ModalSet, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact first-order-hold step matrices of each mode (Nigam & Jennings 1969).
+
+    For m q'' + c q' + k q = f(t) with f linear over [0, dt]: [q, q']_1 = Phi [q, q']_0 +
+    G0 f_0 + G1 f_1, from the exponential of the augmented system [[A, B, 0], [0, 0, 1], [0, 0, 0]].
+
+    Parameters
+    ----------
+    modes : ModalSet
+        The modes.
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    Phi : ndarray, shape (n, 2, 2)
+    G0, G1 : ndarray, shape (n, 2)
+    """
+    n = modes.count
+    Phi = np.zeros((n, 2, 2))
+    G0 = np.zeros((n, 2))
+    G1 = np.zeros((n, 2))
+    mass = modes.mass
+    for i in range(n):
+        w, z = modes.omega_n[i], modes.zeta[i]
+        M = np.zeros((4, 4))
+        M[0, 1] = 1.0
+        M[1, 0] = -w * w
+        M[1, 1] = -2 * z * w
+        M[1, 2] = 1.0 / mass[i]
+        M[2, 3] = 1.0
+        E = expm(M * dt)
+        Phi[i] = E[:2, :2]
+        G1[i] = E[:2, 3] / dt
+        G0[i] = E[:2, 2] - G1[i]
+    return Phi, G0, G1
+
+
+def _check(name: str, value: float, ok: bool, expected: str) -> None:
+    if not ok:
+        raise InvalidInputError(name, value, expected)
+
+
+def simulate_cut(
+    system: MillingSystem,
+    spindle_speed: float,
+    depth: float,
+    revolutions: int = 200,
+    sample_rate: float = 50_000.0,
+    *,
+    surface: str = "dexel",
+    axial_slices: int | None = None,
+    steps_per_tooth: int | None = None,
+    ramp_revolutions: float | None = None,
+    sensor: SensorModel | None = None,
+    thermal: ThermalModel | None = None,
+    progress: Progress | None = None,
+) -> SimulationResult:
+    """Simulate a cut in the time domain: surface, chip, forces, vibration, heat, indicators.
+
+    Parameters
+    ----------
+    system : MillingSystem
+        Tool, law, machine and workpiece modes and the cut (``system.cut``). With no machine and
+        no workpiece modes the cut is rigid.
+    spindle_speed : float
+        Spindle speed [rad/s].
+    depth : float
+        Axial depth of cut [m].
+    revolutions : int
+        Spindle revolutions simulated [-].
+    sample_rate : float
+        Output sampling rate [Hz].
+    surface : str
+        ``"dexel"`` keeps the machined walls for a surface map; ``"angular"`` keeps only the
+        angular surface memory the chip thickness needs (faster).
+    axial_slices : int, optional
+        Axial slices; default one without helix, else slices 1 deg of helix lag apart (at most 64).
+    steps_per_tooth : int, optional
+        Internal steps per tooth period; default from the highest mode (50 steps per period) and
+        at least 360 steps per revolution.
+    ramp_revolutions : float, optional
+        Revolutions over which the feed builds up from zero (soft entry); default a tenth of the
+        run, the part the ratio criterion discards anyway. 0 starts at full feed on a surface left
+        by a rigid tool.
+    sensor : SensorModel, optional
+        Dynamometer model applied to the recorded forces.
+    thermal : ThermalModel, optional
+        Self-heating of the workpiece; default none (the workpiece stays at its preheat
+        temperature).
+    progress : callable, optional
+        Called with the fraction done; may raise :class:`~solver.errors.Cancelled`.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    t_start = time.perf_counter()
+    cut = system.cut
+    if cut is None:
+        raise InvalidInputError("operation", None, "an operation (the cut)")
+    _check("spindle_speed", spindle_speed, math.isfinite(spindle_speed) and spindle_speed > 0, "> 0 rad/s")
+    _check("axial_depth", depth, math.isfinite(depth) and depth > 0, "> 0 m")
+    _check("revolutions", revolutions, int(revolutions) == revolutions and revolutions >= 1, "an integer >= 1")
+    _check("sample_rate", sample_rate, math.isfinite(sample_rate) and sample_rate > 0, "> 0 Hz")
+    _check("surface_model", surface, surface in ("dexel", "angular"), '"dexel" or "angular"')
+    if axial_slices is not None:
+        _check("axial_slices", axial_slices, int(axial_slices) == axial_slices and 1 <= axial_slices <= 1000,
+               "an integer in [1, 1000]")
+    if steps_per_tooth is not None:
+        _check("steps_per_tooth", steps_per_tooth, int(steps_per_tooth) == steps_per_tooth and steps_per_tooth >= 4,
+               "an integer >= 4")
+    if ramp_revolutions is not None:
+        _check("ramp_revolutions", ramp_revolutions,
+               math.isfinite(ramp_revolutions) and 0 <= ramp_revolutions < revolutions,
+               f"in [0, revolutions = {revolutions})")
+    tool, law = system.tool, system.law
+    T0 = float(cut.temperature)
+    if law.temp_b is not None and law.temp_c is not None and law.temp_c * T0 <= 0:
+        raise InvalidInputError("workpiece_temperature", T0, "> 0 degC with a temperature law")
+    if thermal is not None:
+        _check("thermal.heat_fraction", thermal.heat_fraction, 0 <= thermal.heat_fraction <= 1, "in [0, 1]")
+        _check("thermal.heat_capacity", thermal.heat_capacity, thermal.heat_capacity > 0, "> 0 J/K")
+        _check("thermal.conductance", thermal.conductance, thermal.conductance >= 0, ">= 0 W/K")
+
+    nf = tool.flutes
+    R = 0.5 * tool.diameter
+    omega = float(spindle_speed)
+    spindle_freq = omega / (2 * np.pi)
+    tooth_freq = nf * spindle_freq
+    machine = system.machine
+    wp = system.workpiece if system.workpiece is not None else ModalSet.concatenate()
+    modes = ModalSet.concatenate(machine, wp)
+    side = np.concatenate([np.ones(machine.count), -np.ones(wp.count)])
+
+    # ---- time step: fine for the highest mode and for the immersion window
+    if steps_per_tooth is None:
+        f_max = float(modes.omega_n.max()) / (2 * np.pi) if modes.count else 0.0
+        steps_per_tooth = max(math.ceil(MIN_STEPS_PER_REV / nf),
+                              math.ceil(STEPS_PER_MODE_PERIOD * f_max / tooth_freq))
+    S = int(steps_per_tooth) * nf
+    dtheta = 2 * np.pi / S
+    dt = dtheta / omega
+    n_steps = int(revolutions) * S
+    if n_steps > MAX_STEPS:
+        raise InvalidInputError("revolutions", revolutions,
+                                f"at most {MAX_STEPS // S} revolutions with {S} steps per revolution")
+    duration = n_steps * dt
+    n_out = int(math.floor(duration * sample_rate + 1e-9)) + 1
+    # forces are recorded at `over` times the output rate and low-passed before decimation, as an
+    # acquisition board's anti-aliasing filter does: the harmonics of an interrupted cut reach far
+    # above the Nyquist frequency and would fold onto non-harmonic (chatter) frequencies
+    over = max(1, math.ceil(1.0 / (dt * sample_rate)))
+    n_fine = int(math.floor(duration * sample_rate * over + 1e-9)) + 1
+    if n_fine > MAX_SAMPLES:
+        raise InvalidInputError("sample_rate", sample_rate, f"at most {MAX_SAMPLES} samples per run")
+    ramp_revs = 0.1 * revolutions if ramp_revolutions is None else float(ramp_revolutions)
+    ramp_t = ramp_revs * 2 * np.pi / omega
+    steady0 = int(math.ceil(ramp_t * sample_rate))
+    if n_out - steady0 < 64:
+        raise InvalidInputError("revolutions", revolutions,
+                                "enough revolutions for 64 output samples after the feed ramp")
+
+    # ---- flutes: position in bins (uneven pitch rounded to the step), edge radius with runout
+    # flute j lags flute 1 by flute_angles[j] (it cuts pitch[j-1] / Omega after flute j-1); the
+    # runout angle is measured in the same sense, so flute_radius needs no sign change
+    angles = tool.flute_angles
+    flute_offset = np.rint(-angles / dtheta).astype(np.int64) % S
+    flute_radius = R + tool.runout * np.cos(angles - tool.runout_angle)
+    uniform = tool.uniform_pitch and tool.runout == 0.0
+    period_steps = S // nf if uniform else S
+
+    # ---- axial slices and the angle of every bin of every slice (helix lag psi = z tan(beta) / R)
+    if axial_slices is None:
+        lag = depth * math.tan(tool.helix) / R
+        axial_slices = 1 if lag == 0 else int(min(64, max(2, math.ceil(lag / SLICE_LAG))))
+    nz = int(axial_slices)
+    db = depth / nz
+    zc = (np.arange(nz) + 0.5) * db
+    psi = zc * math.tan(tool.helix) / R
+    phi = np.mod(np.arange(S)[None, :] * dtheta - psi[:, None], 2 * np.pi)
+    entry, exit_ = cut.immersion_angles(tool.diameter)
+    window = np.ascontiguousarray(_window_weights(phi, dtheta, entry, exit_))
+    sinphi = np.ascontiguousarray(np.sin(phi))
+    cosphi = np.ascontiguousarray(np.cos(phi))
+
+    # ---- initial surface: the last pass before t = 0 made by the previous flute on a rigid path
+    feed_v = cut.feed_per_tooth * tooth_freq
+    arrival = (np.arange(S)[:, None] - flute_offset[None, :]) % S  # (S, nf) first arrival step
+    last = np.argmax(arrival, axis=1)
+    t_prev = (arrival[np.arange(S), last] - S) * dt
+    cx_prev = np.array([kern.feed_position(t, feed_v, ramp_t) for t in t_prev]) if ramp_t > 0 else feed_v * t_prev
+    surf = np.ascontiguousarray(flute_radius[last][None, :] + cx_prev[None, :] * sinphi)
+
+    # ---- modes
+    Phi, G0, G1 = modal_step(modes, dt)
+    mdir = np.ascontiguousarray(modes.direction, dtype=float).reshape(modes.count, 3)
+    z = np.zeros((modes.count, 2))
+
+    # ---- law, thermal
+    coef = np.array([law.K_t, law.K_r, law.K_a, law.K_te, law.K_re, law.K_ae], dtype=float)
+    has_law = law.temp_b is not None and law.temp_c is not None and law.temp_b > 0
+    temp_c = float(law.temp_c) if has_law else 1.0
+    temp_b = float(law.temp_b) if has_law else 0.0
+    pd = float(law.process_damping or 0.0)
+    v_cut = R * omega
+    eta, heat_cap, cond = (0.0, 1.0, 0.0) if thermal is None else (
+        float(thermal.heat_fraction), float(thermal.heat_capacity), float(thermal.conductance))
+
+    # ---- dexel walls
+    dexel_on = surface == "dexel"
+    x_end = kern.feed_position(duration, feed_v, ramp_t)
+    if dexel_on:
+        dx = cut.feed_per_tooth / DEXEL_PER_FEED
+        x0 = -0.5 * R
+        nd = int(math.ceil((x_end + R - x0) / dx)) + 1
+        if nd > MAX_DEXELS:
+            dx = (x_end + R - x0) / (MAX_DEXELS - 1)
+            nd = MAX_DEXELS
+    else:
+        dx, x0, nd = 1.0, 0.0, 1
+    ymin = np.full((nz, nd), np.inf)
+    ymax = np.full((nz, nd), -np.inf)
+    tipx = np.zeros((nz, nf))
+    tipy = np.zeros((nz, nf))
+
+    # ---- outputs
+    state = np.zeros(5 + 10 + nf)
+    state[0] = T0
+    out_force = np.zeros((n_fine, 3))
+    out_tool = np.zeros((n_fine, 3))
+    out_wp = np.zeros((n_fine, 3))
+    out_chip = np.zeros((n_fine, nf))
+    out_temp = np.zeros(n_fine)
+    out_idx = np.zeros(1, dtype=np.int64)
+    once = np.zeros((n_steps // period_steps + 1, 3))
+
+    chunk = max(20_000, n_steps // 50)
+    n0 = 0
+    while n0 < n_steps:
+        n1 = min(n_steps, n0 + chunk)
+        status = kern.simulate_steps(
+            n0, n1, dt, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
+            temp_c, temp_b, pd, v_cut, feed_v, ramp_t,
+            Phi, G0, G1, mdir, side,
+            T0, eta, heat_cap, cond,
+            z, state,
+            dexel_on, x0, dx, ymin, ymax, tipx, tipy,
+            1.0 / (sample_rate * over), out_force, out_tool, out_wp, out_chip, out_temp, out_idx,
+            period_steps, once,
+        )
+        if status != kern.OK:
+            raise InvalidInputError(
+                "axial_depth_mm", depth * 1e3,
+                "a cut whose vibration stays bounded (the simulated response diverged)")
+        n0 = n1
+        if progress is not None:
+            progress(0.95 * n0 / n_steps)
+    n_fine = int(out_idx[0])
+    if over > 1:
+        out_force = sps.decimate(out_force[:n_fine], over, ftype="fir", axis=0, zero_phase=True)
+    n_out = min(n_out, out_force.shape[0])
+    out_force = np.ascontiguousarray(out_force[:n_out])
+    # displacement, chip and temperature are smooth or must stay non-negative: point-sampled
+    out_tool, out_wp = out_tool[:n_fine:over][:n_out], out_wp[:n_fine:over][:n_out]
+    out_chip, out_temp = out_chip[:n_fine:over][:n_out], out_temp[:n_fine:over][:n_out]
+
+    recorded = out_force if sensor is None else apply_sensor(out_force, sample_rate, sensor)
+    spec_ind = spectrum_indicators(recorded[steady0:, :2], sample_rate, tooth_freq,
+                                   spindle_freq if not uniform else tooth_freq)
+    first_period = int(math.ceil(ramp_t / (period_steps * dt)))
+    grow = growth_indicator(once[first_period:, :2], CONVERGED_FRACTION * cut.feed_per_tooth)
+    growing = grow.growth > GROWTH_THRESHOLD and grow.late_rms > grow.floor
+    stable = bool(spec_ind.ratio <= 0.10 and not growing)
+    rel = out_tool[steady0:, :2] - out_wp[steady0:, :2]
+    if growing and spec_ind.ratio <= 0.10:
+        rel = rel[rel.shape[0] // 2 :]  # growing chatter: judge where it has grown
+    vib_freq = vibration_chatter_freq(rel, sample_rate, tooth_freq, spindle_freq if not uniform else tooth_freq)
+
+    surface_out = None
+    if dexel_on:
+        # only dexels that a flute passed over at phi = 0 or pi during the run hold a finished wall
+        rev = 2 * np.pi / omega
+        x_range = (kern.feed_position(rev, feed_v, ramp_t), kern.feed_position(duration - 2 * rev, feed_v, ramp_t))
+        surface_out = _walls(ymin, ymax, x0, dx, zc, R, x_range, window_has=(
+            bool(window.any() and _in_window(np.pi, entry, exit_)),
+            bool(_in_window(0.0, entry, exit_) or _in_window(2 * np.pi, entry, exit_))))
+    if progress is not None:
+        progress(1.0)
+    return SimulationResult(
+        spindle_speed=omega,
+        depth=float(depth),
+        sample_rate=float(sample_rate),
+        time=np.arange(n_out) / sample_rate,
+        force=recorded,
+        force_true=out_force,
+        tool_displacement=out_tool,
+        workpiece_displacement=out_wp,
+        chip_thickness=out_chip,
+        temperature=out_temp,
+        once_per_period=once,
+        period=period_steps * dt,
+        tooth_freq=tooth_freq,
+        spindle_freq=spindle_freq,
+        ramp_time=ramp_t,
+        stable=stable,
+        sims_ratio=spec_ind.ratio,
+        chatter_freq=float("nan") if stable else vib_freq,
+        force_chatter_freq=float("nan") if stable else spec_ind.chatter_freq,
+        growth=grow.growth,
+        multiplier=grow.multiplier,
+        spectrum_channel=spec_ind.channel,
+        spectrum_freq=spec_ind.freq,
+        spectrum_amplitude=spec_ind.amplitude,
+        peaks=spec_ind.peaks,
+        mean_force=out_force[steady0:].mean(axis=0),
+        surface=surface_out,
+        dt=dt,
+        steps_per_rev=S,
+        axial_slices=nz,
+        elapsed=time.perf_counter() - t_start,
+    )
+
+
+def _window_weights(phi: np.ndarray, dtheta: float, entry: float, exit_: float) -> np.ndarray:
+    """Share of each bin [phi - dtheta/2, phi + dtheta/2] inside [entry, exit] (angles mod 2 pi)."""
+    w = np.zeros_like(phi)
+    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+        lo = np.maximum(phi + shift - 0.5 * dtheta, entry)
+        hi = np.minimum(phi + shift + 0.5 * dtheta, exit_)
+        w += np.clip(hi - lo, 0.0, None) / dtheta
+    return np.minimum(w, 1.0)
+
+
+def _in_window(angle: float, entry: float, exit_: float) -> bool:
+    return entry - 1e-9 <= angle <= exit_ + 1e-9
+
+
+def _walls(ymin, ymax, x0, dx, zc, R, x_range, window_has) -> DexelSurface:
+    """Crop the dexel walls to the dexels every slice has seen and express them as deviations."""
+    walls = []
+    xs = x0 + dx * np.arange(ymin.shape[1])
+    cols = (xs >= x_range[0]) & (xs <= x_range[1])
+    minus, plus = window_has
+    if minus:
+        cols &= np.all(np.isfinite(ymin), axis=0)
+    if plus:
+        cols &= np.all(np.isfinite(ymax), axis=0)
+    idx = np.flatnonzero(cols)
+    if idx.size == 0 or not (minus or plus):
+        return DexelSurface(x=np.zeros(0), z=zc, walls=())
+    sl = slice(idx[0], idx[-1] + 1)
+    if minus:
+        walls.append(SurfaceWall("y_minus", np.ascontiguousarray(ymin[:, sl] + R)))
+    if plus:
+        walls.append(SurfaceWall("y_plus", np.ascontiguousarray(R - ymax[:, sl])))
+    # dexels inside the cropped range that no edge swept (none in practice) inherit a neighbour
+    for w in walls:
+        d = w.deviation
+        bad = ~np.isfinite(d)
+        if bad.any():
+            for k in range(d.shape[0]):
+                good = np.flatnonzero(~bad[k])
+                d[k, bad[k]] = np.interp(np.flatnonzero(bad[k]), good, d[k, good])
+    x = x0 + dx * np.arange(ymin.shape[1])[sl]
+    return DexelSurface(x=x, z=zc, walls=tuple(walls))

@@ -1,0 +1,211 @@
+"""Local workers of the embedded mode: processes on this machine that take units from the store.
+
+No broker: each worker claims the oldest claimable unit from the SQLite store and runs it through
+:func:`worker.execute.run_unit`, the code path the Celery tasks use. A supervisor thread
+in the server restarts a worker that dies and gives its unit back to the queue; at start-up it
+requeues units left running by a previous server on this machine that is gone, so that jobs
+interrupted by a kill resume when the server restarts.
+
+Stopping: a worker process stops on SIGTERM (sent by :meth:`EmbeddedWorkers.stop`, or by a
+service manager to the whole process group). Its running solver stops at its next progress call,
+the unit goes back to the queue (so the job resumes at the next start) and the process exits 0.
+No shared synchronisation object is used for this: a lock or event shared with a process that
+is killed can be left held and hang the server (``multiprocessing.Event.set`` waits for sleepers
+that are gone).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import socket
+import threading
+import time
+
+from .config import Settings
+from .store import open_store
+
+POLL_S = 0.1
+
+
+def _prefix() -> str:
+    return f"embedded:{socket.gethostname()}:"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
+                warm: bool = True, current: dict | None = None, ready: threading.Event | None = None) -> None:
+    """Claim and run units until ``stop`` is set; a unit running then goes back to the queue.
+    ``current`` (threads only) maps the worker id to the job it is running; ``ready`` is set
+    once the kernels are warm and the worker starts claiming."""
+    from .execute import run_unit
+
+    if warm:
+        from .process import init_process
+
+        init_process()
+    store = open_store(settings)
+    if ready is not None:
+        ready.set()
+    while not stop.is_set():
+        try:
+            unit = store.claim(worker_id)
+        except Exception:  # noqa: BLE001 - a locked or briefly unavailable store: try again
+            time.sleep(POLL_S * 5)
+            continue
+        if unit is None:
+            stop.wait(POLL_S)
+            continue
+        if current is not None:
+            current[worker_id] = unit.job_id
+        try:
+            run_unit(store, unit, settings.job_time_limit_s, stop=stop)
+        except Exception:  # noqa: BLE001 - infrastructure error: the unit goes back to the queue
+            try:
+                store.release(unit)
+            except Exception:  # noqa: BLE001
+                pass
+        finally:
+            if current is not None:
+                current.pop(worker_id, None)
+    store.close()
+
+
+def _process_main(settings_json: str, worker_id: str) -> None:
+    stop, ready = threading.Event(), threading.Event()
+
+    def on_term(*_):
+        if not ready.is_set():
+            os._exit(0)  # still warming the kernels, nothing claimed: no reason to wait
+        stop.set()  # the running unit goes back to the queue at its next progress call
+
+    # Ctrl-C reaches the whole foreground group, but only the server decides when its workers stop
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    settings = Settings.model_validate_json(settings_json)
+    worker_loop(settings, worker_id, stop, ready=ready)
+
+
+class EmbeddedWorkers:
+    """A supervised pool of local workers.
+
+    Parameters
+    ----------
+    settings : Settings
+        Store location, number of workers, limits.
+    use_threads : bool
+        Run the workers as threads of this process instead of processes (tests of the API, where a
+        process per test would only add start-up time; the code path is the same).
+    """
+
+    def __init__(self, settings: Settings, use_threads: bool = False):
+        self.settings = settings
+        self.use_threads = use_threads
+        self.server_id = f"{_prefix()}{os.getpid()}:"
+        self._ctx = mp.get_context("spawn")
+        self._stop = threading.Event()  # thread workers only; processes are sent SIGTERM
+        self._workers: dict[int, tuple[object, str]] = {}
+        self._generation = 0
+        self._supervisor: threading.Thread | None = None
+        self._halt = threading.Event()
+        self._current: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> None:
+        store = open_store(self.settings)
+        self.recover(store)
+        store.close()
+        for slot in range(self.settings.workers):
+            self._spawn(slot)
+        self._supervisor = threading.Thread(target=self._supervise, name="millstab-supervisor", daemon=True)
+        self._supervisor.start()
+
+    def recover(self, store) -> int:
+        """Requeue units claimed by embedded servers of this machine that are no longer running."""
+        prefix = _prefix()
+        keep = set()
+        for claim in store.running_claims(prefix):
+            try:
+                pid = int(claim[len(prefix):].split(":")[0])
+            except ValueError:
+                continue
+            if pid != os.getpid() and _pid_alive(pid):
+                keep.add(claim)
+        return store.requeue_claims(prefix, keep)
+
+    def _spawn(self, slot: int) -> None:
+        self._generation += 1
+        worker_id = f"{self.server_id}{slot}:{self._generation}"
+        if self.use_threads:
+            w = threading.Thread(target=worker_loop, args=(self.settings, worker_id, self._stop, False, self._current),
+                                 name=f"millstab-worker-{slot}", daemon=True)
+        else:
+            w = self._ctx.Process(target=_process_main, args=(self.settings.model_dump_json(), worker_id),
+                                  name=f"millstab-worker-{slot}", daemon=True)
+        w.start()
+        self._workers[slot] = (w, worker_id)
+
+    def _supervise(self) -> None:
+        while not self._halt.wait(0.5):
+            for slot, (w, worker_id) in list(self._workers.items()):
+                if self._halt.is_set() or w.is_alive():
+                    continue
+                # exit code 0: the worker was told to stop (SIGTERM, e.g. to the whole process
+                # group while the server shuts down): not restarted. Anything else is a crash.
+                if not self.use_threads and w.exitcode == 0:
+                    continue
+                store = open_store(self.settings)
+                store.requeue_claims(worker_id)
+                store.close()
+                self._spawn(slot)
+
+    def begin_stop(self) -> None:
+        """Tell every worker to stop (without waiting): running solvers stop at their next
+        progress call and their units go back to the queue."""
+        self._halt.set()
+        self._stop.set()
+        if self.use_threads:
+            return
+        for w, _ in self._workers.values():
+            if w.is_alive():
+                try:
+                    os.kill(w.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+
+    def stop(self, timeout: float = 3.0) -> None:
+        """Stop the workers and wait for them; one still running after ``timeout`` [s] (a solver
+        between two progress calls) is killed. Units that were running go back to the queue,
+        so their jobs resume when the server starts again."""
+        self.begin_stop()
+        deadline = time.monotonic() + timeout
+        for w, _ in self._workers.values():
+            w.join(max(0.05, deadline - time.monotonic()))
+        for w, _ in self._workers.values():
+            if not self.use_threads and w.is_alive():
+                w.kill()
+                w.join(2)
+        if self._supervisor is not None:
+            self._supervisor.join(2)
+        store = open_store(self.settings)
+        store.requeue_claims(self.server_id)
+        store.close()
+        self._workers.clear()
+
+    def busy_jobs(self) -> set[str]:
+        """Ids of the jobs the workers are running now (thread workers only)."""
+        return set(self._current.values())
+
+    @property
+    def worker_ids(self) -> list[str]:
+        return [wid for _, wid in self._workers.values()]

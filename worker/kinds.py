@@ -1,0 +1,199 @@
+"""The job kinds: one table from a kind name to its request model, solver and chunking.
+
+Names are ``"module:attribute"`` strings, imported on first use, so that the API process can read
+this table (to validate and split requests) without importing the numerical kernels. To add a
+kind, add one entry to :data:`KINDS`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class JobKind:
+    """How to run one kind of job.
+
+    Parameters
+    ----------
+    request_model : str
+        ``"module:Class"`` of the pydantic request model (from :mod:`solver.spec`).
+    solver : str
+        ``"module:function"`` called as ``solver(request, progress)``; returns a pydantic model.
+    split : callable or None
+        ``split(request_json, chunk_size) -> list of request_json``: chunks that run in parallel.
+        None: the job is one unit.
+    merge : callable or None
+        ``merge(list of result_json) -> result_json``: the job result from its chunk results.
+    public : bool
+        Whether clients may submit it (``ping`` is the health check's own kind).
+    """
+
+    request_model: str
+    solver: str
+    split: Callable[[dict, int], list[dict]] | None = None
+    merge: Callable[[list[dict]], dict] | None = None
+    public: bool = True
+
+    def model(self):
+        return _load(self.request_model)
+
+    def solve(self):
+        return _load(self.solver)
+
+
+def _load(ref: str):
+    module, attr = ref.split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+# ------------------------------------------------------------------------------- lobes chunking
+def split_lobes(request: dict, chunk_size: int) -> list[dict]:
+    """Split a lobe request into requests over consecutive runs of at most ``chunk_size`` of its
+    speeds; together they cover exactly the requested speeds, in order."""
+    rng = request["spindle_speed_rpm"]
+    count = int(rng["count"])
+    if count <= chunk_size:
+        return [request]
+    speeds = np.linspace(float(rng["start"]), float(rng["stop"]), count)
+    n_chunks = -(-count // chunk_size)
+    # near-equal chunks, so that the last one is not a straggler of a few speeds
+    bounds = np.linspace(0, count, n_chunks + 1).round().astype(int)
+    out = []
+    for i0, i1 in zip(bounds[:-1], bounds[1:]):
+        sub = dict(request)
+        sub["spindle_speed_rpm"] = {"start": float(speeds[i0]), "stop": float(speeds[i1 - 1]), "count": int(i1 - i0)}
+        out.append(sub)
+    return out
+
+
+def merge_lobes(results: list[dict]) -> dict:
+    """Merge the lobe results of consecutive speed chunks into one result.
+
+    The boundary points are concatenated in speed order; the per-lobe curves (zoa) are joined by
+    lobe number; spectral maps are joined along the speed axis when their depth grids agree;
+    ``elapsed_s`` is the sum of the chunks' computing times.
+    """
+    if len(results) == 1:
+        return results[0]
+    first = results[0]
+    merged: dict[str, Any] = {k: v for k, v in first.items()}
+    merged["boundary"] = [p for r in results for p in r["boundary"]]
+    merged["elapsed_s"] = float(sum(r.get("elapsed_s", 0.0) for r in results))
+    merged["warnings"] = [w for r in results for w in r.get("warnings", [])]
+    if all(r.get("lobes") is not None for r in results):
+        by_number: dict[int, dict[tuple, tuple]] = {}
+        for r in results:
+            for c in r["lobes"]:
+                pts = by_number.setdefault(int(c["lobe_number"]), {})
+                for n, a, f in zip(c["spindle_speed_rpm"], c["axial_depth_mm"], c["chatter_frequency_hz"]):
+                    pts[(n, a, f)] = (n, a, f)
+        curves = []
+        for number in sorted(by_number):
+            pts = sorted(by_number[number].values(), key=lambda t: (t[2], t[0]))
+            curves.append({
+                "lobe_number": number,
+                "spindle_speed_rpm": [p[0] for p in pts],
+                "axial_depth_mm": [p[1] for p in pts],
+                "chatter_frequency_hz": [p[2] for p in pts],
+            })
+        merged["lobes"] = curves
+    else:
+        merged["lobes"] = None
+    maps = [r.get("spectral_map") for r in results]
+    if all(m is not None for m in maps) and all(m["axial_depth_mm"] == maps[0]["axial_depth_mm"] for m in maps):
+        merged["spectral_map"] = {
+            "spindle_speed_rpm": [v for m in maps for v in m["spindle_speed_rpm"]],
+            "axial_depth_mm": maps[0]["axial_depth_mm"],
+            "spectral_radius": [row for m in maps for row in m["spectral_radius"]],
+        }
+    else:
+        merged["spectral_map"] = None
+    return merged
+
+
+# ---------------------------------------------------------------------------- identification
+class IdentifyPayload:
+    """The unit of an identification or a diagnosis job: the stored campaign's id and its zip
+    (base64), so that a worker on another machine needs no shared folder."""
+
+    @staticmethod
+    def model_validate(data: dict) -> dict:
+        if not isinstance(data, dict) or not isinstance(data.get("zip_base64"), str):
+            from solver.errors import InvalidInputError
+
+            raise InvalidInputError("zip_base64", type(data).__name__, "the campaign zip as base64 text")
+        return data
+
+
+def identify(payload: dict, progress=None):
+    """Run :func:`solver.api.solve_identification` on the payload's campaign."""
+    import base64
+
+    from solver.api import solve_identification
+
+    return solve_identification(base64.b64decode(payload["zip_base64"]), progress)
+
+
+def diagnose(payload: dict, progress=None):
+    """Run :func:`solver.api.solve_diagnosis` on the payload's campaign."""
+    import base64
+
+    from solver.api import solve_diagnosis
+
+    return solve_diagnosis(base64.b64decode(payload["zip_base64"]), progress)
+
+
+# ------------------------------------------------------------------------------------ health
+class PingRequest:
+    """The health check's job: proves that a queued job is picked up and run by a worker."""
+
+    @staticmethod
+    def model_validate(data: dict) -> dict:
+        return data
+
+
+def ping(request: dict, progress=None) -> dict:
+    if progress is not None:
+        progress(1.0)
+    return {"format": "millstab.ping/1", "pong": True}
+
+
+#: kind name -> how to run it
+KINDS: dict[str, JobKind] = {
+    "lobes": JobKind(
+        request_model="solver.spec:LobeRequest",
+        solver="solver.api:solve_lobes",
+        split=split_lobes,
+        merge=merge_lobes,
+    ),
+    "simulate": JobKind(
+        request_model="solver.spec:SimulationRequest",
+        solver="solver.api:solve_simulation",
+    ),
+    "identify": JobKind(
+        request_model="worker.kinds:IdentifyPayload",
+        solver="worker.kinds:identify",
+    ),
+    "diagnose": JobKind(
+        request_model="worker.kinds:IdentifyPayload",
+        solver="worker.kinds:diagnose",
+    ),
+    "ping": JobKind(
+        request_model="worker.kinds:PingRequest",
+        solver="worker.kinds:ping",
+        public=False,
+    ),
+}
+
+
+def dumps(obj: Any) -> str:
+    """Compact JSON text of a result or request (pydantic models or plain data)."""
+    if hasattr(obj, "model_dump_json"):
+        return obj.model_dump_json()
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False)

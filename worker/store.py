@@ -1,0 +1,561 @@
+"""The durable job store of the embedded mode: one SQLite file shared by the API and its workers.
+
+(The distributed mode keeps the same model in Redis: :mod:`worker.redis_store`;
+:func:`open_store` picks the store named by the settings.)
+
+One job model for all kinds: a job (id, owner, kind, request, state, progress, result, error,
+timestamps) is made of one or more *units* (chunks of work). A worker claims a unit with a lease,
+renews the lease with heartbeats while it runs, and writes its result only while it still holds
+the claim (``claimed_by`` acts as a fencing token), so a unit taken over after its worker died
+is completed exactly once. When the last unit of a job succeeds, its worker merges the unit
+results into the job result.
+
+SQLite runs in WAL mode with a busy timeout; every write is one short ``BEGIN IMMEDIATE``
+transaction, so several processes on one machine share the file safely.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import secrets
+import sqlite3
+import threading
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    state TEXT NOT NULL,
+    progress REAL NOT NULL DEFAULT 0,
+    request TEXT NOT NULL,
+    result TEXT,
+    error TEXT,
+    idempotency_key TEXT,
+    request_hash TEXT NOT NULL,
+    units_total INTEGER NOT NULL,
+    units_done INTEGER NOT NULL DEFAULT 0,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    updated_at REAL NOT NULL
+);
+CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idempotency_key)
+    WHERE idempotency_key IS NOT NULL;
+CREATE INDEX IF NOT EXISTS jobs_owner ON jobs(owner, created_at);
+CREATE TABLE IF NOT EXISTS units (
+    job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL,
+    state TEXT NOT NULL,
+    progress REAL NOT NULL DEFAULT 0,
+    payload TEXT NOT NULL,
+    result TEXT,
+    claimed_by TEXT,
+    lease_until REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    PRIMARY KEY (job_id, idx)
+);
+CREATE INDEX IF NOT EXISTS units_state ON units(state, created_at);
+CREATE TABLE IF NOT EXISTS api_keys (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    hash TEXT NOT NULL UNIQUE,
+    created_at REAL NOT NULL,
+    revoked_at REAL
+);
+"""
+
+
+class IdempotencyConflict(Exception):
+    """An Idempotency-Key was reused with a different request body."""
+
+    def __init__(self, job_id: str):
+        self.job_id = job_id
+        super().__init__(f"idempotency key already used for job {job_id} with another body")
+
+
+@dataclass(frozen=True)
+class Job:
+    """A job as stored. Times are UNIX seconds; ``request``/``result``/``error`` are JSON text."""
+
+    id: str
+    owner: str
+    kind: str
+    state: str
+    progress: float
+    request: str
+    result: str | None
+    error: str | None
+    idempotency_key: str | None
+    request_hash: str
+    units_total: int
+    units_done: int
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    updated_at: float
+
+    @property
+    def terminal(self) -> bool:
+        return self.state in TERMINAL
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One chunk of a job, as claimed by a worker."""
+
+    job_id: str
+    idx: int
+    kind: str
+    payload: str
+    attempts: int
+    claimed_by: str
+
+
+@dataclass(frozen=True)
+class ApiKey:
+    id: str
+    name: str
+    created_at: float
+    revoked_at: float | None
+
+
+def request_hash(kind: str, body: Any) -> str:
+    """A stable digest of a request, for Idempotency-Key checks."""
+    text = json.dumps({"kind": kind, "body": body}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def hash_key(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+class Store:
+    """The job store in the SQLite file ``path`` (created with its folder on first use).
+
+    Parameters
+    ----------
+    path : Path
+        The SQLite file.
+    lease_s : float
+        How long a claim lasts without a heartbeat [s].
+    """
+
+    def __init__(self, path: Path | str, lease_s: float = 10.0):
+        self.path = Path(path)
+        self.lease_s = float(lease_s)
+        self._local = threading.local()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # executescript manages its own transaction
+        self._conn().executescript(_SCHEMA)
+
+    # ------------------------------------------------------------------ connections
+    def _conn(self) -> sqlite3.Connection:
+        # One connection per thread and per process: a forked child must not reuse its parent's.
+        conn = getattr(self._local, "conn", None)
+        if conn is None or self._local.pid != os.getpid():
+            conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
+            conn.row_factory = sqlite3.Row
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=NORMAL")
+            conn.execute("PRAGMA foreign_keys=ON")
+            conn.execute("PRAGMA busy_timeout=30000")
+            self._local.conn = conn
+            self._local.pid = os.getpid()
+        return conn
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        db = self._conn()
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            yield db
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        db.execute("COMMIT")
+
+    def close(self) -> None:
+        conn = getattr(self._local, "conn", None)
+        if conn is not None and self._local.pid == os.getpid():
+            conn.close()
+        self._local.conn = None
+
+    # ------------------------------------------------------------------ jobs
+    def create_job(
+        self,
+        owner: str,
+        kind: str,
+        request: str,
+        payloads: list[str],
+        req_hash: str,
+        idempotency_key: str | None = None,
+    ) -> tuple[Job, bool]:
+        """Insert a queued job with one unit per payload.
+
+        Returns
+        -------
+        (Job, bool)
+            The job and whether it was created now (False: an earlier submit with the same
+            Idempotency-Key and body).
+
+        Raises
+        ------
+        IdempotencyConflict
+            The key was used before with another body.
+        """
+        now = time.time()
+        with self._tx() as db:
+            if idempotency_key is not None:
+                row = db.execute(
+                    "SELECT * FROM jobs WHERE owner=? AND idempotency_key=?", (owner, idempotency_key)
+                ).fetchone()
+                if row is not None:
+                    if row["request_hash"] != req_hash:
+                        raise IdempotencyConflict(row["id"])
+                    return _job(row), False
+            job_id = uuid.uuid4().hex
+            db.execute(
+                "INSERT INTO jobs (id, owner, kind, state, request, idempotency_key, request_hash,"
+                " units_total, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?,?)",
+                (job_id, owner, kind, "queued", request, idempotency_key, req_hash, len(payloads), now, now),
+            )
+            db.executemany(
+                "INSERT INTO units (job_id, idx, state, payload, created_at) VALUES (?,?,?,?,?)",
+                [(job_id, i, "queued", p, now) for i, p in enumerate(payloads)],
+            )
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return _job(row), True
+
+    def get_job(self, job_id: str, owner: str | None = None) -> Job | None:
+        """The job ``job_id`` (None if absent, or owned by someone else when ``owner`` is given)."""
+        row = self._conn().execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        if row is None or (owner is not None and row["owner"] != owner):
+            return None
+        return _job(row)
+
+    def list_jobs(self, owner: str, limit: int, offset: int) -> tuple[list[Job], int]:
+        """The owner's jobs, newest first, and how many there are in all."""
+        db = self._conn()
+        rows = db.execute(
+            "SELECT * FROM jobs WHERE owner=? ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+            (owner, limit, offset),
+        ).fetchall()
+        total = db.execute("SELECT COUNT(*) FROM jobs WHERE owner=?", (owner,)).fetchone()[0]
+        return [_job(r) for r in rows], int(total)
+
+    def unfinished_jobs(self) -> list[str]:
+        """Ids of the queued and running jobs (all owners)."""
+        rows = self._conn().execute("SELECT id FROM jobs WHERE state IN ('queued','running') ORDER BY id").fetchall()
+        return [r[0] for r in rows]
+
+    def cancel_job(self, job_id: str) -> Job | None:
+        """Cancel a queued or running job; its workers see the state at their next progress call."""
+        now = time.time()
+        with self._tx() as db:
+            db.execute(
+                "UPDATE jobs SET state='cancelled', finished_at=?, updated_at=? WHERE id=? "
+                "AND state IN ('queued','running')",
+                (now, now, job_id),
+            )
+            db.execute(
+                "UPDATE units SET state='cancelled', finished_at=? WHERE job_id=? "
+                "AND state IN ('queued','running')",
+                (now, job_id),
+            )
+            row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return None if row is None else _job(row)
+
+    def delete_job(self, job_id: str) -> None:
+        with self._tx() as db:
+            db.execute("DELETE FROM jobs WHERE id=?", (job_id,))
+
+    def job_state(self, job_id: str) -> str | None:
+        row = self._conn().execute("SELECT state FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return None if row is None else row[0]
+
+    def unit_rows(self, job_id: str) -> list[dict]:
+        """The units of a job (for tests and diagnostics)."""
+        rows = self._conn().execute(
+            "SELECT job_id, idx, state, progress, claimed_by, attempts, started_at, finished_at "
+            "FROM units WHERE job_id=? ORDER BY idx",
+            (job_id,),
+        ).fetchall()
+        return [dict(r) for r in rows]
+
+    # ------------------------------------------------------------------ units (worker side)
+    def claim(self, worker_id: str, job_id: str | None = None, idx: int | None = None) -> Unit | None:
+        """Claim a unit: ``(job_id, idx)`` if given, else the oldest claimable one.
+
+        A unit is claimable when it is queued, or running under a lease that has expired (its
+        worker died). Returns None when there is nothing to claim.
+        """
+        now = time.time()
+        cond = "(u.state='queued' OR (u.state='running' AND u.lease_until < ?)) AND j.state IN ('queued','running')"
+        with self._tx() as db:
+            if job_id is None:
+                row = db.execute(
+                    f"SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id=u.job_id WHERE {cond} "
+                    "ORDER BY (j.kind='ping') DESC, u.created_at, u.idx LIMIT 1",
+                    (now,),
+                ).fetchone()
+            else:
+                row = db.execute(
+                    f"SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id=u.job_id WHERE {cond} "
+                    "AND u.job_id=? AND u.idx=?",
+                    (now, job_id, idx),
+                ).fetchone()
+            if row is None:
+                return None
+            jid, i = row["job_id"], row["idx"]
+            db.execute(
+                "UPDATE units SET state='running', claimed_by=?, lease_until=?, attempts=attempts+1, "
+                "started_at=COALESCE(started_at, ?), progress=0 WHERE job_id=? AND idx=?",
+                (worker_id, now + self.lease_s, now, jid, i),
+            )
+            db.execute(
+                "UPDATE jobs SET state='running', started_at=COALESCE(started_at, ?), updated_at=? "
+                "WHERE id=? AND state='queued'",
+                (now, now, jid),
+            )
+            u = db.execute(
+                "SELECT u.*, j.kind FROM units u JOIN jobs j ON j.id=u.job_id WHERE u.job_id=? AND u.idx=?",
+                (jid, i),
+            ).fetchone()
+        return Unit(u["job_id"], u["idx"], u["kind"], u["payload"], u["attempts"], worker_id)
+
+    def unit_status(self, job_id: str, idx: int) -> tuple[str, float | None] | None:
+        """(state, lease_until) of a unit, None if the job is gone."""
+        row = self._conn().execute(
+            "SELECT state, lease_until FROM units WHERE job_id=? AND idx=?", (job_id, idx)
+        ).fetchone()
+        return None if row is None else (row[0], row[1])
+
+    def heartbeat(self, unit: Unit, progress: float | None = None) -> bool:
+        """Renew the lease of ``unit`` (and store its progress); False if the claim is lost or the
+        job was cancelled, in which case the worker must stop."""
+        now = time.time()
+        with self._tx() as db:
+            if progress is None:
+                cur = db.execute(
+                    "UPDATE units SET lease_until=? WHERE job_id=? AND idx=? AND claimed_by=? AND state='running'",
+                    (now + self.lease_s, unit.job_id, unit.idx, unit.claimed_by),
+                )
+            else:
+                cur = db.execute(
+                    "UPDATE units SET lease_until=?, progress=? WHERE job_id=? AND idx=? AND claimed_by=? "
+                    "AND state='running'",
+                    (now + self.lease_s, progress, unit.job_id, unit.idx, unit.claimed_by),
+                )
+            if cur.rowcount == 0:
+                return False
+            if progress is not None:
+                db.execute(
+                    "UPDATE jobs SET progress=(SELECT AVG(CASE WHEN state='succeeded' THEN 1.0 ELSE progress END) "
+                    "FROM units WHERE job_id=?), updated_at=? WHERE id=? AND state='running'",
+                    (unit.job_id, now, unit.job_id),
+                )
+        return True
+
+    def finish_unit(self, unit: Unit, result: str) -> list[str] | None:
+        """Store the result of ``unit``.
+
+        Returns
+        -------
+        list of str or None
+            The results of every unit of the job, in order, when this was the last unit to
+            finish (the caller merges them and calls :meth:`complete_job`); otherwise None. Also
+            None when the claim was lost (another worker owns the unit now) or the job was cancelled.
+        """
+        now = time.time()
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE units SET state='succeeded', result=?, progress=1, finished_at=?, lease_until=NULL "
+                "WHERE job_id=? AND idx=? AND claimed_by=? AND state='running'",
+                (result, now, unit.job_id, unit.idx, unit.claimed_by),
+            )
+            if cur.rowcount == 0:
+                return None
+            db.execute(
+                "UPDATE jobs SET units_done=units_done+1, updated_at=?, progress=(SELECT AVG(CASE WHEN "
+                "state='succeeded' THEN 1.0 ELSE progress END) FROM units WHERE job_id=?) WHERE id=?",
+                (now, unit.job_id, unit.job_id),
+            )
+            row = db.execute("SELECT state, units_done, units_total FROM jobs WHERE id=?", (unit.job_id,)).fetchone()
+            if row["state"] != "running" or row["units_done"] < row["units_total"]:
+                return None
+            rows = db.execute(
+                "SELECT result FROM units WHERE job_id=? ORDER BY idx", (unit.job_id,)
+            ).fetchall()
+            # mark the merge as taken, so that no other finisher merges again
+            db.execute("UPDATE jobs SET progress=1 WHERE id=?", (unit.job_id,))
+        return [r[0] for r in rows]
+
+    def complete_job(self, job_id: str, result: str) -> bool:
+        """Mark the job succeeded with its merged result (unless it was cancelled meanwhile)."""
+        now = time.time()
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE jobs SET state='succeeded', result=?, progress=1, finished_at=?, updated_at=? "
+                "WHERE id=? AND state='running'",
+                (result, now, now, job_id),
+            )
+            # unit results are merged into the job result: keep the store small
+            db.execute("UPDATE units SET result=NULL WHERE job_id=?", (job_id,))
+        return cur.rowcount == 1
+
+    def fail_job(self, unit: Unit | None, job_id: str, error: str) -> bool:
+        """Mark the job failed with ``error`` (problem details JSON); its other units stop."""
+        now = time.time()
+        with self._tx() as db:
+            if unit is not None:
+                cur = db.execute(
+                    "UPDATE units SET state='failed', finished_at=?, lease_until=NULL "
+                    "WHERE job_id=? AND idx=? AND claimed_by=? AND state='running'",
+                    (now, unit.job_id, unit.idx, unit.claimed_by),
+                )
+                if cur.rowcount == 0:
+                    return False
+            db.execute(
+                "UPDATE units SET state='cancelled', finished_at=? WHERE job_id=? AND state IN ('queued','running')",
+                (now, job_id),
+            )
+            cur = db.execute(
+                "UPDATE jobs SET state='failed', error=?, finished_at=?, updated_at=? "
+                "WHERE id=? AND state IN ('queued','running')",
+                (error, now, now, job_id),
+            )
+        return cur.rowcount == 1
+
+    def release(self, unit: Unit) -> None:
+        """Give a claimed unit back to the queue (the worker is shutting down)."""
+        with self._tx() as db:
+            db.execute(
+                "UPDATE units SET state='queued', claimed_by=NULL, lease_until=NULL "
+                "WHERE job_id=? AND idx=? AND claimed_by=? AND state='running'",
+                (unit.job_id, unit.idx, unit.claimed_by),
+            )
+
+    def requeue_claims(self, prefix: str, keep: set[str] = frozenset()) -> int:
+        """Requeue running units claimed by workers whose id starts with ``prefix`` (and is not in
+        ``keep``): the embedded server calls it at start-up and when a local worker dies, so
+        that interrupted jobs resume at once instead of after the lease."""
+        with self._tx() as db:
+            rows = db.execute(
+                "SELECT job_id, idx, claimed_by FROM units WHERE state='running' AND claimed_by LIKE ?",
+                (prefix + "%",),
+            ).fetchall()
+            n = 0
+            for r in rows:
+                if r["claimed_by"] in keep:
+                    continue
+                db.execute(
+                    "UPDATE units SET state='queued', claimed_by=NULL, lease_until=NULL WHERE job_id=? AND idx=?",
+                    (r["job_id"], r["idx"]),
+                )
+                n += 1
+        return n
+
+    def running_claims(self, prefix: str) -> set[str]:
+        """Worker ids holding running units, among those starting with ``prefix``."""
+        rows = self._conn().execute(
+            "SELECT DISTINCT claimed_by FROM units WHERE state='running' AND claimed_by LIKE ?", (prefix + "%",)
+        ).fetchall()
+        return {r[0] for r in rows}
+
+    def expired_units(self) -> list[tuple[str, int]]:
+        """Running units whose lease has expired (their worker is gone)."""
+        rows = self._conn().execute(
+            "SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id=u.job_id WHERE u.state='running' "
+            "AND u.lease_until < ? AND j.state='running'",
+            (time.time(),),
+        ).fetchall()
+        return [(r[0], r[1]) for r in rows]
+
+    def purge(self, older_than_s: float) -> int:
+        """Delete finished jobs (and their results) that finished more than ``older_than_s`` ago."""
+        with self._tx() as db:
+            cur = db.execute(
+                "DELETE FROM jobs WHERE state IN ('succeeded','failed','cancelled') AND finished_at < ?",
+                (time.time() - older_than_s,),
+            )
+        return cur.rowcount
+
+    # ------------------------------------------------------------------ API keys
+    def create_key(self, name: str) -> tuple[ApiKey, str]:
+        """A new API key; returns its record and the secret (shown once, stored hashed)."""
+        key_id = secrets.token_hex(4)
+        secret = f"msk_{key_id}_{secrets.token_urlsafe(24)}"
+        now = time.time()
+        with self._tx() as db:
+            db.execute(
+                "INSERT INTO api_keys (id, name, hash, created_at) VALUES (?,?,?,?)",
+                (key_id, name, hash_key(secret), now),
+            )
+        return ApiKey(key_id, name, now, None), secret
+
+    def list_keys(self) -> list[ApiKey]:
+        rows = self._conn().execute("SELECT * FROM api_keys ORDER BY created_at").fetchall()
+        return [ApiKey(r["id"], r["name"], r["created_at"], r["revoked_at"]) for r in rows]
+
+    def revoke_key(self, key_id: str) -> bool:
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE api_keys SET revoked_at=? WHERE id=? AND revoked_at IS NULL", (time.time(), key_id)
+            )
+        return cur.rowcount == 1
+
+    def owner_of_key(self, secret: str) -> str | None:
+        """The owner id (``key:<id>``) of a valid, unrevoked key, else None."""
+        row = self._conn().execute(
+            "SELECT id FROM api_keys WHERE hash=? AND revoked_at IS NULL", (hash_key(secret),)
+        ).fetchone()
+        return None if row is None else f"key:{row[0]}"
+
+
+def _transient_errors() -> tuple[type[BaseException], ...]:
+    errors: list[type[BaseException]] = [sqlite3.OperationalError]
+    try:
+        import redis
+
+        errors += [redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError]
+    except ImportError:  # pragma: no cover - redis is a dependency
+        pass
+    return tuple(errors)
+
+
+#: errors of an unavailable store (locked SQLite file, unreachable or loading Redis): the work is
+#: retried later, the job does not fail
+TRANSIENT_ERRORS = _transient_errors()
+
+
+def open_store(settings) -> "Store":
+    """The job store named by ``settings.resolved_store_url``: a :class:`Store` on a SQLite file
+    (``sqlite:///path``) or a :class:`~worker.redis_store.RedisStore`
+    (``redis://``, ``rediss://``, ``unix://``). Both have the same interface."""
+    url = settings.resolved_store_url
+    if url.startswith("sqlite:///"):
+        return Store(Path(url.removeprefix("sqlite:///")), lease_s=settings.lease_s)
+    if url.startswith(("redis://", "rediss://", "unix://")):
+        from .redis_store import RedisStore
+
+        return RedisStore(url, lease_s=settings.lease_s)
+    raise ValueError(f"MILLSTAB_STORE_URL {url!r}: expected redis://host:port/db or sqlite:///path")
+
+
+def _job(row: sqlite3.Row) -> Job:
+    return Job(**{k: row[k] for k in row.keys()})
