@@ -9,6 +9,7 @@ store; in the distributed mode one Celery task per unit goes through the broker.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -17,7 +18,25 @@ from typing import Any
 
 from worker.config import Settings
 from worker.kinds import KINDS, dumps
-from worker.store import Job, open_store, request_hash
+from worker.logs import get_logger, log_event, request_id_var
+from worker.store import TRANSIENT_ERRORS, Job, open_store, request_hash
+
+log = get_logger("jobs")
+
+
+class ServiceUnavailable(Exception):
+    """The job store or the broker cannot take a job now; nothing was stored. The API answers
+    503 with ``Retry-After: retry_after_s``."""
+
+    def __init__(self, detail: str, retry_after_s: int = 5):
+        self.retry_after_s = retry_after_s
+        super().__init__(detail)
+
+
+def _broker_errors() -> tuple[type[BaseException], ...]:
+    from kombu.exceptions import OperationalError
+
+    return (*TRANSIENT_ERRORS, OperationalError, ConnectionError, TimeoutError)
 
 
 class Dispatcher:
@@ -94,12 +113,33 @@ class JobService:
         data = json.loads(dumps(body)) if hasattr(body, "model_dump_json") else body
         if payloads is None:
             payloads = spec.split(data, self.settings.chunk_speeds) if spec.split is not None else [data]
-        job, created = self.store.create_job(
-            owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key
-        )
+        t0 = time.perf_counter()
+        errors = _broker_errors()
+        try:
+            job, created = self.store.create_job(
+                owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key,
+                request_id=request_id_var.get(),
+            )
+        except errors as exc:
+            log_event(log, "job.submit_failed", logging.ERROR, exc_info=True, kind=kind, stage="store")
+            raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
         if created:
-            for idx in range(len(payloads)):
-                self.dispatcher.send(job.id, idx)
+            try:
+                for idx in range(len(payloads)):
+                    self.dispatcher.send(job.id, idx)
+            except errors as exc:
+                # the broker is down: take the job back, so that nothing is stored half-dispatched
+                log_event(log, "job.submit_failed", logging.ERROR, exc_info=True, job_id=job.id, kind=kind,
+                          stage="broker")
+                try:
+                    self.store.cancel_job(job.id)
+                    self.store.delete_job(job.id)
+                except errors:
+                    log_event(log, "job.rollback_failed", logging.ERROR, exc_info=True, job_id=job.id)
+                raise ServiceUnavailable(f"the broker is unavailable: {type(exc).__name__}: {exc}") from exc
+        if kind != "ping":
+            log_event(log, "job.submitted", job_id=job.id, kind=kind, owner=owner, chunks=len(payloads),
+                      replayed=not created, duration_s=round(time.perf_counter() - t0, 6))
         return Submitted(job, created)
 
     # ------------------------------------------------------------------ maintenance
@@ -119,7 +159,7 @@ class JobService:
                     self.store.purge(self.settings.result_ttl_days * 86400.0)
                     last_purge = time.monotonic()
             except Exception:  # noqa: BLE001 - maintenance must outlive a busy store
-                pass
+                log_event(log, "maintenance.failed", logging.WARNING, exc_info=True)
 
     def redispatch_expired(self) -> int:
         """Distributed mode: send again the units whose worker stopped sending heartbeats, so that
@@ -134,6 +174,7 @@ class JobService:
                 self.dispatcher.send(*key)
                 self._resent[key] = now
                 n += 1
+                log_event(log, "chunk.redispatched", job_id=key[0], chunk=key[1], reason="lease expired")
         return n
 
     def close(self) -> None:

@@ -9,8 +9,9 @@ other machines.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -57,6 +58,29 @@ class Settings(BaseSettings):
     result_ttl_days: float = Field(
         7.0, gt=0, description="Finished jobs and their results are deleted this long after they finish [days]."
     )
+    max_attempts: int = Field(
+        3, ge=1, le=100,
+        description="A chunk whose worker died this many times while running it (a job that kills "
+        "its worker) is not started again: the job fails with the reason.",
+    )
+    log_format: Literal["json", "text"] = Field(
+        "json", description="Log lines on stderr: one JSON object per line, or plain text."
+    )
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field(
+        "INFO", description="Least severe level that is logged."
+    )
+    test_kinds: bool = Field(
+        False,
+        description="Fault tests only: workers also run the test job kinds that crash their worker "
+        "or spin without reporting progress. No API route submits them; leave off in production.",
+    )
+
+    @field_validator("log_format", "log_level", mode="before")
+    @classmethod
+    def _case(cls, v, info):
+        if isinstance(v, str):
+            return v.upper() if info.field_name == "log_level" else v.lower()
+        return v
 
     @property
     def store_path(self) -> Path:

@@ -23,10 +23,20 @@ import socket
 import threading
 import time
 
+import logging
+
 from .config import Settings
+from .logs import configure_from, get_logger, log_event
 from .store import open_store
 
 POLL_S = 0.1
+#: seconds between two "alive" records of an idle worker (for the live-workers metric)
+BEAT_S = 1.0
+#: a unit running this much longer than MILLSTAB_JOB_TIME_LIMIT_S (a kernel that never reports
+#: progress, so its worker cannot stop it) gets its worker process killed by the supervisor [s]
+HARD_LIMIT_GRACE_S = 2.0
+
+log = get_logger("embedded")
 
 
 def _prefix() -> str:
@@ -50,17 +60,28 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
     once the kernels are warm and the worker starts claiming."""
     from .execute import run_unit
 
+    t0 = time.perf_counter()
     if warm:
         from .process import init_process
 
         init_process()
+    if settings.test_kinds:
+        from .testkinds import enable
+
+        enable()
     store = open_store(settings)
+    log_event(log, "worker.started", worker=worker_id, pid=os.getpid(), warmup_s=round(time.perf_counter() - t0, 3))
     if ready is not None:
         ready.set()
+    last_beat = 0.0
     while not stop.is_set():
         try:
+            if time.monotonic() - last_beat >= BEAT_S:
+                store.worker_beat(worker_id)
+                last_beat = time.monotonic()
             unit = store.claim(worker_id)
         except Exception:  # noqa: BLE001 - a locked or briefly unavailable store: try again
+            log_event(log, "claim.failed", logging.WARNING, exc_info=True, worker=worker_id)
             time.sleep(POLL_S * 5)
             continue
         if unit is None:
@@ -69,15 +90,19 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
         if current is not None:
             current[worker_id] = unit.job_id
         try:
-            run_unit(store, unit, settings.job_time_limit_s, stop=stop)
+            run_unit(store, unit, settings.job_time_limit_s, stop=stop, max_attempts=settings.max_attempts)
         except Exception:  # noqa: BLE001 - infrastructure error: the unit goes back to the queue
+            log_event(log, "chunk.interrupted", logging.ERROR, exc_info=True, job_id=unit.job_id, chunk=unit.idx,
+                      worker=worker_id)
             try:
                 store.release(unit)
-            except Exception:  # noqa: BLE001
-                pass
+            except Exception:  # noqa: BLE001 - the store is away: the lease expires and another worker takes it
+                log_event(log, "release.failed", logging.ERROR, exc_info=True, job_id=unit.job_id,
+                          chunk=unit.idx, worker=worker_id)
         finally:
             if current is not None:
                 current.pop(worker_id, None)
+    log_event(log, "worker.stopped", worker=worker_id)
     store.close()
 
 
@@ -93,6 +118,7 @@ def _process_main(settings_json: str, worker_id: str) -> None:
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     settings = Settings.model_validate_json(settings_json)
+    configure_from(settings)
     worker_loop(settings, worker_id, stop, ready=ready)
 
 
@@ -156,18 +182,55 @@ class EmbeddedWorkers:
         self._workers[slot] = (w, worker_id)
 
     def _supervise(self) -> None:
+        running_since: dict[tuple[str, int, str], float] = {}
         while not self._halt.wait(0.5):
-            for slot, (w, worker_id) in list(self._workers.items()):
-                if self._halt.is_set() or w.is_alive():
+            try:
+                if not self.use_threads:
+                    self._enforce_hard_limit(running_since)
+                for slot, (w, worker_id) in list(self._workers.items()):
+                    if self._halt.is_set() or w.is_alive():
+                        continue
+                    # exit code 0: the worker was told to stop (SIGTERM, e.g. to the whole process
+                    # group while the server shuts down): not restarted. Anything else is a crash.
+                    if not self.use_threads and w.exitcode == 0:
+                        continue
+                    store = open_store(self.settings)
+                    n = store.requeue_claims(worker_id)
+                    store.close()
+                    log_event(log, "worker.died", logging.ERROR, worker=worker_id,
+                              exitcode=getattr(w, "exitcode", None), requeued_chunks=n)
+                    self._spawn(slot)
+            except Exception:  # noqa: BLE001 - the supervisor must outlive a busy store
+                log_event(log, "supervisor.failed", logging.ERROR, exc_info=True)
+
+    def _enforce_hard_limit(self, running_since: dict) -> None:
+        """Kill a worker process whose unit runs past the time limit without stopping (its
+        kernel never reports progress); its job fails with the time-limit problem."""
+        import json
+
+        from .execute import time_limit_problem
+
+        limit = self.settings.job_time_limit_s + HARD_LIMIT_GRACE_S
+        store = open_store(self.settings)
+        try:
+            now = time.monotonic()
+            seen = set(store.running_units(self.server_id))
+            for key in list(running_since):
+                if key not in seen:
+                    del running_since[key]
+            for key in seen:
+                running_since.setdefault(key, now)
+            procs = {wid: w for w, wid in self._workers.values()}
+            for (job_id, idx, worker_id), since in running_since.items():
+                w = procs.get(worker_id)
+                if w is None or not w.is_alive() or now - since < limit:
                     continue
-                # exit code 0: the worker was told to stop (SIGTERM, e.g. to the whole process
-                # group while the server shuts down): not restarted. Anything else is a crash.
-                if not self.use_threads and w.exitcode == 0:
-                    continue
-                store = open_store(self.settings)
-                store.requeue_claims(worker_id)
-                store.close()
-                self._spawn(slot)
+                log_event(log, "worker.killed", logging.ERROR, worker=worker_id, job_id=job_id, chunk=idx,
+                          reason="hard time limit", time_limit_s=self.settings.job_time_limit_s)
+                store.fail_job(None, job_id, json.dumps(time_limit_problem(self.settings.job_time_limit_s)))
+                w.kill()
+        finally:
+            store.close()
 
     def begin_stop(self) -> None:
         """Tell every worker to stop (without waiting): running solvers stop at their next
@@ -181,7 +244,7 @@ class EmbeddedWorkers:
                 try:
                     os.kill(w.pid, signal.SIGTERM)
                 except ProcessLookupError:
-                    pass
+                    log_event(log, "worker.gone", logging.DEBUG, pid=w.pid)  # it exited meanwhile
 
     def stop(self, timeout: float = 3.0) -> None:
         """Stop the workers and wait for them; one still running after ``timeout`` [s] (a solver

@@ -10,13 +10,17 @@ stall, or the time limit passes) the next progress call raises
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 
 from pydantic import ValidationError
 
 from .kinds import KINDS, dumps
+from .logs import get_logger, log_event, request_id_var
 from .store import TRANSIENT_ERRORS, Store, Unit
+
+log = get_logger("worker")
 
 #: seconds between two progress writes (and cancellation checks) from inside a solver
 PROGRESS_INTERVAL_S = 0.2
@@ -92,7 +96,10 @@ class Reporter:
             try:
                 alive = self.store.heartbeat(self.unit, progress)
             except TRANSIENT_ERRORS:
-                return  # a busy or briefly unreachable store is not a reason to stop; the next beat retries
+                # a busy or briefly unreachable store is not a reason to stop; the next beat retries
+                log_event(log, "heartbeat.failed", logging.WARNING, exc_info=True, job_id=self.unit.job_id,
+                          chunk=self.unit.idx, worker=self.unit.claimed_by)
+                return
         if not alive and self.stop_reason is None:
             self.stop_reason = "cancelled"
         if self.deadline is not None and time.monotonic() > self.deadline and self.stop_reason is None:
@@ -116,8 +123,14 @@ class Reporter:
 
 
 def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None,
-             stop: threading.Event | None = None) -> str:
-    """Run a claimed unit to its end and record the outcome.
+             stop: threading.Event | None = None, max_attempts: int | None = None) -> str:
+    """Run a claimed unit to its end, record the outcome and log it.
+
+    Parameters
+    ----------
+    max_attempts : int, optional
+        A unit claimed for the ``max_attempts + 1``-th time (each earlier run ended with its
+        worker's death) is not run: its job fails with the reason.
 
     Returns
     -------
@@ -126,6 +139,41 @@ def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None,
         ``"failed"``, ``"cancelled"``, ``"released"`` (``stop`` was set: the unit is queued
         again) or ``"lost"`` (another worker owns the unit now).
     """
+    job = store.get_job(unit.job_id)
+    token = request_id_var.set(None if job is None else job.request_id)
+    fields = dict(job_id=unit.job_id, chunk=unit.idx, kind=unit.kind, worker=unit.claimed_by, attempt=unit.attempts)
+    t0 = time.perf_counter()
+    if unit.kind != "ping":
+        log_event(log, "chunk.started", **fields)
+    outcome = "failed"
+    try:
+        if max_attempts is not None and unit.attempts > max_attempts:
+            err = problem(500, "Worker lost", f"chunk {unit.idx} was started {unit.attempts - 1} times and its "
+                          f"worker died each time; not started again (MILLSTAB_MAX_ATTEMPTS={max_attempts})",
+                          "/problems/worker-lost", attempts=unit.attempts - 1)
+            store.fail_job(unit, unit.job_id, json.dumps(err))
+            return outcome
+        outcome = _run_unit(store, unit, time_limit_s, stop)
+        return outcome
+    except BaseException as exc:
+        outcome = f"error: {type(exc).__name__}"
+        raise
+    finally:
+        if unit.kind != "ping":
+            duration = round(time.perf_counter() - t0, 6)
+            level = logging.INFO if outcome in ("succeeded", "unit-done", "cancelled", "released") else logging.WARNING
+            log_event(log, "chunk.finished", level, duration_s=duration, outcome=outcome, **fields)
+            if outcome in ("succeeded", "failed") and job is not None:
+                final = store.get_job(unit.job_id)
+                if final is not None and final.terminal and final.started_at is not None:
+                    log_event(log, "job.finished", level, job_id=unit.job_id, kind=unit.kind, worker=unit.claimed_by,
+                              state=final.state, outcome=final.state,
+                              duration_s=round((final.finished_at or time.time()) - final.started_at, 6),
+                              error=None if final.error is None else json.loads(final.error).get("detail"))
+        request_id_var.reset(token)
+
+
+def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: threading.Event | None) -> str:
     from solver.errors import Cancelled, InvalidInputError
 
     kind = KINDS[unit.kind]
@@ -160,6 +208,8 @@ def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None,
             if type(exc).__name__ == "SoftTimeLimitExceeded":  # Celery's soft limit
                 store.fail_job(unit, unit.job_id, json.dumps(time_limit_problem(time_limit_s)))
                 return "failed"
+            log_event(log, "chunk.crashed", logging.ERROR, exc_info=True, job_id=unit.job_id, chunk=unit.idx,
+                      kind=unit.kind, worker=unit.claimed_by, attempt=unit.attempts)
             err = problem(500, "Computation failed", f"{type(exc).__name__}: {exc}", "/problems/computation-failed")
             store.fail_job(unit, unit.job_id, json.dumps(err))
             return "failed"

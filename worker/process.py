@@ -22,8 +22,10 @@ def init_process() -> float:
         import numba
 
         numba.set_num_threads(1)
-    except (ImportError, ValueError):
-        pass
+    except (ImportError, ValueError):  # numba without a threading layer: it runs single-threaded anyway
+        from .logs import get_logger, log_event
+
+        log_event(get_logger("worker"), "numba.threads_unset", 10, exc_info=True)
     from .warmup import warm_all
 
     return warm_all()

@@ -263,6 +263,8 @@ if not holds(id, i, worker) then return 0 end
 local uk = ukey(id, i)
 redis.call('HSET', uk, 'state', 'queued')
 redis.call('HDEL', uk, 'claimed_by', 'lease_until')
+-- a run given back by a worker that shuts down is not a failed attempt
+if tonumber(redis.call('HGET', uk, 'attempts') or '0') > 0 then redis.call('HINCRBY', uk, 'attempts', -1) end
 redis.call('ZREM', P .. 'running', id .. ':' .. i)
 redis.call('ZADD', P .. 'queued', redis.call('HGET', uk, 'created_at'), id .. ':' .. i)
 return 1
@@ -308,7 +310,8 @@ return 1
 _FLOATS = ("progress", "created_at", "started_at", "finished_at", "updated_at")
 _INTS = ("units_total", "units_done")
 _JOB_FIELDS = ("id", "owner", "kind", "state", "progress", "request", "result", "error", "idempotency_key",
-               "request_hash", "units_total", "units_done", "created_at", "started_at", "finished_at", "updated_at")
+               "request_hash", "units_total", "units_done", "created_at", "started_at", "finished_at", "updated_at",
+               "request_id")
 
 
 def _job(h: dict) -> Job:
@@ -369,13 +372,16 @@ class RedisStore:
 
     # ------------------------------------------------------------------ jobs
     def create_job(self, owner: str, kind: str, request: str, payloads: list[str], req_hash: str,
-                   idempotency_key: str | None = None) -> tuple[Job, bool]:
+                   idempotency_key: str | None = None, request_id: str | None = None) -> tuple[Job, bool]:
         """Insert a queued job with one unit per payload; see :meth:`Store.create_job`."""
         job_id = uuid.uuid4().hex
         outcome, jid = self._run("create", owner, kind, request, req_hash, idempotency_key or "", job_id,
                                  len(payloads), "1" if kind == "ping" else "0", *payloads)
         if outcome == "conflict":
             raise IdempotencyConflict(jid)
+        if outcome == "created" and request_id:
+            # for the log lines only: a worker that claims the job first logs it without
+            self.r.hset(self._k("job", jid), "request_id", request_id)
         job = self.get_job(jid)
         return job, outcome == "created"
 
@@ -475,6 +481,21 @@ class RedisStore:
             owners = p.execute() if members else []
         return {c for c in owners if c and c.startswith(prefix)}
 
+    def running_units(self, prefix: str) -> list[tuple[str, int, str]]:
+        """See :meth:`Store.running_units`."""
+        members = self.r.zrange(self._k("running"), 0, -1)
+        with self.r.pipeline(transaction=False) as p:
+            for m in members:
+                jid, i = m.rsplit(":", 1)
+                p.hget(self._k("unit", jid, i), "claimed_by")
+            owners = p.execute() if members else []
+        out = []
+        for m, c in zip(members, owners):
+            if c and c.startswith(prefix):
+                jid, i = m.rsplit(":", 1)
+                out.append((jid, int(i), c))
+        return out
+
     def expired_units(self) -> list[tuple[str, int]]:
         members = self.r.zrangebyscore(self._k("running"), "-inf", f"{self._now():.6f}")
         out = []
@@ -487,11 +508,50 @@ class RedisStore:
     def purge(self, older_than_s: float) -> int:
         return int(self._run("purge", float(older_than_s)))
 
+    # ------------------------------------------------------------------ monitoring
+    def worker_beat(self, worker_id: str) -> None:
+        """Record that worker ``worker_id`` is alive now (see :meth:`Store.worker_beat`)."""
+        now = self._now()
+        with self.r.pipeline(transaction=True) as p:
+            p.zadd(self._k("workers"), {worker_id: now})
+            p.zremrangebyscore(self._k("workers"), "-inf", now - 86400.0)
+            p.execute()
+
+    def snapshot(self):
+        """Counts and durations for the metrics (see :meth:`Store.snapshot`): one scan over the
+        job hashes, so its cost grows with the jobs kept (``MILLSTAB_RESULT_TTL_DAYS``)."""
+        from .store import Snapshot
+
+        fields = ("kind", "state", "started_at", "finished_at", "units_total")
+        keys = list(self.r.scan_iter(match=self._k("job", "*"), count=1000))
+        with self.r.pipeline(transaction=False) as p:
+            for k in keys:
+                p.hmget(k, *fields)
+            rows = p.execute() if keys else []
+        jobs, unit_keys = [], []
+        for k, (kind, state, started, finished, total) in zip(keys, rows):
+            if kind is None or kind == "ping":
+                continue
+            jobs.append((kind, state, _f(started), _f(finished)))
+            jid = k[len(self._k("job", "")):]
+            unit_keys += [(kind, self._k("unit", jid, i)) for i in range(int(total or 0))]
+        with self.r.pipeline(transaction=False) as p:
+            for _, uk in unit_keys:
+                p.hmget(uk, "state", "attempts", "started_at", "finished_at")
+            urows = p.execute() if unit_keys else []
+        units = [(kind, st, int(att or 0), _f(s0), _f(s1))
+                 for (kind, _), (st, att, s0, s1) in zip(unit_keys, urows) if st is not None]
+        workers = dict(self.r.zrange(self._k("workers"), 0, -1, withscores=True))
+        return Snapshot.build(jobs, units, workers, self._now())
+
     # ------------------------------------------------------------------ API keys
     def create_key(self, name: str) -> tuple[ApiKey, str]:
-        key_id = secrets.token_hex(4)
+        # 128 random bits: two keys never share an id (an id names the owner of its jobs)
+        key_id = secrets.token_hex(16)
         secret = f"msk_{key_id}_{secrets.token_urlsafe(24)}"
         now = time.time()
+        if not self.r.hsetnx(self._k("key", key_id), "hash", hash_key(secret)):
+            raise RuntimeError(f"API key id {key_id} exists already")  # never with 128 random bits
         with self.r.pipeline(transaction=True) as p:
             p.hset(self._k("key", key_id), mapping={"name": name, "hash": hash_key(secret), "created_at": repr(now)})
             p.set(self._k("keyhash", hash_key(secret)), key_id)

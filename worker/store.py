@@ -49,7 +49,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     created_at REAL NOT NULL,
     started_at REAL,
     finished_at REAL,
-    updated_at REAL NOT NULL
+    updated_at REAL NOT NULL,
+    request_id TEXT
 );
 CREATE UNIQUE INDEX IF NOT EXISTS jobs_idem ON jobs(owner, idempotency_key)
     WHERE idempotency_key IS NOT NULL;
@@ -70,6 +71,10 @@ CREATE TABLE IF NOT EXISTS units (
     PRIMARY KEY (job_id, idx)
 );
 CREATE INDEX IF NOT EXISTS units_state ON units(state, created_at);
+CREATE TABLE IF NOT EXISTS workers (
+    id TEXT PRIMARY KEY,
+    last_seen REAL NOT NULL
+);
 CREATE TABLE IF NOT EXISTS api_keys (
     id TEXT PRIMARY KEY,
     name TEXT NOT NULL,
@@ -108,6 +113,7 @@ class Job:
     started_at: float | None
     finished_at: float | None
     updated_at: float
+    request_id: str | None = None
 
     @property
     def terminal(self) -> bool:
@@ -162,6 +168,9 @@ class Store:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # executescript manages its own transaction
         self._conn().executescript(_SCHEMA)
+        columns = {r[1] for r in self._conn().execute("PRAGMA table_info(jobs)")}
+        if "request_id" not in columns:  # a store written by an earlier version
+            self._conn().execute("ALTER TABLE jobs ADD COLUMN request_id TEXT")
 
     # ------------------------------------------------------------------ connections
     def _conn(self) -> sqlite3.Connection:
@@ -204,8 +213,10 @@ class Store:
         payloads: list[str],
         req_hash: str,
         idempotency_key: str | None = None,
+        request_id: str | None = None,
     ) -> tuple[Job, bool]:
-        """Insert a queued job with one unit per payload.
+        """Insert a queued job with one unit per payload (``request_id``: the HTTP request that
+        submitted it, carried into the workers' log lines).
 
         Returns
         -------
@@ -231,8 +242,9 @@ class Store:
             job_id = uuid.uuid4().hex
             db.execute(
                 "INSERT INTO jobs (id, owner, kind, state, request, idempotency_key, request_hash,"
-                " units_total, created_at, updated_at) VALUES (?,?,?,?,?,?,?,?,?,?)",
-                (job_id, owner, kind, "queued", request, idempotency_key, req_hash, len(payloads), now, now),
+                " units_total, created_at, updated_at, request_id) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (job_id, owner, kind, "queued", request, idempotency_key, req_hash, len(payloads), now, now,
+                 request_id),
             )
             db.executemany(
                 "INSERT INTO units (job_id, idx, state, payload, created_at) VALUES (?,?,?,?,?)",
@@ -442,10 +454,11 @@ class Store:
         return cur.rowcount == 1
 
     def release(self, unit: Unit) -> None:
-        """Give a claimed unit back to the queue (the worker is shutting down)."""
+        """Give a claimed unit back to the queue (the worker is shutting down); the run does not
+        count as an attempt (see ``MILLSTAB_MAX_ATTEMPTS``)."""
         with self._tx() as db:
             db.execute(
-                "UPDATE units SET state='queued', claimed_by=NULL, lease_until=NULL "
+                "UPDATE units SET state='queued', claimed_by=NULL, lease_until=NULL, attempts=MAX(attempts-1, 0) "
                 "WHERE job_id=? AND idx=? AND claimed_by=? AND state='running'",
                 (unit.job_id, unit.idx, unit.claimed_by),
             )
@@ -477,6 +490,14 @@ class Store:
         ).fetchall()
         return {r[0] for r in rows}
 
+    def running_units(self, prefix: str) -> list[tuple[str, int, str]]:
+        """``(job_id, idx, claimed_by)`` of the running units claimed by workers whose id starts
+        with ``prefix``."""
+        rows = self._conn().execute(
+            "SELECT job_id, idx, claimed_by FROM units WHERE state='running' AND claimed_by LIKE ?", (prefix + "%",)
+        ).fetchall()
+        return [(r[0], r[1], r[2]) for r in rows]
+
     def expired_units(self) -> list[tuple[str, int]]:
         """Running units whose lease has expired (their worker is gone)."""
         rows = self._conn().execute(
@@ -495,10 +516,31 @@ class Store:
             )
         return cur.rowcount
 
+    # ------------------------------------------------------------------ monitoring
+    def worker_beat(self, worker_id: str) -> None:
+        """Record that worker ``worker_id`` is alive (idle or busy) now."""
+        with self._tx() as db:
+            db.execute("INSERT INTO workers (id, last_seen) VALUES (?, ?) "
+                       "ON CONFLICT(id) DO UPDATE SET last_seen=excluded.last_seen", (worker_id, time.time()))
+            # forget workers silent for a day
+            db.execute("DELETE FROM workers WHERE last_seen < ?", (time.time() - 86400.0,))
+
+    def snapshot(self) -> "Snapshot":
+        """Counts and durations for the metrics, read in one pass over the store."""
+        db = self._conn()
+        jobs = [tuple(r) for r in db.execute(
+            "SELECT kind, state, started_at, finished_at FROM jobs WHERE kind != 'ping'")]
+        units = [tuple(r) for r in db.execute(
+            "SELECT j.kind, u.state, u.attempts, u.started_at, u.finished_at FROM units u "
+            "JOIN jobs j ON j.id=u.job_id WHERE j.kind != 'ping'")]
+        workers = {r[0]: r[1] for r in db.execute("SELECT id, last_seen FROM workers")}
+        return Snapshot.build(jobs, units, workers, time.time())
+
     # ------------------------------------------------------------------ API keys
     def create_key(self, name: str) -> tuple[ApiKey, str]:
         """A new API key; returns its record and the secret (shown once, stored hashed)."""
-        key_id = secrets.token_hex(4)
+        # 128 random bits: two keys never share an id (an id names the owner of its jobs)
+        key_id = secrets.token_hex(16)
         secret = f"msk_{key_id}_{secrets.token_urlsafe(24)}"
         now = time.time()
         with self._tx() as db:
@@ -527,15 +569,61 @@ class Store:
         return None if row is None else f"key:{row[0]}"
 
 
-def _transient_errors() -> tuple[type[BaseException], ...]:
-    errors: list[type[BaseException]] = [sqlite3.OperationalError]
-    try:
-        import redis
+@dataclass(frozen=True)
+class Snapshot:
+    """What :meth:`Store.snapshot` reads for the metrics.
 
-        errors += [redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError]
-    except ImportError:  # pragma: no cover - redis is a dependency
-        pass
-    return tuple(errors)
+    Attributes
+    ----------
+    jobs : dict
+        ``(kind, state) -> count`` of the stored jobs (finished ones until their retention ends).
+    queued_units, running_units : int
+        Chunks waiting for a worker, and being run.
+    job_durations_s : list of (kind, outcome, seconds)
+        Start-to-finish time of each finished job that started.
+    chunk_durations_s : list of (kind, seconds)
+        Run time of each succeeded chunk (its last attempt started at ``started_at`` of its first).
+    retries : dict
+        ``kind -> count`` of chunk starts beyond the first (a worker died or stopped mid-chunk).
+    workers : dict
+        ``worker id -> time of its last heartbeat`` (UNIX seconds, the store's clock).
+    now : float
+        The store's clock at the snapshot.
+    """
+
+    jobs: dict
+    queued_units: int
+    running_units: int
+    job_durations_s: list
+    chunk_durations_s: list
+    retries: dict
+    workers: dict
+    now: float
+
+    @classmethod
+    def build(cls, jobs, units, workers, now) -> "Snapshot":
+        counts: dict[tuple[str, str], int] = {}
+        durations = []
+        for kind, state, started, finished in jobs:
+            counts[(kind, state)] = counts.get((kind, state), 0) + 1
+            if started is not None and finished is not None and state in TERMINAL:
+                durations.append((kind, state, max(0.0, finished - started)))
+        queued = running = 0
+        chunks, retries = [], {}
+        for kind, state, attempts, started, finished in units:
+            queued += state == "queued"
+            running += state == "running"
+            if attempts and attempts > 1:
+                retries[kind] = retries.get(kind, 0) + attempts - 1
+            if state == "succeeded" and started is not None and finished is not None:
+                chunks.append((kind, max(0.0, finished - started)))
+        return cls(counts, queued, running, durations, chunks, retries, dict(workers), now)
+
+
+def _transient_errors() -> tuple[type[BaseException], ...]:
+    import redis
+
+    return (sqlite3.OperationalError, redis.ConnectionError, redis.TimeoutError, redis.BusyLoadingError)
 
 
 #: errors of an unavailable store (locked SQLite file, unreachable or loading Redis): the work is

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import socket
+import time
 from functools import lru_cache
 
 from .process import single_thread_env
@@ -17,12 +18,20 @@ single_thread_env()
 from celery.exceptions import SoftTimeLimitExceeded  # noqa: E402
 from celery.signals import worker_process_init  # noqa: E402
 
+import logging  # noqa: E402
+import threading  # noqa: E402
+
 from .celery_app import TASK_RUN_UNIT, make_celery  # noqa: E402
 from .config import Settings  # noqa: E402
+from .logs import configure_from, get_logger, log_event  # noqa: E402
 from .store import TRANSIENT_ERRORS, Store, open_store  # noqa: E402, F401
 
 settings = Settings()
+configure_from(settings)
 app = make_celery(settings)
+log = get_logger("worker")
+#: seconds between two "alive" records of a pool process (for the live-workers metric)
+BEAT_S = 2.0
 
 
 @lru_cache(maxsize=1)
@@ -38,7 +47,24 @@ def worker_id() -> str:
 def _init(**_kwargs) -> None:
     from .process import init_process
 
-    init_process()
+    configure_from(settings)
+    warm_s = init_process()
+    if settings.test_kinds:
+        from .testkinds import enable
+
+        enable()
+    threading.Thread(target=_beat, name="millstab-alive", daemon=True).start()
+    log_event(log, "worker.started", worker=worker_id(), pid=os.getpid(), warmup_s=round(warm_s, 3))
+
+
+def _beat() -> None:
+    """Record this pool process as alive every BEAT_S, busy or idle."""
+    while True:
+        try:
+            _store().worker_beat(worker_id())
+        except TRANSIENT_ERRORS:
+            log_event(log, "worker.beat_failed", logging.WARNING, exc_info=True, worker=worker_id())
+        time.sleep(BEAT_S)
 
 
 @app.task(
@@ -66,11 +92,12 @@ def run_unit_task(self, job_id: str, idx: int) -> str:
         # so that the unit is taken over if that worker dies
         raise self.retry(countdown=settings.lease_s, max_retries=None)
     try:
-        return run_unit(store, unit, settings.job_time_limit_s)
+        return run_unit(store, unit, settings.job_time_limit_s, max_attempts=settings.max_attempts)
     except SoftTimeLimitExceeded:
         from .execute import time_limit_problem
         import json
 
+        log_event(log, "chunk.time_limit", logging.WARNING, job_id=job_id, chunk=idx, worker=worker_id())
         store.fail_job(unit, job_id, json.dumps(time_limit_problem(settings.job_time_limit_s)))
         return "failed"
     except TimeLimitExceeded:

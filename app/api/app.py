@@ -6,13 +6,18 @@ import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi import FastAPI, Request
+from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from ..jobs import JobService
+from worker.execute import problem
+from worker.logs import configure_from, get_logger, log_event
+
+from ..jobs import JobService, ServiceUnavailable
+from ..metrics import Metrics
 from . import problems
 from .limits import BodyLimit
+from .observe import RequestLog
 from .campaigns import router as campaign_router
 from .routes import router
 from .settings import ApiSettings
@@ -43,7 +48,9 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         processes). None: workers are started elsewhere.
     """
     settings = settings or ApiSettings()
+    configure_from(settings)
     service = service or JobService(settings)
+    metrics = Metrics(service.store, live_after_s=max(settings.lease_s, 5.0))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -76,7 +83,23 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
     # set at shutdown: open event streams end, so that the server does not wait for them
     app.state.stopping = threading.Event()
     app.state.workers = None
+    app.state.metrics = metrics
     problems.install(app)
+
+    @app.exception_handler(ServiceUnavailable)
+    async def _unavailable(request: Request, exc: ServiceUnavailable):
+        return problems.problem_response(
+            problem(503, "Service unavailable", f"{exc}; nothing was stored, retry later",
+                             "/problems/unavailable", instance=request.url.path),
+            {"Retry-After": str(exc.retry_after_s)})
+
+    @app.get("/metrics", tags=["health"], summary="Prometheus metrics (text format)",
+             responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}})
+    def get_metrics():
+        from prometheus_client import CONTENT_TYPE_LATEST
+
+        return Response(metrics.render(), media_type=CONTENT_TYPE_LATEST)
+
     app.include_router(router)
     app.include_router(campaign_router)
 
@@ -92,13 +115,16 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         app.mount("/static", StaticFiles(directory=DASHBOARD), name="static")
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes,
                        path_limits={"/v1/campaigns": settings.max_campaign_bytes})
+    # outermost: the request id is set before the size limit answers, and every answer is logged
+    app.add_middleware(RequestLog, metrics=metrics)
     return app
 
 
 def _version() -> str:
-    try:
-        from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
         return version("millstab")
-    except Exception:  # noqa: BLE001 - running from a source tree
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        log_event(get_logger("api"), "version.unknown", 10)
         return "0"

@@ -47,9 +47,11 @@ def get_owner(
         if owner is None:
             raise ApiProblem(401, "Unauthorized", "unknown or revoked API key", "/problems/unauthorized",
                              headers={"WWW-Authenticate": "ApiKey"})
+        request.state.owner = owner  # for the request's log line
         return owner
     client = request.client.host if request.client else None
     if settings.embedded and settings.keyless_localhost and _loopback(client):
+        request.state.owner = LOCAL_OWNER
         return LOCAL_OWNER
     raise ApiProblem(401, "Unauthorized", "an X-API-Key header is required (create one with `millstab keys create`)",
                      "/problems/unauthorized", headers={"WWW-Authenticate": "ApiKey"})

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import json
+import logging
 
 from worker.execute import problem
+from worker.logs import get_logger, log_event
+
+log = get_logger("api")
 
 PROBLEM_JSON = b"application/problem+json"
 
@@ -27,8 +31,8 @@ class BodyLimit:
                 try:
                     if int(value) > limit:
                         return await self._refuse(scope, send, limit)
-                except ValueError:
-                    pass
+                except ValueError:  # not a number: the body is counted while it streams in
+                    log_event(log, "request.bad_content_length", logging.INFO, value=value[:40].decode(errors="replace"))
         chunks, size = [], 0
         while True:
             message = await receive()
