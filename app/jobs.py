@@ -66,6 +66,13 @@ class CeleryDispatcher(Dispatcher):
 
         self.app.send_task(TASK_RUN_UNIT, args=[job_id, idx], queue=QUEUE)
 
+    def queue_length(self) -> int:
+        """Messages waiting in the broker's queue (not those a worker has reserved)."""
+        from worker.celery_app import QUEUE
+
+        with self.app.connection_for_read() as conn:
+            return int(conn.default_channel.client.llen(QUEUE))
+
     def close(self) -> None:
         self.app.close()
 
@@ -155,6 +162,7 @@ class JobService:
         while not self._halt.wait(period):
             try:
                 self.redispatch_expired()
+                self.republish_lost()
                 if time.monotonic() - last_purge > 600:
                     self.store.purge(self.settings.result_ttl_days * 86400.0)
                     last_purge = time.monotonic()
@@ -175,6 +183,27 @@ class JobService:
                 self._resent[key] = now
                 n += 1
                 log_event(log, "chunk.redispatched", job_id=key[0], chunk=key[1], reason="lease expired")
+        return n
+
+    def republish_lost(self) -> int:
+        """Distributed mode: when the broker's queue is empty but the job store has units queued
+        for longer than a lease, their messages were lost (the broker restarted without its
+        data): send them again. A message sent twice is harmless: the second finds the unit
+        claimed or done and does nothing."""
+        if self.mode != "distributed":
+            return 0
+        waiting = self.store.queued_units(older_than_s=self.settings.lease_s)
+        if not waiting or self.dispatcher.queue_length() > 0:
+            return 0
+        now = time.monotonic()
+        n = 0
+        for key in waiting:
+            if now - self._resent.get(key, -1e9) >= self.settings.lease_s:
+                self.dispatcher.send(*key)
+                self._resent[key] = now
+                n += 1
+                log_event(log, "chunk.republished", logging.WARNING, job_id=key[0], chunk=key[1],
+                          reason="queued in the job store but absent from the broker")
         return n
 
     def close(self) -> None:

@@ -8,6 +8,9 @@ Reliability settings, and why:
   behind a busy worker while others are idle.
 - JSON serializer only; pickle is refused (``accept_content``), so a message can never execute code.
 - time limits per task (soft: the job fails with a time-limit problem; hard: the process is killed).
+- ``worker_proc_alive_timeout`` long: a new pool process warms the numba kernels before it
+  reports up; under load that takes more than Celery's default of 4 s, and a pool whose
+  processes are killed while warming never comes up.
 - the job state lives in the job store (Redis, reachable from every machine), not in a Celery
   result backend (results are ignored).
 """
@@ -42,6 +45,7 @@ def make_celery(settings: Settings) -> Celery:
         broker_connection_retry_on_startup=True,
         broker_transport_options={"visibility_timeout": settings.visibility_timeout_s},
         worker_hijack_root_logger=False,
+        worker_proc_alive_timeout=300.0,
         worker_send_task_events=False,
         enable_utc=True,
     )

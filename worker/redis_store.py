@@ -496,6 +496,11 @@ class RedisStore:
                 out.append((jid, int(i), c))
         return out
 
+    def queued_units(self, older_than_s: float) -> list[tuple[str, int]]:
+        """See :meth:`Store.queued_units` (probes, scored first, are left out)."""
+        members = self.r.zrangebyscore(self._k("queued"), 1.0, f"{self._now() - older_than_s:.6f}")
+        return [(m.rsplit(":", 1)[0], int(m.rsplit(":", 1)[1])) for m in members]
+
     def expired_units(self) -> list[tuple[str, int]]:
         members = self.r.zrangebyscore(self._k("running"), "-inf", f"{self._now():.6f}")
         out = []

@@ -498,6 +498,15 @@ class Store:
         ).fetchall()
         return [(r[0], r[1], r[2]) for r in rows]
 
+    def queued_units(self, older_than_s: float) -> list[tuple[str, int]]:
+        """``(job_id, idx)`` of the units queued for longer than ``older_than_s`` (oldest first)."""
+        rows = self._conn().execute(
+            "SELECT u.job_id, u.idx FROM units u JOIN jobs j ON j.id=u.job_id WHERE u.state='queued' "
+            "AND u.created_at < ? AND j.state IN ('queued','running') ORDER BY u.created_at, u.idx",
+            (time.time() - older_than_s,),
+        ).fetchall()
+        return [(r[0], r[1]) for r in rows]
+
     def expired_units(self) -> list[tuple[str, int]]:
         """Running units whose lease has expired (their worker is gone)."""
         rows = self._conn().execute(

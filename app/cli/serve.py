@@ -35,7 +35,8 @@ def serve_command(
     mode = "embedded" if settings.embedded else f"distributed (broker {settings.broker_url})"
     typer.echo(f"millstab {mode}, data in {settings.data_dir.resolve()}", err=True)
     typer.echo(f"dashboard: http://{shown}:{port}/", err=True)
-    config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning"),
+    config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning").lower(),
+                            access_log=False,  # the application logs one structured line per request
                             timeout_graceful_shutdown=3)
     _prompt_server_class()(config, app).run()
 

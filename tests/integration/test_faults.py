@@ -1,0 +1,170 @@
+"""Fault scenarios with real processes: a poison job that kills its worker each time (R9), a
+runaway kernel stopped by the hard time limit (R10), in both modes; the broker down at submit
+(R17); the broker's Redis restarted empty, the job store republishes the unfinished work (R6).
+
+The misbehaving jobs are the test kinds of :mod:`worker.testkinds`, which workers run only
+with ``MILLSTAB_TEST_KINDS=true`` and which no API route submits: the test writes them to the
+job store directly, as the API would.
+"""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+
+from _cluster_kit import wait_job
+from _service_kit import benchmark_lobe_request, free_port
+from app.jobs import JobService
+from worker.config import Settings
+from worker.testkinds import enable
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(autouse=True)
+def _test_kinds():
+    enable()
+
+
+def _wait_state(service: JobService, job_id: str, timeout: float) -> object:
+    deadline = time.monotonic() + timeout
+    while True:
+        job = service.store.get_job(job_id)
+        if job.terminal:
+            return job
+        assert time.monotonic() < deadline, f"job still {job.state} after {timeout} s"
+        time.sleep(0.1)
+
+
+def _problem(job) -> dict:
+    import json
+
+    return json.loads(job.error)
+
+
+def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(cluster, tmp_path):
+    c = cluster(None, workers=1, lease_s=2, max_attempts=2, job_time_limit_s=1.5, test_kinds="true")
+    c.serve()
+    service = JobService(Settings(data_dir=tmp_path / "data", lease_s=2))
+    try:
+        # R10: a kernel that never reports progress runs past the limit: the supervisor kills its worker
+        t0 = time.monotonic()
+        spin = service.submit("local", "test_spin", {}).job
+        job = _wait_state(service, spin.id, timeout=60)
+        assert job.state == "failed" and _problem(job)["type"] == "/problems/time-limit", job
+        assert time.monotonic() - t0 >= 1.5
+        # R9: a job that kills its worker: started max_attempts times, then failed with the reason
+        crash = service.submit("local", "test_crash", {}).job
+        job = _wait_state(service, crash.id, timeout=120)
+        err = _problem(job)
+        assert job.state == "failed" and err["type"] == "/problems/worker-lost", job
+        assert err["attempts"] == 2 and "MILLSTAB_MAX_ATTEMPTS=2" in err["detail"]
+        assert service.store.unit_rows(crash.id)[0]["attempts"] == 3  # the third claim refused to run it
+        # the restarted worker serves the next job
+        c.wait_healthy(timeout=60)
+    finally:
+        service.close()
+    log = c.procs[0].log.read_text()
+    assert '"event": "worker.killed"' in log and '"event": "worker.died"' in log
+
+
+def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the_time_limit(cluster, redis_url):
+    broker = f"{redis_url.rsplit('/', 1)[0]}/5"
+    c = cluster(broker, lease_s=1, max_attempts=2, job_time_limit_s=1.5, test_kinds="true")
+    c.worker("w1")
+    service = JobService(Settings(broker_url=broker, lease_s=1))
+    service.start_maintenance(0.5)
+    try:
+        spin = service.submit("k", "test_spin", {}).job
+        job = _wait_state(service, spin.id, timeout=90)
+        assert job.state == "failed" and _problem(job)["type"] == "/problems/time-limit", job
+        crash = service.submit("k", "test_crash", {}).job
+        job = _wait_state(service, crash.id, timeout=120)
+        err = _problem(job)
+        assert job.state == "failed" and err["type"] == "/problems/worker-lost", job
+        assert err["attempts"] == 2
+    finally:
+        service.close()
+
+
+def test_broker_down_at_submit_is_503_with_retry_after_and_stores_nothing(tmp_path):
+    import asyncio
+
+    from app.api import create_app
+    from app.api.settings import ApiSettings
+
+    dead = f"redis://127.0.0.1:{free_port()}/0"  # nothing listens there
+    settings = ApiSettings(data_dir=tmp_path, broker_url=dead, store_url=f"sqlite:///{tmp_path / 'jobs.sqlite3'}")
+    app = create_app(settings)
+    _, secret = app.state.service.store.create_key("t")
+
+    async def calls():
+        transport = httpx.ASGITransport(app=app, client=("192.0.2.1", 1))
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", headers={"X-API-Key": secret}) as c:
+            t0 = time.monotonic()
+            r = await c.post("/v1/lobes", json=benchmark_lobe_request(count=30))
+            took = time.monotonic() - t0
+            return r, took, (await c.get("/v1/jobs")).json()
+
+    try:
+        r, took, listed = asyncio.run(calls())
+    finally:
+        app.state.service.close()
+    assert r.status_code == 503 and r.headers["content-type"] == "application/problem+json"
+    assert int(r.headers["retry-after"]) > 0 and "broker" in r.json()["detail"]
+    assert listed["total"] == 0 and app.state.service.store.unfinished_jobs() == []
+    assert took < 20
+
+
+def _redis(binary: str, port: int, folder, aof: bool):
+    import subprocess
+
+    import redis
+
+    args = [binary, "--port", str(port), "--bind", "127.0.0.1", "--dir", str(folder), "--save", "",
+            "--daemonize", "no"]
+    args += ["--appendonly", "yes", "--appendfsync", "always"] if aof else ["--appendonly", "no"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    client = redis.Redis(port=port)
+    deadline = time.monotonic() + 15
+    while True:
+        try:
+            client.ping()
+            return proc
+        except (redis.ConnectionError, redis.BusyLoadingError):
+            assert time.monotonic() < deadline and proc.poll() is None, "redis-server did not start"
+            time.sleep(0.05)
+
+
+def test_broker_restarted_empty_the_job_store_republishes_unfinished_units(cluster, tmp_path):
+    """R6: the broker's Redis loses every message (restarted without persistence); the jobs are
+    in the job store (here its own SQLite file), which sends their units again."""
+    from _service_kit import redis_server_binary
+
+    binary = redis_server_binary()
+    port = free_port()
+    (tmp_path / "broker").mkdir()
+    proc = _redis(binary, port, tmp_path / "broker", aof=False)
+    broker = f"redis://127.0.0.1:{port}/0"
+    store = f"sqlite:///{tmp_path / 'shared' / 'jobs.sqlite3'}"
+    try:
+        c = cluster(broker, store_url=store, lease_s=2)
+        first = c.worker("w1")
+        api = c.serve()
+        key = c.key()
+        first.stop()  # no worker for a while: the units wait in the broker
+        with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+            locs = [client.post("/v1/lobes", json=benchmark_lobe_request(count=20 + i)).headers["location"]
+                    for i in range(3)]
+            proc.terminate()
+            proc.wait(10)
+            proc = _redis(binary, port, tmp_path / "broker", aof=False)  # empty
+            c.worker("w2")
+            jobs = [wait_job(client, loc, timeout=120) for loc in locs]
+        assert [j["state"] for j in jobs] == ["succeeded"] * 3, jobs
+        assert "chunk.republished" in api.log.read_text()
+    finally:
+        proc.terminate()
+        proc.wait(10)
