@@ -33,6 +33,15 @@ class ServiceUnavailable(Exception):
         super().__init__(detail)
 
 
+class TooManyJobs(Exception):
+    """The owner has ``MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY`` queued or running jobs already; the
+    API answers 429 with ``Retry-After: retry_after_s``."""
+
+    def __init__(self, detail: str, retry_after_s: int = 10):
+        self.retry_after_s = retry_after_s
+        super().__init__(detail)
+
+
 def _broker_errors() -> tuple[type[BaseException], ...]:
     from kombu.exceptions import OperationalError
 
@@ -122,6 +131,16 @@ class JobService:
             payloads = spec.split(data, self.settings.chunk_speeds) if spec.split is not None else [data]
         t0 = time.perf_counter()
         errors = _broker_errors()
+        limit = getattr(self.settings, "max_active_jobs_per_key", 0)
+        if limit and kind != "ping":
+            try:
+                active = self.store.active_jobs(owner)
+            except errors as exc:
+                raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
+            if active >= limit:
+                log_event(log, "job.refused", kind=kind, owner=owner, active=active, limit=limit)
+                raise TooManyJobs(f"{active} jobs of this key are queued or running, at most {limit} are "
+                                  "allowed (MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY); retry when some have finished")
         try:
             job, created = self.store.create_job(
                 owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key,

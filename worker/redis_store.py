@@ -405,6 +405,18 @@ class RedisStore:
             rows = p.execute()
         return [_job(h) for h in rows if h], int(total)
 
+    def active_jobs(self, owner: str) -> int:
+        """How many jobs of ``owner`` are queued or running (reads the state of each of the
+        owner's stored jobs)."""
+        ids = self.r.zrange(self._k("owner", owner), 0, -1)
+        if not ids:
+            return 0
+        with self.r.pipeline(transaction=False) as p:
+            for i in ids:
+                p.hget(self._k("job", i), "state")
+            states = p.execute()
+        return sum(1 for s in states if s in ("queued", "running"))
+
     def unfinished_jobs(self) -> list[str]:
         """Ids of the queued and running jobs (all owners)."""
         members = self.r.zrange(self._k("queued"), 0, -1) + self.r.zrange(self._k("running"), 0, -1)

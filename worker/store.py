@@ -270,6 +270,11 @@ class Store:
         total = db.execute("SELECT COUNT(*) FROM jobs WHERE owner=?", (owner,)).fetchone()[0]
         return [_job(r) for r in rows], int(total)
 
+    def active_jobs(self, owner: str) -> int:
+        """How many jobs of ``owner`` are queued or running."""
+        return int(self._conn().execute(
+            "SELECT COUNT(*) FROM jobs WHERE owner=? AND state IN ('queued','running')", (owner,)).fetchone()[0])
+
     def unfinished_jobs(self) -> list[str]:
         """Ids of the queued and running jobs (all owners)."""
         rows = self._conn().execute("SELECT id FROM jobs WHERE state IN ('queued','running') ORDER BY id").fetchall()

@@ -13,11 +13,12 @@ from fastapi.staticfiles import StaticFiles
 from worker.execute import problem
 from worker.logs import configure_from, get_logger, log_event
 
-from ..jobs import JobService, ServiceUnavailable
+from ..jobs import JobService, ServiceUnavailable, TooManyJobs
 from ..metrics import Metrics
 from . import problems
 from .limits import BodyLimit
 from .observe import RequestLog
+from .quotas import RateLimit
 from .campaigns import router as campaign_router
 from .routes import router
 from .settings import ApiSettings
@@ -93,6 +94,13 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
                              "/problems/unavailable", instance=request.url.path),
             {"Retry-After": str(exc.retry_after_s)})
 
+    @app.exception_handler(TooManyJobs)
+    async def _too_many(request: Request, exc: TooManyJobs):
+        return problems.problem_response(
+            problem(429, "Too many jobs", str(exc), "/problems/too-many-jobs", instance=request.url.path,
+                    limit="MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY"),
+            {"Retry-After": str(exc.retry_after_s)})
+
     @app.get("/metrics", tags=["health"], summary="Prometheus metrics (text format)",
              responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}})
     def get_metrics():
@@ -102,6 +110,8 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
 
     app.include_router(router)
     app.include_router(campaign_router)
+
+    _declare_limit_responses(app)
 
     @app.get("/", include_in_schema=False)
     def dashboard():
@@ -115,9 +125,26 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         app.mount("/static", StaticFiles(directory=DASHBOARD), name="static")
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes,
                        path_limits={"/v1/campaigns": settings.max_campaign_bytes})
-    # outermost: the request id is set before the size limit answers, and every answer is logged
+    app.add_middleware(RateLimit, rate_per_minute=settings.rate_limit_per_minute)
+    # outermost: the request id is set before a limit answers, and every answer is logged
     app.add_middleware(RequestLog, metrics=metrics)
     return app
+
+
+def _declare_limit_responses(app: FastAPI) -> None:
+    """Declare in the OpenAPI document the answers of the limits that apply to whole groups of
+    routes: 429 (request rate) on every ``/v1`` route, 429 (active jobs) and 503 (broker or store
+    down) on every submit."""
+    from fastapi.routing import APIRoute
+
+    for route in app.routes:
+        if not isinstance(route, APIRoute) or not route.path.startswith("/v1/"):
+            continue
+        extra = problems.responses(429)
+        if "POST" in route.methods and route.path != "/v1/campaigns":
+            extra.update(problems.responses(503))
+        for code, spec in extra.items():
+            route.responses.setdefault(code, spec)
 
 
 def _version() -> str:

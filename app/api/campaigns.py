@@ -184,6 +184,9 @@ def _validate_and_save(settings: ApiSettings, owner: str, blob: bytes) -> dict:
     if not blob:
         raise ApiProblem(422, "Invalid campaign", "the body is empty: expected a campaign zip", "/problems/invalid-campaign",
                          errors=[{"field": "(zip)", "file": "(zip)", "where": "", "message": "empty body", "value": None}])
+    from .quotas import check_campaign_zip
+
+    check_campaign_zip(blob, settings.max_campaign_unpacked_bytes, settings.max_campaign_members)
     try:
         data = read_campaign(blob)
     except CampaignError as exc:

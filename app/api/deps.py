@@ -34,6 +34,15 @@ def _loopback(host: str | None) -> bool:
         return host == "localhost"
 
 
+def _proxied(request: Request, settings: ApiSettings) -> bool:
+    """Whether the request may come through a reverse proxy (``MILLSTAB_TRUSTED_PROXIES``): it
+    carries forwarding headers, or a proxy on this host is trusted, so a loopback peer may be
+    that proxy relaying anyone. Such a request is never a keyless localhost call."""
+    if any(h in request.headers for h in ("forwarded", "x-forwarded-for", "x-real-ip")):
+        return True
+    return any(_loopback(p.split("/")[0]) for p in settings.trusted_proxy_list)
+
+
 def get_owner(
     request: Request,
     key: str | None = Depends(api_key_header),
@@ -50,7 +59,7 @@ def get_owner(
         request.state.owner = owner  # for the request's log line
         return owner
     client = request.client.host if request.client else None
-    if settings.embedded and settings.keyless_localhost and _loopback(client):
+    if settings.embedded and settings.keyless_localhost and _loopback(client) and not _proxied(request, settings):
         request.state.owner = LOCAL_OWNER
         return LOCAL_OWNER
     raise ApiProblem(401, "Unauthorized", "an X-API-Key header is required (create one with `millstab keys create`)",

@@ -37,6 +37,9 @@ def serve_command(
     typer.echo(f"dashboard: http://{shown}:{port}/", err=True)
     config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning").lower(),
                             access_log=False,  # the application logs one structured line per request
+                            # X-Forwarded-For names the client only when it comes from a trusted proxy
+                            proxy_headers=bool(settings.trusted_proxy_list),
+                            forwarded_allow_ips=",".join(settings.trusted_proxy_list) or None,
                             timeout_graceful_shutdown=3)
     _prompt_server_class()(config, app).run()
 
