@@ -1,6 +1,8 @@
 # Distributed mode: Redis (AOF persistence) is both the Celery broker and the durable job store;
 # the API; and scalable workers, which need nothing but Redis (run them on any machine):
 #   docker compose up --scale worker=4
+# and, optionally, a Prometheus scraping the API's /metrics (http://127.0.0.1:9090):
+#   docker compose --profile monitoring up
 services:
   redis:
     image: redis:7-alpine
@@ -41,6 +43,32 @@ services:
     deploy:
       replicas: 2
 
+  prometheus:
+    image: prom/prometheus:v2.53.0
+    profiles: ["monitoring"]
+    command: ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]
+    configs:
+      - source: prometheus-config
+        target: /etc/prometheus/prometheus.yml
+    ports:
+      - "127.0.0.1:9090:9090"
+    volumes:
+      - prometheus-data:/prometheus
+    depends_on:
+      - api
+
+configs:
+  prometheus-config:
+    content: |
+      global:
+        scrape_interval: 15s
+      scrape_configs:
+        - job_name: millstab
+          metrics_path: /metrics
+          static_configs:
+            - targets: ["api:8000"]
+
 volumes:
   redis-data:
   millstab-data:
+  prometheus-data:

@@ -20,7 +20,8 @@ def compose():
 
 def test_services_are_redis_with_aof_api_and_worker(compose):
     services = compose["services"]
-    assert set(services) == {"redis", "api", "worker"}
+    # Prometheus is optional: only with `--profile monitoring`
+    assert {n for n, svc in services.items() if not svc.get("profiles")} == {"redis", "api", "worker"}
     cmd = services["redis"]["command"]
     assert cmd[0] == "redis-server" and cmd[cmd.index("--appendonly") + 1] == "yes"
 
@@ -62,3 +63,17 @@ def test_dockerfile_installs_the_package_and_warms_kernels():
     assert "pip install ." in text
     assert "python -m worker.warmup" in text
     assert '"millstab", "serve"' in text
+
+
+def test_optional_prometheus_scrapes_the_api_metrics(compose):
+    import yaml as _yaml
+
+    prom = compose["services"]["prometheus"]
+    assert prom["profiles"] == ["monitoring"]
+    target = prom["configs"][0]
+    config = _yaml.safe_load(compose["configs"][target["source"]]["content"])
+    assert target["target"] in prom["command"][0]
+    job = config["scrape_configs"][0]
+    assert job["metrics_path"] == "/metrics"
+    port = compose["services"]["api"]["command"][-1]
+    assert job["static_configs"][0]["targets"] == [f"api:{port}"]

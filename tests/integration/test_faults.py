@@ -168,3 +168,70 @@ def test_broker_restarted_empty_the_job_store_republishes_unfinished_units(clust
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def _chunk_starts(log_path, job_id: str) -> int:
+    import json
+
+    n = 0
+    for line in log_path.read_text(errors="replace").splitlines():
+        if line.startswith("{"):
+            rec = json.loads(line)
+            n += rec.get("event") == "chunk.started" and rec.get("job_id") == job_id
+    return n
+
+
+def test_distributed_sigterm_cancel_and_duplicate_delivery(cluster, redis_url):
+    """R4: SIGTERM to a worker lets its running chunk finish, once. R11: cancel a queued, a
+    running and a finished job. R8: a task delivered again for a finished chunk does nothing."""
+    import os
+    import signal
+
+    from app.jobs import CeleryDispatcher
+    from worker.redis_store import RedisStore
+
+    broker = f"{redis_url.rsplit('/', 1)[0]}/6"
+    c = cluster(broker, lease_s=2, chunk_speeds=5000)  # each lobe job one chunk
+    w1 = c.worker("w1")
+    c.serve()
+    key = c.key()
+    store = RedisStore(broker)
+    slow = benchmark_lobe_request(count=600, method="sdm")
+    slow["discretization"] = 100
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        a = client.post("/v1/lobes", json=slow).headers["location"]
+        wait_job(client, a, timeout=60, states=("running",))
+        queued = client.post("/v1/lobes", json=benchmark_lobe_request(count=30)).headers["location"]
+        # R11 queued: the only worker is busy
+        r = client.delete(queued)
+        assert r.status_code == 202 and r.json()["state"] == "cancelled"
+        # R4: SIGTERM to the worker's main process, as a service manager sends it
+        os.kill(w1.pid, signal.SIGTERM)
+        job = wait_job(client, a, timeout=120)
+        assert job["state"] == "succeeded", job
+        w1.popen.wait(30)
+        a_id = a.rsplit("/", 1)[1]
+        assert store.unit_rows(a_id)[0]["attempts"] == 1 and _chunk_starts(w1.log, a_id) == 1
+        result = client.get(a + "/result").content
+        # R11 running
+        w2 = c.worker("w2")
+        b = client.post("/v1/lobes", json=slow).headers["location"]
+        wait_job(client, b, timeout=60, states=("running",))
+        t0 = time.monotonic()
+        assert client.delete(b).json()["state"] == "cancelled"
+        deadline = time.monotonic() + 10
+        while store.unit_rows(b.rsplit("/", 1)[1])[0]["state"] != "cancelled":
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        assert time.monotonic() - t0 < 10
+        # R8: the finished chunk's task delivered again
+        dispatcher = CeleryDispatcher(Settings(broker_url=broker))
+        dispatcher.send(a_id, 0)
+        dispatcher.close()
+        ping = client.post("/v1/lobes", json=benchmark_lobe_request(count=30)).headers["location"]
+        assert wait_job(client, ping, timeout=60)["state"] == "succeeded"  # the duplicate went before it
+        assert _chunk_starts(w2.log, a_id) == 0 and store.unit_rows(a_id)[0]["attempts"] == 1
+        assert client.get(a + "/result").content == result
+        # R11 finished: deleted with its result
+        assert client.delete(a).status_code == 204
+        assert client.get(a).status_code == 404
