@@ -293,7 +293,11 @@ return n
 _PURGE = r"""
 local cutoff = now() - tonumber(ARGV[2])
 local n = 0
+local keep = math.max(1, math.ceil(tonumber(ARGV[2])))
 for _, id in ipairs(redis.call('ZRANGEBYSCORE', P .. 'finished', '-inf', fmt(cutoff))) do
+  -- a tombstone (owner only) tells a late reader that the job expired (410), for as long again
+  local owner = redis.call('HGET', jkey(id), 'owner')
+  if owner then redis.call('SET', P .. 'expired:' .. id, owner, 'EX', keep) end
   n = n + drop_job(id)
   redis.call('ZREM', P .. 'finished', id)
 end
@@ -560,6 +564,11 @@ class RedisStore:
                  for (kind, _), (st, att, s0, s1) in zip(unit_keys, urows) if st is not None]
         workers = dict(self.r.zrange(self._k("workers"), 0, -1, withscores=True))
         return Snapshot.build(jobs, units, workers, self._now())
+
+    def expired(self, job_id: str, owner: str | None = None) -> bool:
+        """See :meth:`Store.expired`."""
+        got = self.r.get(self._k("expired", job_id))
+        return got is not None and (owner is None or got == owner)
 
     # ------------------------------------------------------------------ API keys
     def create_key(self, name: str) -> tuple[ApiKey, str]:

@@ -71,6 +71,11 @@ CREATE TABLE IF NOT EXISTS units (
     PRIMARY KEY (job_id, idx)
 );
 CREATE INDEX IF NOT EXISTS units_state ON units(state, created_at);
+CREATE TABLE IF NOT EXISTS expired_jobs (
+    id TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    expired_at REAL NOT NULL
+);
 CREATE TABLE IF NOT EXISTS workers (
     id TEXT PRIMARY KEY,
     last_seen REAL NOT NULL
@@ -522,13 +527,24 @@ class Store:
         return [(r[0], r[1]) for r in rows]
 
     def purge(self, older_than_s: float) -> int:
-        """Delete finished jobs (and their results) that finished more than ``older_than_s`` ago."""
+        """Delete finished jobs (and their results) that finished more than ``older_than_s`` ago.
+        Each leaves a tombstone (id and owner) for as long again, so that a late reader learns
+        that the job expired (:meth:`expired`) instead of never having existed."""
+        now = time.time()
+        cutoff = now - older_than_s
         with self._tx() as db:
+            db.execute("DELETE FROM expired_jobs WHERE expired_at < ?", (cutoff,))
+            db.execute(
+                "INSERT OR REPLACE INTO expired_jobs (id, owner, expired_at) SELECT id, owner, ? FROM jobs "
+                "WHERE state IN ('succeeded','failed','cancelled') AND finished_at < ?", (now, cutoff))
             cur = db.execute(
-                "DELETE FROM jobs WHERE state IN ('succeeded','failed','cancelled') AND finished_at < ?",
-                (time.time() - older_than_s,),
-            )
+                "DELETE FROM jobs WHERE state IN ('succeeded','failed','cancelled') AND finished_at < ?", (cutoff,))
         return cur.rowcount
+
+    def expired(self, job_id: str, owner: str | None = None) -> bool:
+        """Whether ``job_id`` (of ``owner``, when given) was purged after its retention."""
+        row = self._conn().execute("SELECT owner FROM expired_jobs WHERE id=?", (job_id,)).fetchone()
+        return row is not None and (owner is None or row[0] == owner)
 
     # ------------------------------------------------------------------ monitoring
     def worker_beat(self, worker_id: str) -> None:

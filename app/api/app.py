@@ -132,9 +132,9 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
 
 
 def _declare_limit_responses(app: FastAPI) -> None:
-    """Declare in the OpenAPI document the answers of the limits that apply to whole groups of
-    routes: 429 (request rate) on every ``/v1`` route, 429 (active jobs) and 503 (broker or store
-    down) on every submit."""
+    """Declare in the OpenAPI document the answers that apply to whole groups of routes: 429
+    (request rate) on every ``/v1`` route, 429 (active jobs) and 503 (broker or store down) on
+    every submit, 410 (expired) on every route of one job."""
     from fastapi.routing import APIRoute
 
     for route in app.routes:
@@ -143,6 +143,8 @@ def _declare_limit_responses(app: FastAPI) -> None:
         extra = problems.responses(429)
         if "POST" in route.methods and route.path != "/v1/campaigns":
             extra.update(problems.responses(503))
+        if route.path.startswith("/v1/jobs/{job_id}"):
+            extra.update(problems.responses(410))  # purged at the end of its retention
         for code, spec in extra.items():
             route.responses.setdefault(code, spec)
 

@@ -70,6 +70,9 @@ def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Servi
 def _job_or_404(service: JobService, job_id: str, owner: str):
     job = service.store.get_job(job_id, owner)
     if job is None:
+        if service.store.expired(job_id, owner):
+            raise ApiProblem(410, "Gone", f"job {job_id} and its result were deleted at the end of their "
+                             "retention (MILLSTAB_RESULT_TTL_DAYS)", "/problems/job-expired")
         raise ApiProblem(404, "Not found", f"no job {job_id}", "/problems/job-not-found")
     return job
 

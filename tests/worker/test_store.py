@@ -188,6 +188,9 @@ def test_retention_purges_only_finished_jobs(store):
     assert store.purge(0.01) == 1
     assert store.get_job(done.id) is None and store.get_job(waiting.id) is not None
     assert store.list_jobs("alice", 10, 0)[1] == 1
+    # a tombstone tells that the job expired (the API answers 410), to its owner only
+    assert store.expired(done.id, "alice") and not store.expired(done.id, "bob")
+    assert not store.expired(waiting.id) and not store.expired("0" * 32)
 
 
 def test_api_keys_are_hashed_isolated_and_revocable(store):

@@ -108,3 +108,24 @@ def test_key_ids_are_128_bit_and_distinct(tmp_path):
     ids = {store.create_key(f"k{i}")[0].id for i in range(200)}
     assert len(ids) == 200 and all(len(i) == 32 and int(i, 16) >= 0 for i in ids)
     store.close()
+
+
+async def test_an_expired_job_answers_410_and_an_unknown_one_404(make_app, lobe_request):
+    import time
+
+    app = make_app()
+    store = app.state.service.store
+    async with _client(app) as c:
+        loc = (await c.post("/v1/lobes", json=lobe_request(count=30))).headers["location"]
+        job_id = loc.rsplit("/", 1)[1]
+        unit = store.claim("w")
+        store.finish_unit(unit, "{}")
+        store.complete_job(job_id, "{}")
+        assert (await c.get(loc + "/result")).status_code == 200
+        time.sleep(0.02)
+        assert store.purge(0.01) == 1  # the retention is over
+        for path in (loc, loc + "/result", loc + "/chart"):
+            r = await c.get(path)
+            assert r.status_code == 410 and r.json()["type"] == "/problems/job-expired", path
+            assert "MILLSTAB_RESULT_TTL_DAYS" in r.json()["detail"]
+        assert (await c.get("/v1/jobs/" + "0" * 32)).status_code == 404
