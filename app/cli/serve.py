@@ -30,6 +30,13 @@ def serve_command(
     from ..api.settings import ApiSettings
 
     settings = ApiSettings()
+    from worker.process import StartupError, check_folders
+    from .common import fail
+
+    try:
+        check_folders(settings.data_dir)
+    except StartupError as exc:
+        fail(str(exc))
     app = create_app(settings, embedded_workers="processes" if settings.embedded else None)
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
     mode = "embedded" if settings.embedded else f"distributed (broker {settings.broker_url})"
@@ -96,6 +103,12 @@ def worker_command(
     if not Settings().broker_url:
         fail("MILLSTAB_BROKER_URL is not set: `millstab worker` is for the distributed mode "
              "(the embedded `millstab serve` runs its own workers)")
+    from worker.process import StartupError, check_folders
+
+    try:
+        check_folders(None)  # a worker of the distributed mode keeps no data of its own
+    except StartupError as exc:
+        fail(str(exc))
     from worker.tasks import app
 
     argv = ["worker", "--pool", "prefork", f"--concurrency={concurrency}", "-Q", "millstab",

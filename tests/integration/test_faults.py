@@ -235,3 +235,27 @@ def test_distributed_sigterm_cancel_and_duplicate_delivery(cluster, redis_url):
         # R11 finished: deleted with its result
         assert client.delete(a).status_code == 204
         assert client.get(a).status_code == 404
+
+
+@pytest.mark.parametrize("mode", ["embedded", "distributed"])
+@pytest.mark.parametrize("folder", ["MILLSTAB_DATA_DIR", "NUMBA_CACHE_DIR"])
+def test_unwritable_folder_fails_at_start_with_a_clear_message(tmp_path, redis_url, mode, folder):
+    """R15: a folder under a regular file cannot be created (even by root)."""
+    import os
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MILLSTAB_")}
+    env.update(MILLSTAB_DATA_DIR=str(tmp_path / "data"), OPENBLAS_NUM_THREADS="1")
+    env[folder] = str(blocker / "sub")
+    cmd = ["serve", "--port", str(free_port())]
+    if mode == "distributed":
+        env["MILLSTAB_BROKER_URL"] = redis_url
+        if folder == "NUMBA_CACHE_DIR":
+            cmd = ["worker"]  # the workers compile the kernels; only the API keeps a data folder
+    out = subprocess.run([sys.executable, "-m", "app.cli.main", *cmd], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2, out.stderr
+    assert folder in out.stderr and str(blocker / "sub") in out.stderr and "writable folder" in out.stderr
