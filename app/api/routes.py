@@ -150,8 +150,15 @@ def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[A
             summary="Server-sent events: a `progress` event on each change, `end` when the job is finished",
             responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}},
                        **_AUTH, **responses(404)})
-async def job_events(job_id: str, request: Request, owner: Owner, service: Service):
+async def job_events(job_id: str, request: Request, owner: Owner, service: Service,
+                     last_event_id: Annotated[str | None, Header(
+                         alias="Last-Event-ID", max_length=64,
+                         description="Sent by a reconnecting client: the state it has seen is not sent again.")] = None):
     job = await run_in_threadpool(_job_or_404, service, job_id, owner)
+    try:
+        seen = float(last_event_id) if last_event_id else None
+    except ValueError:
+        seen = None  # not an id of ours: start afresh
 
     async def stream():
         last = None
@@ -162,7 +169,8 @@ async def job_events(job_id: str, request: Request, owner: Owner, service: Servi
             key = (view["state"], view["progress"], view["chunks"]["done"])
             if key != last:
                 last = key
-                yield f"event: progress\nid: {current.updated_at}\ndata: {json.dumps(view)}\n\n"
+                if seen is None or current.updated_at > seen:
+                    yield f"event: progress\nid: {current.updated_at!r}\ndata: {json.dumps(view)}\n\n"
             elif time.monotonic() - beat > 15:
                 yield ": keep-alive\n\n"  # proxies close silent connections
                 beat = time.monotonic()

@@ -259,3 +259,101 @@ def test_unwritable_folder_fails_at_start_with_a_clear_message(tmp_path, redis_u
                          timeout=60)
     assert out.returncode == 2, out.stderr
     assert folder in out.stderr and str(blocker / "sub") in out.stderr and "writable folder" in out.stderr
+
+
+def _successful_chunk_writes(log_paths) -> "Counter":
+    import json
+    from collections import Counter
+
+    out = Counter()
+    for path in log_paths:
+        for line in path.read_text(errors="replace").splitlines():
+            if line.startswith("{"):
+                rec = json.loads(line)
+                if rec.get("event") == "chunk.finished" and rec.get("outcome") in ("succeeded", "unit-done"):
+                    out[(rec["job_id"], rec["chunk"])] += 1
+    return out
+
+
+def test_redis_restarted_with_aof_mid_run_loses_nothing(cluster, tmp_path):
+    """R5: Redis (broker and job store, AOF with fsync always) restarted while jobs are queued
+    and running: every job succeeds, every chunk result is written once."""
+    from _service_kit import redis_server_binary
+
+    binary = redis_server_binary()
+    port = free_port()
+    folder = tmp_path / "redis"
+    folder.mkdir()
+    proc = _redis(binary, port, folder, aof=True)
+    broker = f"redis://127.0.0.1:{port}/0"
+    try:
+        c = cluster(broker, lease_s=3, chunk_speeds=150)
+        w1, w2 = c.worker("w1"), c.worker("w2")
+        c.serve()
+        key = c.key()
+        body = benchmark_lobe_request(count=300, method="sdm")
+        body["discretization"] = 80
+        with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+            locs = [client.post("/v1/lobes", json={**body, "max_axial_depth_mm": 10.0 + i}).headers["location"]
+                    for i in range(4)]
+            wait_job(client, locs[0], timeout=60, states=("running",))
+            proc.terminate()  # SIGTERM: Redis writes its AOF and exits
+            proc.wait(10)
+            time.sleep(1.0)
+            proc = _redis(binary, port, folder, aof=True)
+            jobs = [wait_job(client, loc, timeout=180) for loc in locs]
+        assert [j["state"] for j in jobs] == ["succeeded"] * 4, jobs
+        writes = _successful_chunk_writes([w1.log, w2.log])
+        ids = {loc.rsplit("/", 1)[1] for loc in locs}
+        assert {k for k in writes if k[0] in ids} == {(i, n) for i in ids for n in range(2)}
+        assert all(v == 1 for k, v in writes.items() if k[0] in ids), writes
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def _events(url: str, headers: dict, stop_after_progress: bool) -> list[tuple[str, str, dict]]:
+    """(event, id, data) of an event stream, until its end (or the first event of a running job
+    with progress when ``stop_after_progress``)."""
+    import json
+
+    out, event, eid = [], None, None
+    with httpx.stream("GET", url, headers=headers, timeout=60) as s:
+        for line in s.iter_lines():
+            if line.startswith("event: "):
+                event = line[7:]
+            elif line.startswith("id: "):
+                eid = line[4:]
+            elif line.startswith("data: "):
+                data = json.loads(line[6:])
+                out.append((event, eid, data))
+                if event == "end" or (stop_after_progress and data and data["progress"] > 0):
+                    return out
+                eid = None
+    return out
+
+
+def test_api_restarted_mid_job_events_resume_with_last_event_id(cluster, redis_url):
+    """R7: the API killed and restarted while a worker runs the job; the client reconnects with
+    Last-Event-ID and gets only what it has not seen, up to the end."""
+    broker = f"{redis_url.rsplit('/', 1)[0]}/7"
+    c = cluster(broker, lease_s=3, chunk_speeds=5000)
+    c.worker("w1")
+    api = c.serve()
+    key = c.key()
+    body = benchmark_lobe_request(count=1200, method="sdm")
+    body["discretization"] = 100
+    headers = {"X-API-Key": key}
+    loc = httpx.post(c.url + "/v1/lobes", json=body, headers=headers, timeout=30).headers["location"]
+    before = _events(c.url + loc + "/events", headers, stop_after_progress=True)
+    assert before[-1][2]["state"] == "running"
+    last_id = before[-1][1]
+    api.kill()  # SIGKILL: the API only; the worker goes on
+    api.popen.wait(10)
+    c.serve()
+    after = _events(c.url + loc + "/events", {**headers, "Last-Event-ID": last_id}, stop_after_progress=False)
+    assert after[-1][0] == "end" and after[-1][2]["state"] == "succeeded", after[-1]
+    progress = [e for e in after if e[0] == "progress"]
+    assert progress and all(float(e[1]) > float(last_id) for e in progress)
+    assert (progress[0][2]["progress"], progress[0][2]["updated_at"]) != (before[-1][2]["progress"],
+                                                                         before[-1][2]["updated_at"])
