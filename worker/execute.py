@@ -179,7 +179,7 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
     kind = KINDS[unit.kind]
     with Reporter(store, unit, time_limit_s, stop) as reporter:
         try:
-            request = kind.model().model_validate(json.loads(unit.payload))
+            request = kind.model().model_validate(_resolve_blobs(store, json.loads(unit.payload)))
             result = kind.solve()(request, reporter)
             text = dumps(result)
         except Cancelled:
@@ -222,6 +222,21 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
     merged = results[0] if kind.merge is None else dumps(kind.merge([json.loads(r) for r in results]))
     store.complete_job(unit.job_id, merged)
     return "succeeded"
+
+
+def _resolve_blobs(store: Store, payload):
+    """A payload naming its campaign by ``campaign_sha256`` gets the campaign's zip from the job
+    store (where it is kept once, however many jobs use it)."""
+    from solver.errors import InvalidInputError
+
+    if not isinstance(payload, dict) or "campaign_sha256" not in payload or "zip_base64" in payload:
+        return payload
+    import base64
+
+    blob = store.get_blob(str(payload["campaign_sha256"]))
+    if blob is None:
+        raise InvalidInputError("campaign_sha256", payload["campaign_sha256"], "a campaign kept in the job store")
+    return {**payload, "zip_base64": base64.b64encode(blob).decode("ascii")}
 
 
 def time_limit_problem(limit: float | None) -> dict:

@@ -120,7 +120,9 @@ def merge_lobes(results: list[dict]) -> dict:
 # ---------------------------------------------------------------------------- identification
 class IdentifyPayload:
     """The unit of an identification or a diagnosis job: the stored campaign's id and its zip
-    (base64), so that a worker on another machine needs no shared folder."""
+    (base64), so that a worker on another machine needs no shared folder. Jobs carry the zip's
+    SHA-256 (``campaign_sha256``) instead: :func:`worker.execute.run_unit` reads the zip, stored
+    once in the job store, and puts it here before validation."""
 
     @staticmethod
     def model_validate(data: dict) -> dict:

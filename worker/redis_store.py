@@ -529,6 +529,22 @@ class RedisStore:
     def purge(self, older_than_s: float) -> int:
         return int(self._run("purge", float(older_than_s)))
 
+    # ------------------------------------------------------------------ content-addressed blobs
+    def put_blob(self, data: bytes) -> str:
+        """See :meth:`Store.put_blob` (kept as base64 text: the client decodes replies as text)."""
+        import base64
+        import hashlib
+
+        digest = hashlib.sha256(data).hexdigest()
+        self.r.set(self._k("blob", digest), base64.b64encode(data).decode("ascii"), nx=True)
+        return digest
+
+    def get_blob(self, digest: str) -> bytes | None:
+        import base64
+
+        text = self.r.get(self._k("blob", digest))
+        return None if text is None else base64.b64decode(text)
+
     # ------------------------------------------------------------------ monitoring
     def worker_beat(self, worker_id: str) -> None:
         """Record that worker ``worker_id`` is alive now (see :meth:`Store.worker_beat`)."""

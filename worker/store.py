@@ -71,6 +71,11 @@ CREATE TABLE IF NOT EXISTS units (
     PRIMARY KEY (job_id, idx)
 );
 CREATE INDEX IF NOT EXISTS units_state ON units(state, created_at);
+CREATE TABLE IF NOT EXISTS blobs (
+    sha256 TEXT PRIMARY KEY,
+    data BLOB NOT NULL,
+    created_at REAL NOT NULL
+);
 CREATE TABLE IF NOT EXISTS expired_jobs (
     id TEXT PRIMARY KEY,
     owner TEXT NOT NULL,
@@ -545,6 +550,21 @@ class Store:
         """Whether ``job_id`` (of ``owner``, when given) was purged after its retention."""
         row = self._conn().execute("SELECT owner FROM expired_jobs WHERE id=?", (job_id,)).fetchone()
         return row is not None and (owner is None or row[0] == owner)
+
+    # ------------------------------------------------------------------ content-addressed blobs
+    def put_blob(self, data: bytes) -> str:
+        """Store ``data`` once under its SHA-256 (a second put of the same bytes stores nothing);
+        returns the digest (hex)."""
+        digest = hashlib.sha256(data).hexdigest()
+        with self._tx() as db:
+            db.execute("INSERT OR IGNORE INTO blobs (sha256, data, created_at) VALUES (?,?,?)",
+                       (digest, sqlite3.Binary(data), time.time()))
+        return digest
+
+    def get_blob(self, digest: str) -> bytes | None:
+        """The bytes stored under ``digest``, None if absent."""
+        row = self._conn().execute("SELECT data FROM blobs WHERE sha256=?", (digest,)).fetchone()
+        return None if row is None else bytes(row[0])
 
     # ------------------------------------------------------------------ monitoring
     def worker_beat(self, worker_id: str) -> None:

@@ -6,13 +6,12 @@ campaign with problems is refused with every problem (file, line or JSON path, m
 problem+json, so nothing is half-imported. An accepted one is stored under
 ``MILLSTAB_DATA_DIR/campaigns/<id>/`` (written to a temporary folder and renamed into place, so a
 reader never sees a partial campaign), owned by the caller's API key. An identification or a
-diagnosis job carries the campaign's zip in its payload, so a worker on another machine needs no
-shared folder.
+diagnosis job names the campaign's zip by its SHA-256; the zip is kept once in the job store
+(content-addressed), so a worker on another machine needs no shared folder.
 """
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import shutil
@@ -250,7 +249,8 @@ def _submit_on_campaign(service: JobService, settings: ApiSettings, owner: str, 
     if blob is None:
         raise ApiProblem(404, "Not found", f"no campaign {campaign_id}", "/problems/campaign-not-found")
     request = {"campaign_id": campaign_id}
-    payload = {"campaign_id": campaign_id, "zip_base64": base64.b64encode(blob).decode("ascii")}
+    # the zip is kept once in the job store, under its SHA-256; the job names it
+    payload = {"campaign_id": campaign_id, "campaign_sha256": service.store.put_blob(blob)}
     return submit_response(service, owner, kind, request, idempotency_key, payloads=[payload])
 
 

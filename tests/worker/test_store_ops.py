@@ -1,0 +1,92 @@
+"""Operations side of the two job stores: content-addressed blobs, worker heartbeats and the
+metrics snapshot, the request id kept with a job, the attempts that count towards
+MILLSTAB_MAX_ATTEMPTS, queued units for republishing. Every test runs against both stores."""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+
+import pytest
+
+from worker.execute import run_unit
+from worker.redis_store import RedisStore
+from worker.store import Store, request_hash
+
+LEASE_S = 0.6
+
+
+@pytest.fixture(params=["sqlite", "redis"])
+def store(request, tmp_path):
+    if request.param == "sqlite":
+        s = Store(tmp_path / "jobs.sqlite3", lease_s=LEASE_S)
+    else:
+        s = RedisStore(request.getfixturevalue("redis_url"), lease_s=LEASE_S, prefix=f"test:{uuid.uuid4().hex}:")
+    yield s
+    s.close()
+
+
+def ping_job(store, owner="alice", request_id=None, kind="ping"):
+    return store.create_job(owner, kind, "{}", ["{}"], request_hash(kind, {}), None, request_id=request_id)[0]
+
+
+def test_blobs_are_stored_once_under_their_sha256(store):
+    import hashlib
+
+    data = bytes(range(256)) * 100  # binary, not text
+    d1, d2 = store.put_blob(data), store.put_blob(data)
+    assert d1 == d2 == hashlib.sha256(data).hexdigest()
+    assert store.get_blob(d1) == data and store.get_blob("0" * 64) is None
+
+
+def test_request_id_is_kept_with_the_job(store):
+    job = ping_job(store, request_id="req-1")
+    assert store.get_job(job.id).request_id == "req-1"
+    assert store.get_job(ping_job(store).id).request_id is None
+
+
+def test_snapshot_counts_jobs_units_durations_retries_and_workers(store):
+    a = store.create_job("alice", "lobes", "{}", ["{}", "{}"], request_hash("lobes", 1))[0]
+    store.create_job("alice", "simulate", "{}", ["{}"], request_hash("simulate", 2))
+    ping_job(store)  # probes are left out
+    u = store.claim("w1", a.id, 0)
+    time.sleep(LEASE_S + 0.1)  # w1 dies: its lease expires and w2 takes the unit over
+    u = store.claim("w2", a.id, 0)
+    store.finish_unit(u, "{}")
+    store.worker_beat("w2")
+    snap = store.snapshot()
+    assert snap.jobs == {("lobes", "running"): 1, ("simulate", "queued"): 1}
+    assert snap.queued_units == 2 and snap.running_units == 0
+    assert snap.retries == {"lobes": 1}
+    assert len(snap.chunk_durations_s) == 1 and snap.chunk_durations_s[0][1] >= LEASE_S
+    assert set(snap.workers) == {"w2"} and abs(snap.now - snap.workers["w2"]) < 5
+    u1 = store.claim("w2", a.id, 1)
+    store.finish_unit(u1, "{}")
+    store.complete_job(a.id, "{}")
+    snap = store.snapshot()
+    assert snap.jobs[("lobes", "succeeded")] == 1 and len(snap.job_durations_s) == 1
+
+
+def test_a_released_run_is_not_an_attempt_and_the_cap_fails_the_job(store):
+    job = ping_job(store)
+    u = store.claim("w1")
+    store.release(u)  # a worker that shuts down gives the unit back
+    u = store.claim("w2")
+    assert u.attempts == 1
+    time.sleep(LEASE_S + 0.1)  # w2 dies
+    u = store.claim("w3")
+    assert u.attempts == 2
+    assert run_unit(store, u, max_attempts=1) == "failed"
+    err = json.loads(store.get_job(job.id).error)
+    assert err["type"] == "/problems/worker-lost" and err["attempts"] == 1
+
+
+def test_queued_units_older_than_a_lease_are_listed_for_republishing(store):
+    job = store.create_job("alice", "lobes", "{}", ["{}"], request_hash("lobes", 3))[0]
+    assert store.queued_units(older_than_s=0.3) == []
+    time.sleep(0.35)
+    assert store.queued_units(older_than_s=0.3) == [(job.id, 0)]
+    store.claim("w")
+    assert store.queued_units(older_than_s=0.3) == []
+    assert store.active_jobs("alice") == 1 and store.active_jobs("bob") == 0
