@@ -511,6 +511,19 @@ class SpectralMap(_Model):
     spectral_radius: list[list[float]] = Field(description="[speed][depth]")
 
 
+class Provenance(_Model):
+    """How a result served by the web service was made, so that it can be rerun and compared."""
+
+    millstab_version: str
+    request_sha256: str = Field(description="SHA-256 of the request as canonical JSON (sorted keys, "
+                                "separators ',' and ':', UTF-8).")
+    settings: dict[str, str | int | float | bool | None] = Field(
+        description="The request's top-level scalar settings (method, discretization, revolutions, ...).")
+    elapsed_s: float = Field(description="Wall time from the job's start to its result [s].")
+    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order.")
+    job_id: str
+
+
 class LobeResult(_Model):
     """A lobe result (``millstab.lobes-result/1``)."""
 
@@ -525,6 +538,7 @@ class LobeResult(_Model):
         description="What to know about the accuracy of this boundary (e.g. speeds where the "
         "discretization resolves the chatter vibration too coarsely).",
     )
+    provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 
 def _opt(v: float, scale: float = 1.0) -> float | None:
@@ -747,6 +761,7 @@ class SimulationResult(_Model):
     once_per_tooth: OncePerTooth | None = None
     spectrum: ForceSpectrum | None = None
     surface: SurfaceMap | None = None
+    provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 
 #: most points of the spectrum and of the surface map along x in a result

@@ -220,8 +220,50 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
         state = store.job_state(unit.job_id)
         return "unit-done" if state == "running" else ("lost" if state is None else state)
     merged = results[0] if kind.merge is None else dumps(kind.merge([json.loads(r) for r in results]))
+    if unit.kind in PROVENANCE_KINDS:
+        merged = with_provenance(store, unit.job_id, merged)
     store.complete_job(unit.job_id, merged)
     return "succeeded"
+
+
+#: kinds whose results have a ``provenance`` field (:class:`solver.spec.Provenance`)
+PROVENANCE_KINDS = frozenset({"lobes", "simulate"})
+
+
+def canonical_sha256(data) -> str:
+    """SHA-256 of ``data`` as canonical JSON (sorted keys, no spaces, UTF-8)."""
+    import hashlib
+
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":"),
+                                     ensure_ascii=False).encode("utf-8")).hexdigest()
+
+
+def millstab_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("millstab")
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "0+unknown"
+
+
+def with_provenance(store: Store, job_id: str, result_text: str) -> str:
+    """The result with its ``provenance``: version, request digest and settings, wall time and
+    the workers of its chunks."""
+    job = store.get_job(job_id)
+    if job is None:
+        return result_text
+    request = json.loads(job.request)
+    result = json.loads(result_text)
+    result["provenance"] = {
+        "millstab_version": millstab_version(),
+        "request_sha256": canonical_sha256(request),
+        "settings": {k: v for k, v in request.items() if isinstance(v, (str, int, float, bool, type(None)))},
+        "elapsed_s": round(time.time() - (job.started_at or job.created_at), 6),
+        "workers": [u["claimed_by"] for u in store.unit_rows(job_id)],
+        "job_id": job_id,
+    }
+    return dumps(result)
 
 
 def _resolve_blobs(store: Store, payload):

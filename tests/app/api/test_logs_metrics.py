@@ -124,3 +124,21 @@ async def test_metrics_report_jobs_queue_durations_workers_and_request_latency(c
     assert latency and s[latency[0]] == 1 and dict(latency[0][1])["status"] == "202"
     # a queued job is counted as such (no worker takes the probe-free store's job while we look)
     assert all(k[0] != "millstab_jobs" or dict(k[1])["kind"] != "ping" for k in s)
+
+
+async def test_results_carry_their_provenance(client, app, lobe_request):
+    from solver import spec
+    from worker.execute import canonical_sha256
+
+    body = lobe_request(count=30)
+    r = await client.post("/v1/lobes", json=body)
+    job = await _wait(client, r.headers["location"])
+    result = (await client.get(r.headers["location"] + "/result")).json()
+    prov = spec.LobeResult.model_validate(result).provenance
+    stored = json.loads(app.state.service.store.get_job(job["id"]).request)
+    assert prov.request_sha256 == canonical_sha256(stored) and prov.job_id == job["id"]
+    assert prov.settings["method"] == body.get("method", stored["method"]) == stored["method"]
+    assert len(prov.workers) == job["chunks"]["total"] == 2 and all(w.startswith("embedded:") for w in prov.workers)
+    assert prov.elapsed_s > 0 and prov.millstab_version
+    # the request as stored validates again: a rerun gets the same request
+    assert canonical_sha256(json.loads(spec.LobeRequest.model_validate(stored).model_dump_json())) == prov.request_sha256
