@@ -38,6 +38,13 @@ def _wait_state(service: JobService, job_id: str, timeout: float) -> object:
         time.sleep(0.1)
 
 
+def _kernel_cache() -> dict:
+    """mtime of every file of the compiled-kernel cache."""
+    from worker.process import kernel_cache_dir
+
+    return {p.name: p.stat().st_mtime_ns for p in kernel_cache_dir().glob("*.nb*")}
+
+
 def _problem(job) -> dict:
     import json
 
@@ -47,6 +54,8 @@ def _problem(job) -> dict:
 def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(cluster, tmp_path):
     c = cluster(None, workers=1, lease_s=2, max_attempts=2, job_time_limit_s=1.5, test_kinds="true")
     c.serve()
+    cache = _kernel_cache()
+    assert cache  # the first worker is warm: the kernels are in the cache
     service = JobService(Settings(data_dir=tmp_path / "data", lease_s=2))
     try:
         # R10: a kernel that never reports progress runs past the limit: the supervisor kills its worker
@@ -68,15 +77,22 @@ def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(c
         service.close()
     log = c.procs[0].log.read_text()
     assert '"event": "worker.killed"' in log and '"event": "worker.died"' in log
+    # R14: the restarted workers loaded the compiled kernels from the cache: nothing recompiled
+    assert log.count('"event": "worker.started"') >= 4
+    assert _kernel_cache() == cache
 
 
 def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the_time_limit(cluster, redis_url):
     broker = f"{redis_url.rsplit('/', 1)[0]}/5"
     c = cluster(broker, lease_s=1, max_attempts=2, job_time_limit_s=1.5, test_kinds="true")
-    c.worker("w1")
+    w1 = c.worker("w1")
     service = JobService(Settings(broker_url=broker, lease_s=1))
     service.start_maintenance(0.5)
     try:
+        probe = service.submit("k", "ping", {}).job
+        assert _wait_state(service, probe.id, 90).state == "succeeded"  # the pool process is warm
+        cache = _kernel_cache()
+        assert cache
         spin = service.submit("k", "test_spin", {}).job
         job = _wait_state(service, spin.id, timeout=90)
         assert job.state == "failed" and _problem(job)["type"] == "/problems/time-limit", job
@@ -87,6 +103,9 @@ def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the
         assert err["attempts"] == 2
     finally:
         service.close()
+    # R14: the pool processes Celery started after each crash loaded the kernels from the cache
+    assert w1.log.read_text().count('"event": "worker.started"') >= 3
+    assert _kernel_cache() == cache
 
 
 def test_broker_down_at_submit_is_503_with_retry_after_and_stores_nothing(tmp_path):
@@ -357,3 +376,33 @@ def test_api_restarted_mid_job_events_resume_with_last_event_id(cluster, redis_u
     assert progress and all(float(e[1]) > float(last_id) for e in progress)
     assert (progress[0][2]["progress"], progress[0][2]["updated_at"]) != (before[-1][2]["progress"],
                                                                          before[-1][2]["updated_at"])
+
+
+def test_worker_killed_before_its_first_heartbeat_the_job_runs_elsewhere(cluster, redis_url):
+    """R3: a worker that has taken the task from the broker dies (SIGKILL) before its pool
+    process is warm and has claimed the chunk or sent a heartbeat. The task is stuck in the
+    dead worker's unacknowledged set until the visibility timeout, but the chunk is still queued
+    in the job store: the API's maintenance sends it again and another worker runs it."""
+    broker = f"{redis_url.rsplit('/', 1)[0]}/8"
+    c = cluster(broker, lease_s=1)
+    w1 = c.worker("w1")
+    service = JobService(Settings(broker_url=broker, lease_s=1))
+    service.start_maintenance(0.5)
+    try:
+        job = service.submit("k", "lobes", benchmark_lobe_request(count=30)).job
+        deadline = time.monotonic() + 60
+        while "millstab.run_unit" not in w1.log.read_text(errors="replace") or "received" not in \
+                w1.log.read_text(errors="replace"):
+            assert time.monotonic() < deadline, w1.log.read_text()
+            time.sleep(0.02)
+        w1.kill()
+        w1.popen.wait(10)
+        rows = service.store.unit_rows(job.id)
+        assert rows[0]["state"] == "queued" and rows[0]["claimed_by"] is None  # never claimed, no heartbeat
+        c.worker("w2")
+        done = _wait_state(service, job.id, timeout=120)
+        assert done.state == "succeeded", done
+        final = service.store.unit_rows(job.id)[0]
+        assert final["claimed_by"].startswith("celery:") and final["attempts"] == 1
+    finally:
+        service.close()
