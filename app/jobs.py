@@ -204,6 +204,11 @@ class JobService:
                 log_event(log, "chunk.redispatched", job_id=key[0], chunk=key[1], reason="lease expired")
         return n
 
+    def _forget_old_resends(self, now: float) -> None:
+        """Drop the resend times that no longer hold back a resend (keeps the map small)."""
+        for key in [k for k, t in self._resent.items() if now - t > 10 * self.settings.lease_s]:
+            del self._resent[key]
+
     def republish_lost(self) -> int:
         """Distributed mode: when the broker's queue is empty but the job store has units queued
         for longer than a lease, their messages were lost (the broker restarted without its
@@ -211,6 +216,7 @@ class JobService:
         claimed or done and does nothing."""
         if self.mode != "distributed":
             return 0
+        self._forget_old_resends(time.monotonic())
         waiting = self.store.queued_units(older_than_s=self.settings.lease_s)
         if not waiting or self.dispatcher.queue_length() > 0:
             return 0

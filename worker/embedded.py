@@ -163,7 +163,8 @@ class EmbeddedWorkers:
         for claim in store.running_claims(prefix):
             try:
                 pid = int(claim[len(prefix):].split(":")[0])
-            except ValueError:
+            except ValueError:  # not a claim of an embedded server of this version: left to its lease
+                log_event(log, "recover.unknown_claim", logging.WARNING, worker=claim)
                 continue
             if pid != os.getpid() and _pid_alive(pid):
                 keep.add(claim)

@@ -62,7 +62,7 @@ def _beat() -> None:
     while True:
         try:
             _store().worker_beat(worker_id())
-        except TRANSIENT_ERRORS:
+        except Exception:  # noqa: BLE001 - the beat must outlive a store error; the metric shows the gap
             log_event(log, "worker.beat_failed", logging.WARNING, exc_info=True, worker=worker_id())
         time.sleep(BEAT_S)
 

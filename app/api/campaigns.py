@@ -83,7 +83,12 @@ class CampaignStore:
             return None
         try:
             meta = json.loads((d / "meta.json").read_text(encoding="utf-8"))
-        except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        except json.JSONDecodeError:
+            from worker.logs import get_logger, log_event
+
+            log_event(get_logger("api"), "campaign.meta_unreadable", 30, exc_info=True, campaign_id=campaign_id)
             return None
         if owner is not None and meta.get("owner") != owner:
             return None
