@@ -9,6 +9,7 @@ store; in the distributed mode one Celery task per unit goes through the broker.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -17,7 +18,34 @@ from typing import Any
 
 from worker.config import Settings
 from worker.kinds import KINDS, dumps
-from worker.store import Job, open_store, request_hash
+from worker.logs import get_logger, log_event, request_id_var
+from worker.store import TRANSIENT_ERRORS, Job, open_store, request_hash
+
+log = get_logger("jobs")
+
+
+class ServiceUnavailable(Exception):
+    """The job store or the broker cannot take a job now; nothing was stored. The API answers
+    503 with ``Retry-After: retry_after_s``."""
+
+    def __init__(self, detail: str, retry_after_s: int = 5):
+        self.retry_after_s = retry_after_s
+        super().__init__(detail)
+
+
+class TooManyJobs(Exception):
+    """The owner has ``MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY`` queued or running jobs already; the
+    API answers 429 with ``Retry-After: retry_after_s``."""
+
+    def __init__(self, detail: str, retry_after_s: int = 10):
+        self.retry_after_s = retry_after_s
+        super().__init__(detail)
+
+
+def _broker_errors() -> tuple[type[BaseException], ...]:
+    from kombu.exceptions import OperationalError
+
+    return (*TRANSIENT_ERRORS, OperationalError, ConnectionError, TimeoutError)
 
 
 class Dispatcher:
@@ -46,6 +74,13 @@ class CeleryDispatcher(Dispatcher):
         from worker.celery_app import QUEUE, TASK_RUN_UNIT
 
         self.app.send_task(TASK_RUN_UNIT, args=[job_id, idx], queue=QUEUE)
+
+    def queue_length(self) -> int:
+        """Messages waiting in the broker's queue (not those a worker has reserved)."""
+        from worker.celery_app import QUEUE
+
+        with self.app.connection_for_read() as conn:
+            return int(conn.default_channel.client.llen(QUEUE))
 
     def close(self) -> None:
         self.app.close()
@@ -94,12 +129,43 @@ class JobService:
         data = json.loads(dumps(body)) if hasattr(body, "model_dump_json") else body
         if payloads is None:
             payloads = spec.split(data, self.settings.chunk_speeds) if spec.split is not None else [data]
-        job, created = self.store.create_job(
-            owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key
-        )
+        t0 = time.perf_counter()
+        errors = _broker_errors()
+        limit = getattr(self.settings, "max_active_jobs_per_key", 0)
+        if limit and kind != "ping":
+            try:
+                active = self.store.active_jobs(owner)
+            except errors as exc:
+                raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
+            if active >= limit:
+                log_event(log, "job.refused", kind=kind, owner=owner, active=active, limit=limit)
+                raise TooManyJobs(f"{active} jobs of this key are queued or running, at most {limit} are "
+                                  "allowed (MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY); retry when some have finished")
+        try:
+            job, created = self.store.create_job(
+                owner, kind, dumps(data), [dumps(p) for p in payloads], request_hash(kind, data), idempotency_key,
+                request_id=request_id_var.get(),
+            )
+        except errors as exc:
+            log_event(log, "job.submit_failed", logging.ERROR, exc_info=True, kind=kind, stage="store")
+            raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
         if created:
-            for idx in range(len(payloads)):
-                self.dispatcher.send(job.id, idx)
+            try:
+                for idx in range(len(payloads)):
+                    self.dispatcher.send(job.id, idx)
+            except errors as exc:
+                # the broker is down: take the job back, so that nothing is stored half-dispatched
+                log_event(log, "job.submit_failed", logging.ERROR, exc_info=True, job_id=job.id, kind=kind,
+                          stage="broker")
+                try:
+                    self.store.cancel_job(job.id)
+                    self.store.delete_job(job.id)
+                except errors:
+                    log_event(log, "job.rollback_failed", logging.ERROR, exc_info=True, job_id=job.id)
+                raise ServiceUnavailable(f"the broker is unavailable: {type(exc).__name__}: {exc}") from exc
+        if kind != "ping":
+            log_event(log, "job.submitted", job_id=job.id, kind=kind, owner=owner, chunks=len(payloads),
+                      replayed=not created, duration_s=round(time.perf_counter() - t0, 6))
         return Submitted(job, created)
 
     # ------------------------------------------------------------------ maintenance
@@ -115,11 +181,12 @@ class JobService:
         while not self._halt.wait(period):
             try:
                 self.redispatch_expired()
+                self.republish_lost()
                 if time.monotonic() - last_purge > 600:
                     self.store.purge(self.settings.result_ttl_days * 86400.0)
                     last_purge = time.monotonic()
             except Exception:  # noqa: BLE001 - maintenance must outlive a busy store
-                pass
+                log_event(log, "maintenance.failed", logging.WARNING, exc_info=True)
 
     def redispatch_expired(self) -> int:
         """Distributed mode: send again the units whose worker stopped sending heartbeats, so that
@@ -134,6 +201,34 @@ class JobService:
                 self.dispatcher.send(*key)
                 self._resent[key] = now
                 n += 1
+                log_event(log, "chunk.redispatched", job_id=key[0], chunk=key[1], reason="lease expired")
+        return n
+
+    def _forget_old_resends(self, now: float) -> None:
+        """Drop the resend times that no longer hold back a resend (keeps the map small)."""
+        for key in [k for k, t in self._resent.items() if now - t > 10 * self.settings.lease_s]:
+            del self._resent[key]
+
+    def republish_lost(self) -> int:
+        """Distributed mode: when the broker's queue is empty but the job store has units queued
+        for longer than a lease, their messages were lost (the broker restarted without its
+        data): send them again. A message sent twice is harmless: the second finds the unit
+        claimed or done and does nothing."""
+        if self.mode != "distributed":
+            return 0
+        self._forget_old_resends(time.monotonic())
+        waiting = self.store.queued_units(older_than_s=self.settings.lease_s)
+        if not waiting or self.dispatcher.queue_length() > 0:
+            return 0
+        now = time.monotonic()
+        n = 0
+        for key in waiting:
+            if now - self._resent.get(key, -1e9) >= self.settings.lease_s:
+                self.dispatcher.send(*key)
+                self._resent[key] = now
+                n += 1
+                log_event(log, "chunk.republished", logging.WARNING, job_id=key[0], chunk=key[1],
+                          reason="queued in the job store but absent from the broker")
         return n
 
     def close(self) -> None:

@@ -6,13 +6,12 @@ campaign with problems is refused with every problem (file, line or JSON path, m
 problem+json, so nothing is half-imported. An accepted one is stored under
 ``MILLSTAB_DATA_DIR/campaigns/<id>/`` (written to a temporary folder and renamed into place, so a
 reader never sees a partial campaign), owned by the caller's API key. An identification or a
-diagnosis job carries the campaign's zip in its payload, so a worker on another machine needs no
-shared folder.
+diagnosis job names the campaign's zip by its SHA-256; the zip is kept once in the job store
+(content-addressed), so a worker on another machine needs no shared folder.
 """
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import shutil
@@ -84,7 +83,12 @@ class CampaignStore:
             return None
         try:
             meta = json.loads((d / "meta.json").read_text(encoding="utf-8"))
-        except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        except json.JSONDecodeError:
+            from worker.logs import get_logger, log_event
+
+            log_event(get_logger("api"), "campaign.meta_unreadable", 30, exc_info=True, campaign_id=campaign_id)
             return None
         if owner is not None and meta.get("owner") != owner:
             return None
@@ -184,6 +188,9 @@ def _validate_and_save(settings: ApiSettings, owner: str, blob: bytes) -> dict:
     if not blob:
         raise ApiProblem(422, "Invalid campaign", "the body is empty: expected a campaign zip", "/problems/invalid-campaign",
                          errors=[{"field": "(zip)", "file": "(zip)", "where": "", "message": "empty body", "value": None}])
+    from .quotas import check_campaign_zip
+
+    check_campaign_zip(blob, settings.max_campaign_unpacked_bytes, settings.max_campaign_members)
     try:
         data = read_campaign(blob)
     except CampaignError as exc:
@@ -247,7 +254,8 @@ def _submit_on_campaign(service: JobService, settings: ApiSettings, owner: str, 
     if blob is None:
         raise ApiProblem(404, "Not found", f"no campaign {campaign_id}", "/problems/campaign-not-found")
     request = {"campaign_id": campaign_id}
-    payload = {"campaign_id": campaign_id, "zip_base64": base64.b64encode(blob).decode("ascii")}
+    # the zip is kept once in the job store, under its SHA-256; the job names it
+    payload = {"campaign_id": campaign_id, "campaign_sha256": service.store.put_blob(blob)}
     return submit_response(service, owner, kind, request, idempotency_key, payloads=[payload])
 
 

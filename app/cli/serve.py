@@ -30,12 +30,23 @@ def serve_command(
     from ..api.settings import ApiSettings
 
     settings = ApiSettings()
+    from worker.process import StartupError, check_folders
+    from .common import fail
+
+    try:
+        check_folders(settings.data_dir)
+    except StartupError as exc:
+        fail(str(exc))
     app = create_app(settings, embedded_workers="processes" if settings.embedded else None)
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
     mode = "embedded" if settings.embedded else f"distributed (broker {settings.broker_url})"
     typer.echo(f"millstab {mode}, data in {settings.data_dir.resolve()}", err=True)
     typer.echo(f"dashboard: http://{shown}:{port}/", err=True)
-    config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning"),
+    config = uvicorn.Config(app, host=host, port=port, log_level=os.environ.get("MILLSTAB_LOG_LEVEL", "warning").lower(),
+                            access_log=False,  # the application logs one structured line per request
+                            # X-Forwarded-For names the client only when it comes from a trusted proxy
+                            proxy_headers=bool(settings.trusted_proxy_list),
+                            forwarded_allow_ips=",".join(settings.trusted_proxy_list) or None,
                             timeout_graceful_shutdown=3)
     _prompt_server_class()(config, app).run()
 
@@ -92,6 +103,12 @@ def worker_command(
     if not Settings().broker_url:
         fail("MILLSTAB_BROKER_URL is not set: `millstab worker` is for the distributed mode "
              "(the embedded `millstab serve` runs its own workers)")
+    from worker.process import StartupError, check_folders
+
+    try:
+        check_folders(None)  # a worker of the distributed mode keeps no data of its own
+    except StartupError as exc:
+        fail(str(exc))
     from worker.tasks import app
 
     argv = ["worker", "--pool", "prefork", f"--concurrency={concurrency}", "-Q", "millstab",
