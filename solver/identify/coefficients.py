@@ -88,6 +88,17 @@ class CuttingCoefficients:
         Cuts used.
     dof : int
         Degrees of freedom of the residual.
+    covariance : ndarray, shape (6, 6), optional
+        Covariance of ``values`` [SI units squared]; zero rows and columns for coefficients held
+        fixed (edge terms the campaign does not identify) and NaN for undetermined ones. Given by
+        :func:`fit_cutting_coefficients_tested`.
+    edge_test : EdgeTest, optional
+        The nested-model test that decided whether edge terms were fitted.
+    noise : ndarray, shape (3,), optional
+        Scatter of one cut's mean force per channel Fx, Fy, Fz [N] (robust residual scale, or the
+        scatter of repeated cuts where larger); NaN for a channel not recorded.
+    cut_ids : tuple of str
+        Cuts used.
     """
 
     values: np.ndarray
@@ -96,10 +107,50 @@ class CuttingCoefficients:
     residual_rms: float
     cuts: int
     dof: int
+    covariance: np.ndarray | None = None
+    edge_test: "EdgeTest | None" = None
+    noise: np.ndarray | None = None
+    cut_ids: tuple[str, ...] = ()
 
     def get(self, name: str) -> float:
         """Value of one coefficient by name (``"K_t"``...)."""
         return float(self.values[COEFFICIENTS.index(name)])
+
+
+#: level of the nested-model test below which a campaign identifies edge terms
+EDGE_TEST_ALPHA = 0.01
+#: Huber's tuning constant (95 % efficiency under Gaussian noise)
+HUBER_C = 1.345
+
+
+@dataclass(frozen=True)
+class EdgeTest:
+    """Nested-model F-test of edge terms on the mean forces: cutting terms alone against
+    cutting plus edge terms.
+
+    Parameters
+    ----------
+    identified : bool
+        Whether the campaign identifies edge terms (``p_value < alpha``); if not, they are held at
+        zero.
+    f_statistic : float
+        ``((RSS_0 - RSS_1) / q) / (RSS_1 / (n - p_1))`` with the robust weights of the larger model.
+    p_value : float
+        Upper tail of F(q, n - p_1) at ``f_statistic``; NaN when the test cannot be made.
+    dof : tuple of int
+        ``(q, n - p_1)``: edge terms tested and residual degrees of freedom.
+    alpha : float
+        Level of the test.
+    note : str
+        The decision in words.
+    """
+
+    identified: bool
+    f_statistic: float
+    p_value: float
+    dof: tuple[int, int]
+    alpha: float
+    note: str
 
 
 @dataclass(frozen=True)
@@ -287,6 +338,176 @@ def fit_cutting_coefficients(samples: list[MeanForceSample]) -> CuttingCoefficie
     ident = _check(samples)
     X, y = _assemble(samples)
     return _solve(X, y, ident, len(samples))
+
+
+def _channels(samples: list[MeanForceSample]) -> np.ndarray:
+    return np.array([q for s in samples for q in range(3) if np.isfinite(s.force[q])], dtype=int)
+
+
+def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray, floor: np.ndarray,
+                iterations: int = 8):
+    """Huber-weighted least squares with a robust scale per channel.
+
+    Returns the coefficients on ``cols``, the per-row weights (1 / variance, Huber-downweighted)
+    and the per-channel scale [N].
+    """
+    A = X[:, cols]
+    sc = np.linalg.norm(A, axis=0)
+    sc[sc == 0] = 1.0
+    As = A / sc
+    w = np.ones(y.size)
+    scale = np.full(3, np.nan)
+    theta = np.zeros(cols.size)
+    for _ in range(iterations):
+        sw = np.sqrt(w)
+        ts, *_ = np.linalg.lstsq(As * sw[:, None], y * sw, rcond=None)
+        theta = ts / sc
+        r = y - A @ theta
+        for q in range(3):
+            rq = r[chan == q]
+            if rq.size:
+                mad = 1.4826 * float(np.median(np.abs(rq - np.median(rq))))
+                # a MAD of zero (exact data) would give infinite weights
+                scale[q] = max(mad, floor[q], 1e-9 * max(float(np.max(np.abs(y))), 1.0))
+        s_row = scale[chan]
+        u = np.abs(r) / (HUBER_C * s_row)
+        w = np.where(u <= 1, 1.0, 1.0 / np.maximum(u, 1e-300)) / s_row**2
+    return theta, w, scale
+
+
+def _pure_error(samples: list[MeanForceSample]) -> np.ndarray:
+    """Pooled scatter of the mean forces of repeated cuts (same geometry) per channel [N]."""
+    groups: dict[tuple, list[np.ndarray]] = {}
+    for s in samples:
+        key = (s.flutes, round(s.axial_depth, 9), round(s.feed_per_tooth, 12), round(s.entry, 9),
+               round(s.exit, 9), round(s.temperature, 6))
+        groups.setdefault(key, []).append(s.force)
+    out = np.full(3, np.nan)
+    for q in range(3):
+        ss, dof = 0.0, 0
+        for forces in groups.values():
+            v = np.array([f[q] for f in forces if np.isfinite(f[q])])
+            if v.size >= 2:
+                ss += float(np.sum((v - v.mean()) ** 2))
+                dof += v.size - 1
+        if dof >= 3:
+            out[q] = np.sqrt(ss / dof)
+    return out
+
+
+def fit_cutting_coefficients_tested(
+    samples: list[MeanForceSample], alpha: float = EDGE_TEST_ALPHA, edges: bool | None = None
+) -> CuttingCoefficients:
+    """Cutting coefficients with edge terms only where the cuts identify them.
+
+    Parameters
+    ----------
+    samples : list of MeanForceSample
+        Stable cuts (at one temperature).
+    alpha : float
+        Level of the nested-model test (:data:`EDGE_TEST_ALPHA`).
+    edges : bool, optional
+        Force the decision (True: fit edge terms, False: hold them at zero); None: the test decides.
+
+    Returns
+    -------
+    CuttingCoefficients
+        With ``covariance``, ``edge_test`` and ``noise``.
+
+    Raises
+    ------
+    InvalidInputError
+        Fewer than two cuts, or no Fx/Fy; edge terms forced on with a single feed.
+
+    Notes
+    -----
+    The mean force of a stable cut is linear in the coefficients (:func:`mean_force_design`).
+    Cutting and edge terms separate only through the feed: with the feed varied on a few cuts,
+    edge terms fitted regardless take up noise and pull K_t, K_r with them. So both models are
+    fitted, cutting terms alone (p_0 columns) and with edge terms (p_1), by iteratively
+    reweighted least squares with Huber weights and a robust scale (MAD of the residuals) per
+    force channel — an amplifier offset that differs from cut to cut and an odd outlier enter as
+    noise, not as a coefficient — and the F-test on the weighted residual sums decides. Where the
+    cuts repeat a geometry, the scatter of the repeats (pure error) sets a lower bound on each
+    channel's noise. The 95 % intervals are Student-t intervals from the weighted normal
+    equations with that noise.
+    """
+    if len(samples) < 2:
+        raise InvalidInputError("cuts", f"{len(samples)} stable cuts with forces", "at least 2")
+    has = np.array([np.any([np.isfinite(s.force[q]) for s in samples]) for q in range(3)])
+    if not (has[0] or has[1]):
+        raise InvalidInputError("signals", "no Fx_N or Fy_N", "mean Fx and/or Fy of the cuts")
+    if not 0 < alpha < 1:
+        raise InvalidInputError("alpha", alpha, "a level in (0, 1)")
+    plane = has[0] or has[1]
+    ident_cut = np.array([plane, plane, has[2], False, False, False])
+    ident_full = np.array([plane, plane, has[2], plane, plane, has[2]])
+    feeds = {round(s.feed_per_tooth, 12) for s in samples}
+    X, y = _assemble(samples)
+    chan = _channels(samples)
+    pure = _pure_error(samples)
+    floor = np.nan_to_num(pure, nan=0.0)
+    c0, c1 = np.flatnonzero(ident_cut), np.flatnonzero(ident_full)
+    q = c1.size - c0.size
+    n = y.size
+    if edges is True and len(feeds) < 2:
+        raise InvalidInputError("cuts.feed_per_tooth_mm", "one feed", "stable cuts at two or more feeds to fit edge terms")
+    if len(feeds) < 2 or n - c1.size < 1:
+        test = EdgeTest(False, float("nan"), float("nan"), (q, max(n - c1.size, 0)), alpha,
+                        "edge terms held at zero: the stable cuts hold a single feed (or too few cuts), "
+                        "which cannot separate edge from cutting forces")
+    else:
+        th1, w, scale = _robust_wls(X, y, chan, c1, floor)
+        r1 = y - X[:, c1] @ th1
+        sw = np.sqrt(w)
+        A0 = X[:, c0]
+        sc0 = np.linalg.norm(A0, axis=0)
+        sc0[sc0 == 0] = 1.0
+        t0, *_ = np.linalg.lstsq(A0 / sc0 * sw[:, None], y * sw, rcond=None)
+        r0 = y - A0 @ (t0 / sc0)
+        rss1, rss0 = float(w @ r1**2), float(w @ r0**2)
+        d2 = n - c1.size
+        f = max((rss0 - rss1) / q, 0.0) / (rss1 / d2) if rss1 > 0 else np.inf
+        p = float(stats.f.sf(f, q, d2)) if np.isfinite(f) else 0.0
+        ok = p < alpha
+        test = EdgeTest(bool(ok), float(f), p, (q, d2), alpha,
+                        (f"edge terms fitted: the cuts identify them (F = {f:.3g}, p = {p:.2g} < {alpha:g})" if ok else
+                         f"edge terms held at zero: the cuts do not identify them (F = {f:.3g}, p = {p:.2g} >= {alpha:g})"))
+    use_edges = test.identified if edges is None else bool(edges)
+    if edges is not None and edges != test.identified:
+        test = EdgeTest(use_edges, test.f_statistic, test.p_value, test.dof, alpha,
+                        f"edge terms {'fitted' if use_edges else 'held at zero'} on request ({test.note})")
+    ident = ident_full if use_edges else ident_cut
+    cols = np.flatnonzero(ident)
+    theta, w, scale = _robust_wls(X, y, chan, cols, floor)
+    r = y - X[:, cols] @ theta
+    dof = max(n - cols.size, 0)
+    values = np.zeros(6)
+    values[~ident_full] = np.nan
+    values[cols] = theta
+    cov = np.zeros((6, 6))
+    cov[~ident_full, :] = np.nan
+    cov[:, ~ident_full] = np.nan
+    intervals = np.full((6, 2), np.nan)
+    for k in np.flatnonzero(ident_full & ~ident):
+        intervals[k] = 0.0
+    if dof > 0:
+        A = X[:, cols] * np.sqrt(w)[:, None]
+        sc = np.linalg.norm(A, axis=0)
+        sc[sc == 0] = 1.0
+        # the weights carry the per-channel variance; the factor corrects for its estimate
+        phi = max(float(w @ r**2) / dof, 1.0)
+        c = np.linalg.pinv((A / sc).T @ (A / sc)) / np.outer(sc, sc) * phi
+        cov[np.ix_(cols, cols)] = c
+        half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(c), 0.0))
+        intervals[cols, 0] = theta - half
+        intervals[cols, 1] = theta + half
+    noise = np.where(has, scale, np.nan)
+    return CuttingCoefficients(
+        values=values, intervals=intervals, identified=ident.copy(),
+        residual_rms=float(np.sqrt(np.mean(r**2))) if r.size else 0.0, cuts=len(samples), dof=dof,
+        covariance=cov, edge_test=test, noise=noise, cut_ids=tuple(s.cut_id for s in samples),
+    )
 
 
 def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None) -> TemperatureLawFit:
