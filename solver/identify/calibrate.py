@@ -31,6 +31,7 @@ from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..model import ModalSet
 from .chatter import CHATTER_THRESHOLD, SpectrumFeatures, spectrum_ratio, sync_reference
+from .windows import engaged_channels
 from .coefficients import EDGE_TEST_ALPHA, CuttingCoefficients, MeanForceSample, fit_cutting_coefficients_tested
 
 log = logging.getLogger(__name__)
@@ -139,7 +140,8 @@ class Calibration:
 
     def features_of(self, channels: dict[str, np.ndarray], sample_rate: float, spindle_freq: float,
                     flutes: int) -> SpectrumFeatures:
-        """The criterion on other signals (e.g. a simulated cut) under this campaign's rule.
+        """The criterion on other signals (e.g. a simulated cut) under this campaign's rule, prepared
+        as the recordings were (:func:`~.windows.engaged_channels`).
 
         Parameters
         ----------
@@ -155,21 +157,19 @@ class Calibration:
         -------
         SpectrumFeatures
         """
-        return spectrum_ratio(channels, sample_rate, spindle_freq, flutes,
-                              sync_reference=self.sync_reference, threshold=self.threshold)
+        return spectrum_ratio(engaged_channels(channels, sample_rate, spindle_freq), sample_rate, spindle_freq,
+                              flutes, sync_reference=self.sync_reference, threshold=self.threshold)
 
 
-def channel_noise(channels: dict[str, np.ndarray], sample_rate: float, features: SpectrumFeatures) -> dict[str, float]:
+def channel_noise(sample_rate: float, features: SpectrumFeatures) -> dict[str, float]:
     """White-noise standard deviation of each channel, read off the spectrum between harmonics.
 
     Parameters
     ----------
-    channels : dict of str to ndarray
-        The recorded channels [N].
     sample_rate : float
         [Hz].
     features : SpectrumFeatures
-        The criterion's result on the same channels (its spectra are reused).
+        The criterion's result on the channels (its spectra are used).
 
     Returns
     -------
@@ -241,10 +241,12 @@ def calibrate_campaign(
     if with_signals and nominal is not None:
         flutes = nominal.tool.flutes
         first: dict[str, SpectrumFeatures] = {}
+        engaged: dict[str, dict[str, np.ndarray]] = {}
         for cut in with_signals:
             rec = data.recordings[cut.id]
             try:
-                first[cut.id] = spectrum_ratio(rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes,
+                engaged[cut.id] = engaged_channels(rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0)
+                first[cut.id] = spectrum_ratio(engaged[cut.id], rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes,
                                                threshold=threshold)
             except InvalidInputError as exc:
                 notes.append(f"cuts: {cut.id} not analysed ({exc})")
@@ -263,12 +265,12 @@ def calibrate_campaign(
                 continue
             rec = data.recordings[cut.id]
             f = first[cut.id] if sref is None else spectrum_ratio(
-                rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes, sync_reference=sref,
+                engaged[cut.id], rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes, sync_reference=sref,
                 threshold=threshold)
             cuts[cut.id] = CutCalibration(
                 cut_id=cut.id, label=f.label, recorded_label=cut.label, ratio=f.ratio,
                 chatter_frequency=f.chatter_freq if f.chatter else float("nan"), features=f,
-                noise=channel_noise(rec.channels, rec.sample_rate, f),
+                noise=channel_noise(rec.sample_rate, f),
             )
 
     noise = {}

@@ -107,7 +107,9 @@ def chatter_ratio(
         Fraction of the signal dropped at each end (tool entry and exit transients) [-].
     tolerance_bins : int
         Half-width, in frequency bins, of the band around each forced harmonic that is attributed
-        to it (window main lobe plus speed uncertainty).
+        to it (window main lobe plus speed uncertainty). Where the spindle harmonics lie closer
+        than ``2 tolerance_bins + 1`` bins (few revolutions recorded), the bands would leave no bin
+        free; the ratio is then read by :func:`spectrum_ratio` on whole revolutions.
     min_freq : float, optional
         Components below this frequency are ignored (drift) [Hz]; default half the spindle frequency.
 
@@ -130,6 +132,17 @@ def chatter_ratio(
     freq, amp = amplitude_spectrum(x, sample_rate)
     df = freq[1] - freq[0]
     lo = 0.5 * spindle_freq if min_freq is None else min_freq
+    z = tooth_freq / spindle_freq
+    if spindle_freq < (2 * tolerance_bins + 1) * df and abs(z - round(z)) < 1e-6 and x.size >= sample_rate / spindle_freq:
+        # the bands around the forced harmonics would cover every bin (a short record at a low
+        # speed): read the spectrum on whole revolutions instead, where harmonics fall on bins
+        f = spectrum_ratio({"Fx_N": x}, sample_rate, spindle_freq, int(round(z)),
+                           sync_reference=None if spindle_freq == tooth_freq else np.inf, threshold=threshold)
+        return ChatterIndicator(
+            ratio=f.ratio, chatter=f.chatter, chatter_freq=f.chatter_freq,
+            tooth_amplitude=f.tooth_amplitude, chatter_amplitude=float(f.ratio * f.tooth_amplitude),
+            freq=f.freq, amplitude=f.amplitude["Fx_N"],
+        )
 
     # distance of each bin to the nearest spindle harmonic (tooth harmonics are spindle harmonics)
     forced = _near_harmonic(freq, spindle_freq, tolerance_bins * df)
@@ -221,8 +234,8 @@ class SpectrumFeatures:
         Largest tooth-harmonic amplitude of the force vector (root sum of squares of the
         channels' amplitudes) [N].
     mean_force : dict of str to float
-        Mean of each channel over the analysed revolutions [N] (offset included: the criterion
-        cannot tell an amplifier offset from a mean force).
+        Mean of each force channel present (``Fz_N`` too) over the analysed revolutions [N]
+        (offset included: without idle time an amplifier offset cannot be told from a mean force).
     tooth_harmonics : dict of str to ndarray
         Amplitudes of the tooth harmonics 1, 2, ... of each channel [N].
     spindle_harmonics : dict of str to ndarray
@@ -390,7 +403,9 @@ def spectrum_ratio(
         ratio, f_chat, ch = r_sync, f_sync, ch_sync
     else:
         ratio, f_chat, ch = r_async, f_async, ch_async
-    seg_means = {c: float(np.mean(x[n - m:])) for c, x in zip(used, xs)}
+    # mean forces of every force channel (Fz too: it carries K_a), over the same revolutions
+    seg_means = {c: float(np.mean(np.asarray(channels[c], dtype=float)[-m:]))
+                 for c in FORCE_CHANNELS if c in channels and np.size(channels[c]) == n}
     nt = (freq.size - 1) // (N * flutes)
     ns = (freq.size - 1) // N
     return SpectrumFeatures(

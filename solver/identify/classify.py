@@ -1,12 +1,12 @@
 """Stable/chatter classification of recorded cuts with the seed paper's ratio criterion.
 
-The criterion (seed paper section 2.3.2, after Sims) is :func:`~.chatter.chatter_ratio`. On a real
-recording it needs care: the spectrum is taken only over the steady engaged window (tool entry and
-exit transients and the idle time around the cut removed, :mod:`.windows`), with the amplifier's
-offset and drift subtracted, over a whole number of spindle revolutions so that the forced
-harmonics fall on bins. Several force channels are combined: the largest non-forced amplitude of
-any channel over the largest tooth-harmonic amplitude of any channel, so a cut that chatters in
-one direction only is not missed and a channel with little force cannot raise a false alarm.
+The criterion (seed paper section 2.3.2, after Sims) is :func:`~.chatter.spectrum_ratio`: the
+spectrum over a whole number of spindle revolutions at the end of the cut, so that the forced
+harmonics fall on bins. A record with idle time around the cut is first cut to its steady engaged
+window, with the amplifier's offset and drift fitted on the idle samples subtracted
+(:func:`~.windows.engaged_channels`). The force channels are combined into the force vector's
+amplitude at each frequency, so a cut that chatters in one direction only is not missed and a
+channel with little force cannot raise a false alarm.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InvalidInputError
-from .chatter import CHATTER_THRESHOLD, chatter_ratio
-from .windows import remove_baseline, steady_window
+from .chatter import CHATTER_THRESHOLD, FORCE_CHANNELS, spectrum_ratio
+from .windows import engaged_channels, engaged_range
 
-FORCE_CHANNELS = ("Fx_N", "Fy_N", "Fz_N")
+__all__ = ["FORCE_CHANNELS", "Agreement", "CutClassification", "agreement", "classify_recording"]
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class CutClassification:
     channel : str
         Channel holding that peak.
     window : tuple of int
-        Steady window used ``(start, stop)`` [samples].
+        Samples of the record analysed ``(start, stop)``.
     freq : ndarray
         Frequencies of the spectra [Hz].
     amplitude : dict of str to ndarray
@@ -106,36 +106,23 @@ def classify_recording(
     -------
     CutClassification
     """
-    used = [c for c in FORCE_CHANNELS[:2] if c in channels] or [c for c in FORCE_CHANNELS if c in channels]
-    if not used:
-        raise InvalidInputError("signals", sorted(channels), "a force channel Fx_N, Fy_N or Fz_N")
     if not (spindle_freq > 0 and sample_rate > 0 and flutes >= 1):
         raise InvalidInputError("spindle_freq", spindle_freq, "> 0 with sample_rate > 0 and flutes >= 1")
-    xs = [np.asarray(channels[c], dtype=float) for c in used]
-    win = steady_window(xs, sample_rate, spindle_freq)
-    tooth = flutes * spindle_freq
-    best_tooth, best_chat, best_f, best_ch = 0.0, 0.0, float("nan"), used[0]
-    amps, freq = {}, np.zeros(0)
-    for name, x in zip(used, xs):
-        seg = remove_baseline(x, win)[win.start: win.stop]
-        if seg.size < 16:
-            raise InvalidInputError("signals", f"{seg.size} steady samples", "a recording of at least 16 samples")
-        ind = chatter_ratio(seg, sample_rate, tooth, spindle_freq=spindle_freq if not uniform_pitch else tooth,
-                            threshold=threshold, trim=0.0)
-        amps[name] = ind.amplitude
-        freq = ind.freq
-        best_tooth = max(best_tooth, ind.tooth_amplitude)
-        if ind.chatter_amplitude > best_chat:
-            best_chat, best_f, best_ch = ind.chatter_amplitude, ind.chatter_freq, name
-    ratio = best_chat / best_tooth if best_tooth > 0 else (np.inf if best_chat > 0 else 0.0)
+    engaged = engaged_channels(channels, sample_rate, spindle_freq)
+    _, stop = engaged_range(channels, sample_rate, spindle_freq)
+    if not engaged:
+        raise InvalidInputError("signals", sorted(channels), "a force channel Fx_N, Fy_N or Fz_N")
+    # with uneven pitch or runout every spindle harmonic is forced: count asynchronous content only
+    f = spectrum_ratio(engaged, sample_rate, spindle_freq, flutes,
+                       sync_reference=None if uniform_pitch else np.inf, threshold=threshold)
     return CutClassification(
-        label="chatter" if ratio > threshold else "stable",
-        ratio=float(ratio),
-        chatter_freq=float(best_f),
-        channel=best_ch,
-        window=(win.start, win.stop),
-        freq=freq,
-        amplitude=amps,
+        label=f.label,
+        ratio=f.ratio,
+        chatter_freq=f.chatter_freq,
+        channel=f.channel,
+        window=(stop - f.samples, stop),
+        freq=f.freq,
+        amplitude=f.amplitude,
     )
 
 

@@ -276,11 +276,11 @@ def _assemble(samples: list[MeanForceSample], factor: np.ndarray | None = None):
     return np.array(rows).reshape(-1, 6), np.array(ys)
 
 
-def _check(samples: list[MeanForceSample]) -> np.ndarray:
+def _check(samples: list[MeanForceSample], edges: bool = True) -> np.ndarray:
     if len(samples) < 2:
         raise InvalidInputError("cuts", f"{len(samples)} stable cuts with forces", "at least 2")
     feeds = {round(s.feed_per_tooth, 12) for s in samples}
-    if len(feeds) < 2:
+    if edges and len(feeds) < 2:
         raise InvalidInputError(
             "cuts.feed_per_tooth_mm", f"one feed ({next(iter(feeds)) * 1e3:g} mm)",
             "stable cuts at two or more feeds (cutting and edge forces separate only over the feed)",
@@ -288,7 +288,8 @@ def _check(samples: list[MeanForceSample]) -> np.ndarray:
     has = np.array([np.any([np.isfinite(s.force[q]) for s in samples]) for q in range(3)])
     if not (has[0] or has[1]):
         raise InvalidInputError("signals", "no Fx_N or Fy_N", "mean Fx and/or Fy of the cuts")
-    return np.array([has[0] or has[1]] * 2 + [has[2]] + [has[0] or has[1]] * 2 + [has[2]])
+    plane = bool(has[0] or has[1])
+    return np.array([plane, plane, has[2]] + ([plane, plane, has[2]] if edges else [False] * 3))
 
 
 def _solve(X: np.ndarray, y: np.ndarray, ident: np.ndarray, cuts: int) -> CuttingCoefficients:
@@ -510,21 +511,25 @@ def fit_cutting_coefficients_tested(
     )
 
 
-def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None) -> TemperatureLawFit:
+def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None,
+                        edges: bool = True) -> TemperatureLawFit:
     """Coefficients and the exponent b of K(T) = K_std (T / T_ref)^(-b) (seed paper eq. 9, c = 1/T_ref).
 
     Parameters
     ----------
     samples : list of MeanForceSample
-        Stable cuts at two or more feeds and two or more temperatures (> 0 degC).
+        Stable cuts at two or more temperatures (> 0 degC), at two or more feeds when ``edges``.
     reference_temperature : float, optional
         T_ref [degC]; default the lowest temperature of the cuts.
+    edges : bool
+        Fit edge terms (else they are held at zero, e.g. where
+        :func:`fit_cutting_coefficients_tested` finds that the cuts do not identify them).
 
     Returns
     -------
     TemperatureLawFit
     """
-    ident = _check(samples)
+    ident = _check(samples, edges)
     temps = np.array([s.temperature for s in samples])
     if np.unique(np.round(temps, 9)).size < 2:
         raise InvalidInputError("cuts.workpiece_temperature_degc", "one temperature", "cuts at two or more temperatures")

@@ -22,15 +22,14 @@ from ..errors import InvalidInputError
 from ..io.campaign import CampaignData, read_campaign
 from ..io.models import Campaign
 from ..dynamics.modal_fit import fit_modes
-from .classify import agreement, classify_recording
+from .calibrate import calibrate_campaign
+from .classify import agreement
 from .coefficients import (
     COEFFICIENTS,
     MeanForceSample,
-    fit_cutting_coefficients,
     fit_temperature_law,
     mean_force_design,
 )
-from .windows import remove_baseline, steady_window
 
 REPORT_FORMAT = "millstab.identification/1"
 #: speeds of a predicted boundary, evenly spread over the campaign's range (cut speeds are added)
@@ -87,6 +86,10 @@ class CuttingSection(_Model):
     residual_rms_n: float
     cuts_used: list[str]
     mean_forces: list[MeanForce]
+    edge_terms_identified: bool | None = Field(
+        None, description="Whether the cuts identify edge terms (nested-model F-test); if not, they are 0."
+    )
+    edge_test_p_value: float | None = Field(None, description="p-value of that test (null: not testable).")
 
 
 class TemperatureLawSection(_Model):
@@ -236,53 +239,47 @@ def solve_identification(
         notes.append("machine: no tool-point FRF in the campaign")
     tick(0.3)
 
-    flutes = None if c.model is None else c.model.system.tool.flutes
-    tool = None if c.model is None else c.model.system.tool
+    cal = calibrate_campaign(data)
+    notes.extend(n for n in cal.notes if not n.startswith("machine:"))
     reports: list[CutReport] = []
     samples: list[MeanForceSample] = []
-    with_signals = [cut for cut in c.cuts if cut.id in data.recordings]
-    if with_signals and c.model is None:
-        notes.append("cuts: the campaign has no model, so the number of flutes (tooth frequency) is unknown")
-    for i, cut in enumerate(with_signals if c.model is not None else []):
-        rec = data.recordings[cut.id]
-        spindle = cut.spindle_speed_rpm / 60.0
-        uniform = tool.pitch_angles_deg is None and tool.runout_um == 0
-        try:
-            cls = classify_recording(rec.channels, rec.sample_rate, spindle, flutes, uniform_pitch=uniform)
-        except InvalidInputError as exc:
-            notes.append(f"cuts: {cut.id} not classified ({exc})")
-            continue
+    entries = {cut.id: cut for cut in c.cuts}
+    for i, (cid, cc) in enumerate(cal.cuts.items()):
+        cut = entries[cid]
+        f = cc.features
         reports.append(CutReport(
-            id=cut.id, label=cls.label, sims_ratio=float(min(cls.ratio, 1e6)),
-            chatter_frequency_hz=_opt(cls.chatter_freq) if cls.label == "chatter" else None,
-            recorded_label=cut.label, channel=cls.channel,
+            id=cid, label=cc.label, sims_ratio=float(min(cc.ratio, 1e6)),
+            chatter_frequency_hz=_opt(cc.chatter_frequency) if cc.label == "chatter" else None,
+            recorded_label=cut.label, channel=f.channel,
         ))
         op = c.operation_of(cut)
-        if cls.label == "stable" and cut.label != "chatter" and op is not None:
-            s = _mean_forces(cut, op, rec, spindle, flutes, tool.diameter_mm)
+        if cc.label == "stable" and cut.label != "chatter" and op is not None:
+            s = _mean_forces(cut, op, f, c.model.system.tool)
             if s is not None:
                 samples.append(s)
-        tick(0.3 + 0.5 * (i + 1) / len(with_signals))
+        tick(0.3 + 0.5 * (i + 1) / max(len(cal.cuts), 1))
 
     cutting = law_section = None
+    edges = cal.coefficients is not None and bool(cal.coefficients.edge_test.identified)
     feeds = {round(s.feed_per_tooth, 12) for s in samples}
     temps = {round(s.temperature, 9) for s in samples}
-    if len(samples) >= 2 and len(feeds) >= 2:
-        if len(temps) >= 2 and min(temps) > 0:
-            law = fit_temperature_law(samples)
-            coef, t_ref = law.coefficients, law.reference_temperature
-            law_section = TemperatureLawSection(
-                scale_c_per_degc=law.scale_c, exponent_b=law.exponent_b,
-                intervals_95={"exponent_b": [law.b_interval[0], law.b_interval[1]]},
-                reference_temperature_degc=t_ref, temperatures_degc=[float(t) for t in law.temperatures],
-            )
-            factor = [(s.temperature / t_ref) ** (-law.exponent_b) for s in samples]
-        else:
-            coef, t_ref = fit_cutting_coefficients(samples), None
-            factor = [1.0] * len(samples)
-        cutting = _cutting_section(coef, samples, factor, t_ref)
-    elif with_signals:
-        notes.append("cutting: needs force signals of two or more stable cuts at two or more feeds")
+    if len(temps) >= 2 and min(temps) > 0 and len(samples) >= 3 and (len(feeds) >= 2 or not edges):
+        law = fit_temperature_law(samples, edges=edges)
+        coef, t_ref = law.coefficients, law.reference_temperature
+        law_section = TemperatureLawSection(
+            scale_c_per_degc=law.scale_c, exponent_b=law.exponent_b,
+            intervals_95={"exponent_b": [law.b_interval[0], law.b_interval[1]]},
+            reference_temperature_degc=t_ref, temperatures_degc=[float(t) for t in law.temperatures],
+        )
+        factor = [(s.temperature / t_ref) ** (-law.exponent_b) for s in samples]
+        cutting = _cutting_section(coef, samples, factor, t_ref, edges)
+    elif cal.coefficients is not None:
+        coef = cal.coefficients
+        used = [s for s in samples if s.cut_id in set(coef.cut_ids)]
+        cutting = _cutting_section(coef, used, [1.0] * len(used), cal.reference_temperature if len(temps) > 1 else None,
+                                   edges)
+    elif cal.cuts:
+        notes.append("cutting: needs force signals of two or more stable cuts")
     tick(0.9)
 
     agree = None
@@ -397,23 +394,20 @@ def _predict(c: Campaign, system: spec.System, which: str, parts: list[str], met
     )
 
 
-def _mean_forces(cut, op: spec.Operation, rec, spindle: float, flutes: int, diameter_mm: float):
-    names = [n for n in ("Fx_N", "Fy_N", "Fz_N") if n in rec.channels]
-    if not ({"Fx_N", "Fy_N"} & set(names)):
+def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool) -> MeanForceSample | None:
+    """Mean forces of a stable cut over the criterion's whole revolutions, with its geometry."""
+    mf = features.mean_force
+    if not ({"Fx_N", "Fy_N"} & set(mf)):
         return None
-    xs = [np.asarray(rec.channels[n], dtype=float) for n in names]
-    win = steady_window(xs, rec.sample_rate, spindle)
-    force = np.full(3, np.nan)
-    for n, x in zip(names, xs):
-        force[("Fx_N", "Fy_N", "Fz_N").index(n)] = float(np.mean(remove_baseline(x, win)[win.start: win.stop]))
     geo = model.Cut(
         radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
         down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc,
     )
-    entry, exit_ = geo.immersion_angles(diameter_mm * 1e-3)
+    entry, exit_ = geo.immersion_angles(tool.diameter_mm * 1e-3)
     return MeanForceSample(
-        cut_id=cut.id, flutes=flutes, axial_depth=cut.axial_depth_mm * 1e-3, feed_per_tooth=geo.feed_per_tooth,
-        entry=entry, exit=exit_, temperature=op.workpiece_temperature_degc, force=force,
+        cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3, feed_per_tooth=geo.feed_per_tooth,
+        entry=entry, exit=exit_, temperature=op.workpiece_temperature_degc,
+        force=np.array([mf.get(n, np.nan) for n in ("Fx_N", "Fy_N", "Fz_N")]),
     )
 
 
@@ -421,11 +415,16 @@ _WIRE = {"K_t": ("kt_n_per_mm2", 1e-6), "K_r": ("kr_n_per_mm2", 1e-6), "K_a": ("
          "K_te": ("kte_n_per_mm", 1e-3), "K_re": ("kre_n_per_mm", 1e-3), "K_ae": ("kae_n_per_mm", 1e-3)}
 
 
-def _cutting_section(coef, samples, factor, t_ref) -> CuttingSection:
+def _cutting_section(coef, samples, factor, t_ref, edges: bool) -> CuttingSection:
     vals, ints = {}, {}
     for k, name in enumerate(COEFFICIENTS):
         wire, scale = _WIRE[name]
-        if coef.identified[k]:
+        held = not edges and k in (3, 4, 5) and coef.identified[k - 3]
+        if held:
+            # an edge term the cuts do not identify is held at zero
+            vals[wire] = 0.0
+            ints[wire] = [0.0, 0.0]
+        elif coef.identified[k]:
             vals[wire] = float(coef.values[k] * scale)
             if np.all(np.isfinite(coef.intervals[k])):
                 ints[wire] = [float(coef.intervals[k, 0] * scale), float(coef.intervals[k, 1] * scale)]
@@ -441,9 +440,11 @@ def _cutting_section(coef, samples, factor, t_ref) -> CuttingSection:
             fx_n=_opt(s.force[0]), fy_n=_opt(s.force[1]), fz_n=_opt(s.force[2]),
             fitted_fx_n=float(pred[0]), fitted_fy_n=float(pred[1]), fitted_fz_n=float(pred[2]),
         ))
+    test = coef.edge_test
     return CuttingSection(
         **vals, intervals_95=ints, reference_temperature_degc=t_ref, residual_rms_n=coef.residual_rms,
-        cuts_used=[s.cut_id for s in samples], mean_forces=mf,
+        cuts_used=[s.cut_id for s in samples], mean_forces=mf, edge_terms_identified=edges,
+        edge_test_p_value=_opt(test.p_value) if test is not None else None,
     )
 
 

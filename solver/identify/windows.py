@@ -125,3 +125,47 @@ def remove_baseline(x: np.ndarray, window: SteadyWindow) -> np.ndarray:
         a, b = np.polyfit(t[idx], x[idx], 1)
         return x - (a * t + b)
     return x - float(np.mean(x[idx]))
+
+
+def engaged_channels(channels: dict[str, np.ndarray], sample_rate: float, spindle_freq: float,
+                     names: tuple[str, ...] = ("Fx_N", "Fy_N", "Fz_N")) -> dict[str, np.ndarray]:
+    """The force channels as the cut saw them: without idle time around it, when the record has any.
+
+    Parameters
+    ----------
+    channels : dict of str to ndarray
+        Recorded channels [N].
+    sample_rate, spindle_freq : float
+        [Hz].
+    names : tuple of str
+        Channels to return (those present).
+
+    Returns
+    -------
+    dict of str to ndarray
+        Where the record holds idle revolutions (tool out of the material), each channel's steady
+        window (:func:`steady_window`) with the offset and drift fitted on the idle samples
+        removed (:func:`remove_baseline`); otherwise the channels unchanged (a record of the cut
+        alone, as a dynamometer recorded after the entry, is analysed whole). The samples kept
+        are ``engaged_range(...)`` of the record.
+    """
+    out, _ = _engaged(channels, sample_rate, spindle_freq, names)
+    return out
+
+
+def engaged_range(channels: dict[str, np.ndarray], sample_rate: float, spindle_freq: float,
+                  names: tuple[str, ...] = ("Fx_N", "Fy_N", "Fz_N")) -> tuple[int, int]:
+    """Sample range ``[start, stop)`` of the record that :func:`engaged_channels` keeps."""
+    _, rng = _engaged(channels, sample_rate, spindle_freq, names)
+    return rng
+
+
+def _engaged(channels, sample_rate, spindle_freq, names):
+    used = [c for c in names if c in channels]
+    xs = [np.asarray(channels[c], dtype=float) for c in used]
+    if not xs:
+        return {}, (0, 0)
+    win = steady_window(xs, sample_rate, spindle_freq)
+    if win.idle.sum() < 4:
+        return dict(zip(used, xs)), (0, xs[0].size)
+    return {c: remove_baseline(x, win)[win.start: win.stop] for c, x in zip(used, xs)}, (win.start, win.stop)
