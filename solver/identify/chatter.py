@@ -127,16 +127,18 @@ def chatter_ratio(
     if not tooth_freq > 0:
         raise InvalidInputError("tooth_freq", tooth_freq, "> 0")
     spindle_freq = tooth_freq if spindle_freq is None else spindle_freq
+    whole = x
     cut = int(trim * x.size)
     x = x[cut : x.size - cut] if x.size - 2 * cut >= 16 else x
     freq, amp = amplitude_spectrum(x, sample_rate)
     df = freq[1] - freq[0]
     lo = 0.5 * spindle_freq if min_freq is None else min_freq
     z = tooth_freq / spindle_freq
-    if spindle_freq < (2 * tolerance_bins + 1) * df and abs(z - round(z)) < 1e-6 and x.size >= sample_rate / spindle_freq:
+    if spindle_freq < (2 * tolerance_bins + 1) * df and abs(z - round(z)) < 1e-6 \
+            and whole.size >= 2 * sample_rate / spindle_freq:
         # the bands around the forced harmonics would cover every bin (a short record at a low
-        # speed): read the spectrum on whole revolutions instead, where harmonics fall on bins
-        f = spectrum_ratio({"Fx_N": x}, sample_rate, spindle_freq, int(round(z)),
+        # speed): read the spectrum on whole revolutions at the end of the untrimmed record instead
+        f = spectrum_ratio({"Fx_N": whole}, sample_rate, spindle_freq, int(round(z)),
                            sync_reference=None if spindle_freq == tooth_freq else np.inf, threshold=threshold)
         return ChatterIndicator(
             ratio=f.ratio, chatter=f.chatter, chatter_freq=f.chatter_freq,

@@ -347,7 +347,7 @@ def _channels(samples: list[MeanForceSample]) -> np.ndarray:
 
 def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray, floor: np.ndarray,
                 iterations: int = 8):
-    """Huber-weighted least squares with a robust scale per channel.
+    """Huber-weighted least squares with a robust scale per channel (Huber's proposal 2).
 
     Returns the coefficients on ``cols``, the per-row weights (1 / variance, Huber-downweighted)
     and the per-channel scale [N].
@@ -359,19 +359,29 @@ def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray
     w = np.ones(y.size)
     scale = np.full(3, np.nan)
     theta = np.zeros(cols.size)
-    for _ in range(iterations):
+    c = HUBER_C
+    # E[min(Z^2, c^2)] for a standard normal Z: makes Huber's proposal-2 scale consistent
+    beta = 2 * stats.norm.cdf(c) - 1 - 2 * c * stats.norm.pdf(c) + 2 * c**2 * stats.norm.sf(c)
+    tiny = 1e-9 * max(float(np.max(np.abs(y))), 1.0)  # exact data: keep the weights finite
+    for it in range(iterations):
         sw = np.sqrt(w)
         ts, *_ = np.linalg.lstsq(As * sw[:, None], y * sw, rcond=None)
         theta = ts / sc
         r = y - A @ theta
         for q in range(3):
             rq = r[chan == q]
-            if rq.size:
-                mad = 1.4826 * float(np.median(np.abs(rq - np.median(rq))))
-                # a MAD of zero (exact data) would give infinite weights
-                scale[q] = max(mad, floor[q], 1e-9 * max(float(np.max(np.abs(y))), 1.0))
+            if not rq.size:
+                continue
+            if it == 0 or not np.isfinite(scale[q]):
+                s_q = 1.4826 * float(np.median(np.abs(rq - np.median(rq))))
+            else:
+                s_q = scale[q]
+            s_q = max(s_q, tiny)
+            for _ in range(20):  # Huber's proposal 2, started from the MAD
+                s_q = max(float(np.sqrt(np.mean(np.minimum(rq**2, (c * s_q) ** 2)) / beta)), tiny)
+            scale[q] = max(s_q, floor[q])
         s_row = scale[chan]
-        u = np.abs(r) / (HUBER_C * s_row)
+        u = np.abs(r) / (c * s_row)
         w = np.where(u <= 1, 1.0, 1.0 / np.maximum(u, 1e-300)) / s_row**2
     return theta, w, scale
 
