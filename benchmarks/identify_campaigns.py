@@ -9,7 +9,8 @@ zip alone; the truth file is read only here, afterwards, to score:
 - K_t and K_r with their 95 % intervals against the truth model's coefficients (at the
   calibration's reference temperature when the truth has a temperature law), whether the
   interval holds the truth, and its half-width in percent;
-- the edge-term decision against the truth's edge coefficients;
+- the edge-term decision against the truth's edge coefficients, and K_t, K_r with edge terms
+  always fitted (the baseline the nested-model test replaces);
 - the calibrated modes' frequencies against the truth (largest relative error);
 - time per campaign, against reading the campaign (the baseline, measured in the same run).
 
@@ -94,6 +95,12 @@ def run(folder: Path) -> int:
                 held += int(inside)
                 print(f"  {name} {v:7.1f} N/mm2  95 % [{lo:7.1f}, {hi:7.1f}] (+-{50 * (hi - lo) / v:4.1f} %)  "
                       f"truth {true:7.1f}  {'holds' if inside else 'MISSES'}  error {100 * (v / true - 1):+5.1f} %")
+            forced = calibrate_campaign(data, edges=True).coefficients
+            for k, name, true in ((0, "Kt", kt_t), (1, "Kr", kr_t)):
+                v = forced.values[k] * 1e-6
+                lo, hi = forced.intervals[k] * 1e-6
+                print(f"    baseline, edge terms always fitted: {name} {v:7.1f} [{lo:7.1f}, {hi:7.1f}] "
+                      f"(+-{50 * (hi - lo) / v:5.1f} %) error {100 * (v / true - 1):+5.1f} %")
             et = co.edge_test
             print(f"  edge terms: {'fitted' if co.identified[3] else 'zero'} (p = {et.p_value:.2g}); "
                   f"Kte {co.values[3] * 1e-3:.2f} Kre {co.values[4] * 1e-3:.2f} N/mm, truth {kte_t:g} {kre_t:g}; "

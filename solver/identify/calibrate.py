@@ -202,6 +202,7 @@ def calibrate_campaign(
     data: CampaignData,
     alpha: float = EDGE_TEST_ALPHA,
     threshold: float = CHATTER_THRESHOLD,
+    edges: bool | None = None,
 ) -> Calibration:
     """Refit what a campaign measures: modes, cutting coefficients, noise and labels.
 
@@ -213,6 +214,9 @@ def calibrate_campaign(
         Level of the nested-model test of edge terms.
     threshold : float
         The criterion's threshold.
+    edges : bool, optional
+        Force the edge-term decision (True: fit them, False: hold them at zero); None: the
+        nested-model test decides.
 
     Returns
     -------
@@ -279,7 +283,7 @@ def calibrate_campaign(
         if v:
             noise[ch] = float(np.median(v))
 
-    coef, t_ref = _calibrate_coefficients(c, cuts, nominal, alpha, notes)
+    coef, t_ref = _calibrate_coefficients(c, cuts, nominal, alpha, edges, notes)
     system = _system(nominal, modes, coef, notes) if nominal is not None else None
     if nominal is None:
         notes.append("system: the campaign has no nominal model")
@@ -417,7 +421,7 @@ def _mode_std(frfs, modes: ModalSet) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- coefficients
-def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, notes):
+def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, edges, notes):
     if nominal is None or not cuts:
         return None, None
     entries = {cut.id: cut for cut in c.cuts}
@@ -454,7 +458,7 @@ def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, 
             feed_per_tooth=geo.feed_per_tooth, entry=entry, exit=exit_, temperature=t_ref, force=force,
         ))
     try:
-        coef = fit_cutting_coefficients_tested(samples, alpha=alpha)
+        coef = fit_cutting_coefficients_tested(samples, alpha=alpha, edges=edges)
     except InvalidInputError as exc:
         notes.append(f"cutting: not fitted ({exc})")
         return None, None
