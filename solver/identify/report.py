@@ -240,7 +240,7 @@ def solve_identification(
     tick(0.3)
 
     cal = calibrate_campaign(data)
-    notes.extend(n for n in cal.notes if not n.startswith("machine:"))
+    cal_notes = [n for n in cal.notes if not n.startswith("machine:")]
     reports: list[CutReport] = []
     samples: list[MeanForceSample] = []
     entries = {cut.id: cut for cut in c.cuts}
@@ -261,6 +261,7 @@ def solve_identification(
 
     cutting = law_section = None
     edges = cal.coefficients is not None and bool(cal.coefficients.edge_test.identified)
+    edge_test = None if cal.coefficients is None else cal.coefficients.edge_test
     feeds = {round(s.feed_per_tooth, 12) for s in samples}
     temps = {round(s.temperature, 9) for s in samples}
     if len(temps) >= 2 and min(temps) > 0 and len(samples) >= 3 and (len(feeds) >= 2 or not edges):
@@ -272,14 +273,17 @@ def solve_identification(
             reference_temperature_degc=t_ref, temperatures_degc=[float(t) for t in law.temperatures],
         )
         factor = [(s.temperature / t_ref) ** (-law.exponent_b) for s in samples]
-        cutting = _cutting_section(coef, samples, factor, t_ref, edges)
+        cutting = _cutting_section(coef, samples, factor, t_ref, edges, edge_test)
+        # the temperature law uses the cuts at every temperature
+        cal_notes = [n for n in cal_notes if "(the most frequent temperature)" not in n]
     elif cal.coefficients is not None:
         coef = cal.coefficients
         used = [s for s in samples if s.cut_id in set(coef.cut_ids)]
         cutting = _cutting_section(coef, used, [1.0] * len(used), cal.reference_temperature if len(temps) > 1 else None,
-                                   edges)
+                                   edges, edge_test)
     elif cal.cuts:
         notes.append("cutting: needs force signals of two or more stable cuts")
+    notes.extend(cal_notes)
     tick(0.9)
 
     agree = None
@@ -415,7 +419,7 @@ _WIRE = {"K_t": ("kt_n_per_mm2", 1e-6), "K_r": ("kr_n_per_mm2", 1e-6), "K_a": ("
          "K_te": ("kte_n_per_mm", 1e-3), "K_re": ("kre_n_per_mm", 1e-3), "K_ae": ("kae_n_per_mm", 1e-3)}
 
 
-def _cutting_section(coef, samples, factor, t_ref, edges: bool) -> CuttingSection:
+def _cutting_section(coef, samples, factor, t_ref, edges: bool, test) -> CuttingSection:
     vals, ints = {}, {}
     for k, name in enumerate(COEFFICIENTS):
         wire, scale = _WIRE[name]
@@ -440,7 +444,6 @@ def _cutting_section(coef, samples, factor, t_ref, edges: bool) -> CuttingSectio
             fx_n=_opt(s.force[0]), fy_n=_opt(s.force[1]), fz_n=_opt(s.force[2]),
             fitted_fx_n=float(pred[0]), fitted_fy_n=float(pred[1]), fitted_fz_n=float(pred[2]),
         ))
-    test = coef.edge_test
     return CuttingSection(
         **vals, intervals_95=ints, reference_temperature_degc=t_ref, residual_rms_n=coef.residual_rms,
         cuts_used=[s.cut_id for s in samples], mean_forces=mf, edge_terms_identified=edges,

@@ -89,3 +89,34 @@ def test_identify_without_prediction(tmp_path):
 def test_identify_invalid_campaign_exit_2(tmp_path):
     p = _run("identify", str(tmp_path / "missing"))
     assert p.returncode == 2 and "no such folder" in p.stderr
+
+
+def test_identify_reports_the_edge_term_decision(tmp_path):
+    # stable cuts at four feeds and two depths with edge forces of 20 and 15 N/mm: the nested-model
+    # test finds them, and the intervals hold the truth
+    modes = ModalSet(2 * np.pi * np.array([2834.0]), np.array([0.03]), np.array([1e7]), np.eye(3)[:1])
+    cuts = tuple(SyntheticCut(f"s{i}", 16200, d, f) for i, (d, f) in enumerate(
+        (d, f) for d in (1.0, 1.5) for f in (0.05, 0.1, 0.15, 0.2)))
+    truth = SyntheticTruth(modes=modes, coefficients=np.array([796e6, 168e6, 0, 20e3, 15e3, 0]), cuts=cuts,
+                           frf_pairs=(("x", "x"),), revolutions=20)
+    path = write_campaign(make_campaign(truth), tmp_path / "edges.zip")
+    out = tmp_path / "r.json"
+    p = _run("identify", str(path), "--out", str(out), "--lobe-method", "none")
+    assert p.returncode == 0, p.stderr
+    c = json.loads(out.read_text())["cutting"]
+    assert c["edge_terms_identified"] is True and c["edge_test_p_value"] < 0.01
+    for name, true in (("kt_n_per_mm2", 796.0), ("kr_n_per_mm2", 168.0), ("kte_n_per_mm", 20.0), ("kre_n_per_mm", 15.0)):
+        lo, hi = c["intervals_95"][name]
+        assert lo <= true <= hi, name
+
+
+def test_identify_holds_unidentified_edge_terms_at_zero(tmp_path):
+    out = tmp_path / "r.json"
+    p = _run("identify", str(_campaign(tmp_path)), "--out", str(out), "--lobe-method", "none")
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    c = rep["cutting"]
+    # two stable cuts: six mean forces cannot test six coefficients
+    assert c["edge_terms_identified"] is False and c["kte_n_per_mm"] == 0.0
+    assert c["intervals_95"]["kte_n_per_mm"] == [0.0, 0.0]
+    assert any("edge terms held at zero" in n for n in rep["notes"])
