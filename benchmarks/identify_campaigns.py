@@ -11,7 +11,8 @@ zip alone; the truth file is read only here, afterwards, to score:
   interval holds the truth, and its half-width in percent;
 - the edge-term decision against the truth's edge coefficients, and K_t, K_r with edge terms
   always fitted (the baseline the nested-model test replaces);
-- the calibrated modes' frequencies against the truth (largest relative error);
+- the calibrated modes' frequencies against the truth (largest relative error, and largest error
+  over its standard deviation; the truth file rounds frequencies to 0.1 Hz);
 - time per campaign, against reading the campaign (the baseline, measured in the same run).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/identify_campaigns.py [folder]
@@ -106,12 +107,13 @@ def run(folder: Path) -> int:
                   f"Kte {co.values[3] * 1e-3:.2f} Kre {co.values[4] * 1e-3:.2f} N/mm, truth {kte_t:g} {kre_t:g}; "
                   f"mean-force noise {co.noise[0]:.2f} / {co.noise[1]:.2f} N")
         if cal.modes is not None:
-            tf = _truth_freqs(truth)
+            tf = np.array(_truth_freqs(truth))
             fc = cal.modes.omega_n / (2 * np.pi)
-            err = max(min(abs(f / t - 1) for t in tf) for f in fc)
-            rel_sd = np.nanmax(cal.mode_std[:, 0] / cal.modes.omega_n) if np.any(np.isfinite(cal.mode_std)) else np.nan
-            print(f"  modes {', '.join(f'{f:.1f}' for f in fc)} Hz ({'/'.join(cal.mode_source)}); "
-                  f"largest frequency error vs truth {100 * err:.2f} %, largest sd {100 * rel_sd:.3f} %")
+            nearest = np.array([tf[np.argmin(np.abs(tf - f))] for f in fc])
+            err = np.max(np.abs(fc / nearest - 1))
+            z = np.abs(fc - nearest) / (cal.mode_std[:, 0] / (2 * np.pi))
+            print(f"  modes {', '.join(f'{f:.1f}' for f in fc)} Hz ({'/'.join(cal.mode_source)}); largest "
+                  f"frequency error vs truth {100 * err:.3f} %, largest |error| / sd {np.nanmax(z):.1f}")
         print(f"  noise per channel: " + ", ".join(f"{k} {v:.3f} N" for k, v in cal.noise.items()))
     print(f"all campaigns: labels {total_ok}/{total_n} ({100 * total_ok / max(total_n, 1):.1f} %), "
           f"Kt/Kr intervals holding the truth {held}/{2 * len(zips)}")

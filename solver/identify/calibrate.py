@@ -370,7 +370,10 @@ def _mode_std(frfs, modes: ModalSet) -> np.ndarray:
 
     Each mode is refitted on the driving-point FRF of the axis it points along most, together with
     the other modes of that FRF and a complex constant (upper residual); the noise is the robust
-    scale of the complex residual; the covariance is the Gauss-Newton one at the optimum.
+    scale of the complex residual; the covariance is the larger of the Gauss-Newton one and the
+    heteroscedasticity-consistent sandwich at the optimum (inflated by the lag-1 autocorrelation
+    of the residual, AR(1) factor (1 + ρ) / (1 - ρ)), and the
+    difference between the local optimum and the joint fit is added in quadrature.
     """
     out = np.full((modes.count, 3), np.nan)
     for frf in frfs:
@@ -408,15 +411,32 @@ def _mode_std(frfs, modes: ModalSet) -> np.ndarray:
             continue
         r = sol.fun
         sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        # noise correlated between neighbouring lines (smoothing, leakage) holds less information
+        # than as many independent lines: inflate by the lag-1 autocorrelation's AR(1) factor
+        half = r.size // 2
+        rho = np.mean([np.corrcoef(p[:-1], p[1:])[0, 1] for p in (r[:half], r[half:])])
+        rho = float(np.clip(np.nan_to_num(rho), 0.0, 0.95))
         J = sol.jac
-        cov = np.linalg.pinv(J.T @ J) * sigma**2
+        bread = np.linalg.pinv(J.T @ J)
+        # noise that grows with the response (largest at the peaks, where the modes are read) is
+        # caught by the heteroscedasticity-consistent sandwich (White 1980); the homoscedastic
+        # form is the floor
+        sandwich = bread @ (J.T * r**2) @ J @ bread * r.size / max(r.size - J.shape[1], 1)
+        cov = np.maximum(sandwich, bread * sigma**2) * (1 + rho) / (1 - rho)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * scale
         q = sol.x * scale
         for n_i, j in enumerate(mine):
             if not np.isnan(out[j, 0]) and proj[j] < 0.5:
                 continue
             rel_g = sd[2 * nm + n_i] / abs(q[2 * nm + n_i])
-            out[j] = (2 * np.pi * sd[n_i], sd[nm + n_i], rel_g * modes.stiffness[j])
+            # the local optimum and the joint fit differ by what the model leaves out (other
+            # FRFs, residual terms): that difference is part of the uncertainty
+            k_local = proj[j] / q[2 * nm + n_i]
+            out[j] = (
+                2 * np.pi * np.hypot(sd[n_i], q[n_i] - modes.omega_n[j] / (2 * np.pi)),
+                np.hypot(sd[nm + n_i], q[nm + n_i] - modes.zeta[j]),
+                np.hypot(rel_g * modes.stiffness[j], k_local - modes.stiffness[j]),
+            )
     return out
 
 
