@@ -104,7 +104,9 @@ class Calibration:
         Workpiece temperature of the cuts the coefficients come from [degC] (the campaign's most
         frequent one); the coefficients hold at it.
     noise : dict of str to float
-        Median over the cuts of each channel's white-noise standard deviation [N].
+        Median over the cuts of each channel's white-noise standard deviation [N]. A shop's chain
+        scales its noise with each channel's range, so a cut's own level is in
+        ``cuts[id].noise``.
     cuts : dict of str to CutCalibration
         Every cut with signals, in campaign order.
     sync_reference : float or None
