@@ -520,12 +520,4 @@ def _direction(d: np.ndarray):
     return [float(x) for x in d / np.linalg.norm(d)]
 
 
-def coefficient_interval_halfwidth(coef: CuttingCoefficients, name: str) -> float:
-    """Half-width of a coefficient's 95 % interval relative to its value [-]."""
-    from .coefficients import COEFFICIENTS
-
-    k = COEFFICIENTS.index(name)
-    return float((coef.intervals[k, 1] - coef.intervals[k, 0]) / 2 / abs(coef.values[k]))
-
-
-__all__ = ["Calibration", "CutCalibration", "calibrate_campaign", "channel_noise", "coefficient_interval_halfwidth"]
+__all__ = ["Calibration", "CutCalibration", "calibrate_campaign", "channel_noise"]
