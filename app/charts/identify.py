@@ -66,7 +66,7 @@ def coefficient_figure(report: IdentificationReport) -> go.Figure:
     fig = go.Figure()
     cut = report.cutting
     if cut is None:
-        fig.update_layout(title="Cutting coefficients: no stable cuts with forces at several feeds")
+        fig.update_layout(title="Cutting coefficients: too few stable cuts with forces")
         return fig
     for comp, color in (("x", "#1d3557"), ("y", "#e76f51"), ("z", "#2a9d8f")):
         pts = [m for m in cut.mean_forces if getattr(m, f"f{comp}_n") is not None]
@@ -82,8 +82,11 @@ def coefficient_figure(report: IdentificationReport) -> go.Figure:
         fig.add_trace(go.Scatter(x=np.asarray(feed)[order], y=np.asarray(fit)[order], mode="lines+markers",
                                  name=f"F{comp} fitted", line=dict(color=color, dash="dash"),
                                  marker=dict(symbol="line-ew-open", color=color)))
-    title = (f"Mean forces: Kt = {cut.kt_n_per_mm2:.0f}, Kr = {cut.kr_n_per_mm2:.0f} N/mm^2, "
-             f"Kte = {cut.kte_n_per_mm:.1f}, Kre = {cut.kre_n_per_mm:.1f} N/mm")
+    if cut.edge_terms_identified is False:
+        edges = "edge terms 0 (not identified by the cuts)"
+    else:
+        edges = f"Kte = {cut.kte_n_per_mm:.1f}, Kre = {cut.kre_n_per_mm:.1f} N/mm"
+    title = f"Mean forces: Kt = {cut.kt_n_per_mm2:.0f}, Kr = {cut.kr_n_per_mm2:.0f} N/mm^2, {edges}"
     fig.update_layout(title=title, xaxis_title="feed per tooth [mm]", yaxis_title="mean force / axial depth [N/mm]")
     return fig
 

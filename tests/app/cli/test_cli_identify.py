@@ -67,6 +67,7 @@ def test_identify_writes_report_and_page(tmp_path):
     assert rep["cutting"]["cuts_used"] == ["a", "b"]
     page = html.read_text()
     assert "Stability chart with recorded cuts" in page and "Tool-point FRF" in page
+    assert "edge terms 0 (not identified by the cuts)" in page
     # the identified model's boundary over the cuts' speeds, the cuts judged against it
     ps = rep["predicted_stability"]
     assert ps["model"] == "identified" and ps["method"] == "zoa" and "machine.modes" in ps["identified"]
