@@ -131,3 +131,12 @@ def test_runout_campaign_labels_by_asynchronous_content():
     assert cal.label_rule == "asynchronous" and cal.sync_reference > 0.1
     for cut in data.campaign.cuts:
         assert cal.cuts[cut.id].label == cut.label, cut.id
+
+
+def test_campaign_without_a_model_gives_its_fitted_modes_only(data):
+    camp = data.campaign.model_copy(update={"model": None})
+    cal = calibrate_campaign(CampaignData(campaign=camp, frfs=data.frfs, recordings=data.recordings))
+    assert cal.system is None and cal.cuts == {} and cal.coefficients is None
+    assert cal.mode_source == ("frf", "frf")
+    np.testing.assert_allclose(np.sort(cal.modes.omega_n), MODES.omega_n, rtol=2e-3)
+    assert any("number of flutes" in n for n in cal.notes) and any("no nominal model" in n for n in cal.notes)
