@@ -524,6 +524,64 @@ def _rotation(rotation: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def modal_form(omega: np.ndarray, shape: np.ndarray, material: Material, rotation: float = 0.0):
+    """Modes in system-spec form from natural frequencies and mean modal displacements.
+
+    Parameters
+    ----------
+    omega : ndarray, shape (n,)
+        Natural angular frequencies, increasing [rad/s].
+    shape : ndarray, shape (n, 3)
+        Mean displacement of the mass-normalised modes over the cut region, workpiece frame
+        [m/sqrt(kg)].
+    material : Material
+        Material; its Rayleigh coefficients give the damping ratios.
+    rotation : float
+        Angle from the tool x axis to the workpiece x axis, about z [rad].
+
+    Returns
+    -------
+    modes : ModalSet
+        Modes in the tool frame.
+    omega : ndarray
+        The natural frequencies of the modes kept [rad/s].
+    shape : ndarray
+        Their mean displacements [m/sqrt(kg)].
+
+    Notes
+    -----
+    The modal form needs damping ratios in (0, 1): modes above the first overdamped one (high
+    modes under stiffness-proportional damping) are dropped; an undamped or overdamped lowest
+    mode is an input error. Modes without motion at the cut region are dropped.
+    """
+    amp2 = np.einsum("ij,ij->i", shape, shape)
+    keep = amp2 > MIN_PARTICIPATION * amp2.max()
+    omega, shape, amp2 = omega[keep], shape[keep], amp2[keep]
+    zeta = rayleigh_zeta(material, omega)
+    # beta K overdamps the far modes (zeta grows with w): those respond quasi-statically, far
+    # above any chatter band, and have no modal form; they are dropped. An overdamped or undamped
+    # mode among the lowest is a material error.
+    over = zeta >= 1
+    if over.any() and not over[0]:
+        first = int(np.argmax(over))
+        omega, shape, amp2, zeta = omega[:first], shape[:first], amp2[:first], zeta[:first]
+    bad = ~((zeta > 0) & (zeta < 1))
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise InvalidInputError(
+            "workpiece.material.rayleigh_alpha", [material.rayleigh_alpha, material.rayleigh_beta],
+            f"Rayleigh coefficients giving damping ratios in (0, 1) (mode at {omega[j] / (2 * np.pi):.1f} Hz "
+            f"gets {zeta[j]:.3g})")
+    direction = (shape / np.sqrt(amp2)[:, None]) @ _rotation(rotation).T
+    modes = ModalSet(
+        omega_n=np.ascontiguousarray(omega),
+        zeta=np.ascontiguousarray(zeta),
+        stiffness=np.ascontiguousarray(omega**2 / amp2),
+        direction=np.ascontiguousarray(direction),
+    )
+    return modes, omega, shape
+
+
 def workpiece_modes(
     geometry: TBar,
     material: Material,
@@ -568,31 +626,7 @@ def workpiece_modes(
     model = elastic_model(geometry, material)
     region = cut_region(geometry, cut_point, cut_radius)
     shape = (_load_matrix(model, region.weights).T @ eig.vectors).T  # (n, 3) workpiece frame
-    amp2 = np.einsum("ij,ij->i", shape, shape)
-    keep = amp2 > MIN_PARTICIPATION * amp2.max()
-    omega, shape, amp2 = eig.omega[keep], shape[keep], amp2[keep]
-    zeta = rayleigh_zeta(material, omega)
-    # beta K overdamps the far modes (zeta grows with w): those respond quasi-statically, far
-    # above any chatter band, and have no modal form; they are dropped. An overdamped or undamped
-    # mode among the lowest is a material error.
-    over = zeta >= 1
-    if over.any() and not over[0]:
-        first = int(np.argmax(over))
-        omega, shape, amp2, zeta = omega[:first], shape[:first], amp2[:first], zeta[:first]
-    bad = ~((zeta > 0) & (zeta < 1))
-    if bad.any():
-        j = int(np.argmax(bad))
-        raise InvalidInputError(
-            "workpiece.material.rayleigh_alpha", [material.rayleigh_alpha, material.rayleigh_beta],
-            f"Rayleigh coefficients giving damping ratios in (0, 1) (mode at {omega[j] / (2 * np.pi):.1f} Hz "
-            f"gets {zeta[j]:.3g})")
-    direction = (shape / np.sqrt(amp2)[:, None]) @ _rotation(rotation).T
-    modes = ModalSet(
-        omega_n=np.ascontiguousarray(omega),
-        zeta=np.ascontiguousarray(zeta),
-        stiffness=np.ascontiguousarray(omega**2 / amp2),
-        direction=np.ascontiguousarray(direction),
-    )
+    modes, omega, shape = modal_form(eig.omega, shape, material, rotation)
     fresh = _eigen.cache_info().misses != misses
     return WorkpieceModes(
         modes=modes, freq=omega / (2 * np.pi), shape=shape, cut_point=region.centroid,
@@ -643,3 +677,316 @@ def harmonic_receptance(
         U = spla.splu(A).solve(F.astype(complex))
         out[i] = F.T @ U
     return out
+
+
+# ------------------------------------------------------------------------------------- wall
+@dataclass(frozen=True)
+class Wall:
+    """Geometry of a thin wall (a rib) standing on a clamped base.
+
+    Workpiece frame: origin at the centre of the wall's top face, z up, x along the wall's
+    length, y across its thickness. The wall fills x in [-L/2, L/2], y in [-t/2, t/2],
+    z in [-H, 0]; the base x in [-B_L/2, B_L/2], y in [-B_W/2, B_W/2], z in [-H - t_b, -H].
+
+    Parameters
+    ----------
+    length : float
+        Length L of the wall along x [m].
+    height : float
+        Height H of the wall above the base [m].
+    thickness : float
+        Thickness t of the wall along y, before any cut [m].
+    base_length : float
+        Length of the base along x [m]; at least ``length`` when the base has a thickness.
+    base_width : float
+        Width of the base along y [m]; at least ``thickness`` when the base has a thickness.
+    base_thickness : float
+        Thickness of the base [m]; its bottom face is clamped. 0 clamps the wall's bottom face.
+    element_size : float or None
+        Target element edge length [m]; None: :data:`DEFAULT_ELEMENT_SIZE`.
+    """
+
+    length: float
+    height: float
+    thickness: float
+    base_length: float = 0.0
+    base_width: float = 0.0
+    base_thickness: float = 0.0
+    element_size: float | None = None
+
+    @property
+    def clamp_z(self) -> float:
+        """z of the clamped face [m]."""
+        return -self.height - self.base_thickness
+
+
+def validate_wall(g: Wall) -> None:
+    """Raise :class:`InvalidInputError` unless ``g`` describes a meshable wall."""
+    for name in ("length", "height", "thickness"):
+        _finite_positive(f"workpiece.geometry.{name}", getattr(g, name))
+    _check("workpiece.geometry.base_thickness", g.base_thickness,
+           math.isfinite(g.base_thickness) and g.base_thickness >= 0, ">= 0 m")
+    if g.base_thickness > 0:
+        _check("workpiece.geometry.base_length", g.base_length,
+               math.isfinite(g.base_length) and g.base_length >= g.length, f">= length ({g.length} m)")
+        _check("workpiece.geometry.base_width", g.base_width,
+               math.isfinite(g.base_width) and g.base_width >= g.thickness, f">= thickness ({g.thickness} m)")
+    if g.element_size is not None:
+        _finite_positive("workpiece.geometry.element_size", g.element_size)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box of material, workpiece frame [m] (lower and upper corner)."""
+
+    lower: tuple[float, float, float]
+    upper: tuple[float, float, float]
+
+    @property
+    def volume(self) -> float:
+        """Volume [m^3] (0 for an empty box)."""
+        return float(np.prod(np.clip(np.subtract(self.upper, self.lower), 0.0, None)))
+
+
+def wall_mesh(g: Wall, boxes: tuple[Box, ...] = ()):
+    """Structured hexahedral mesh of a wall on its base, conforming to ``boxes``.
+
+    Every face of every box (clipped to the part) is a grid plane of the mesh, so that the
+    material of each box is exactly a set of elements and removing it is removing elements.
+
+    Parameters
+    ----------
+    g : Wall
+        Geometry [m].
+    boxes : tuple of Box
+        Boxes whose faces the mesh follows (material cut by passes) [m].
+
+    Returns
+    -------
+    skfem.MeshHex
+    """
+    from skfem import MeshHex
+
+    validate_wall(g)
+    h = DEFAULT_ELEMENT_SIZE if g.element_size is None else g.element_size
+    L, H, t, tb = g.length, g.height, g.thickness, g.base_thickness
+    BL = max(g.base_length, L) if tb > 0 else L
+    BW = max(g.base_width, t) if tb > 0 else t
+    lo, hi = np.array([-BL / 2, -BW / 2, -H - tb]), np.array([BL / 2, BW / 2, 0.0])
+    extra = [[], [], []]
+    for b in boxes:
+        for c in range(3):
+            extra[c] += [float(np.clip(v, lo[c], hi[c])) for v in (b.lower[c], b.upper[c])]
+    # planes closer than a micrometre to another are the same plane
+    breaks = []
+    for c, base in enumerate(([-BL / 2, -L / 2, L / 2, BL / 2], [-BW / 2, -t / 2, t / 2, BW / 2], [-H - tb, -H, 0.0])):
+        pts = np.unique(np.round(np.asarray(base + extra[c]), 9))
+        breaks.append([float(v) for v in pts])
+    x, y, z = (_axis(b, h) for b in breaks)
+    mesh = MeshHex.init_tensor(x, y, z)
+    c = mesh.p[:, mesh.t].mean(axis=1)
+    outside = (c[2] > -H) & ((np.abs(c[0]) > L / 2) | (np.abs(c[1]) > t / 2))
+    if outside.any():
+        mesh = mesh.remove_elements(np.nonzero(outside)[0])
+    _check("workpiece.geometry.element_size", h, mesh.nelements <= MAX_ELEMENTS,
+           f"a mesh of at most {MAX_ELEMENTS} elements (a larger element size)")
+    return mesh
+
+
+def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest ``count`` modes of K phi = w^2 M phi, mass-normalised.
+
+    Returns
+    -------
+    omega : ndarray
+        Natural angular frequencies, increasing [rad/s].
+    vectors : ndarray, shape (n, count)
+        Mass-normalised mode shapes.
+    """
+    n = K.shape[0]
+    if n <= 600:
+        import scipy.linalg as sla
+
+        k = min(count, n)
+        w2, V = sla.eigh(K.toarray(), M.toarray(), subset_by_index=[0, k - 1])
+    else:
+        # shift-invert about zero with a fill-reducing symmetric ordering of the factor (the
+        # default column ordering fills a 3-D stiffness several times more)
+        lu = spla.splu(sp.csc_matrix(K), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
+        k = min(count, n - 2)
+        w2, V = spla.eigsh(K, k=k, M=M, sigma=0.0, which="LM", OPinv=op, ncv=min(n - 1, max(2 * k + 1, k + 20)))
+    order = np.argsort(w2)
+    w2, V = w2[order], V[:, order]
+    _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")
+    return np.sqrt(w2), V
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The region of the current part's boundary that the tool engages.
+
+    Parameters
+    ----------
+    normal_axis : int
+        Axis of the outward normal of the engaged face (1: y for a wall's side face) [-].
+    normal_sign : int
+        +1 or -1: which way the engaged face looks.
+    center : tuple of 3 float
+        Tool centre at the station: x along the path; the facets within ``radius`` of it in the
+        plane of the face are loaded [m].
+    radius : float
+        Half length of the contact along the path [m].
+    z_range : tuple of 2 float
+        Engaged height (lowest, highest z) [m].
+    """
+
+    normal_axis: int
+    normal_sign: int
+    center: tuple[float, float, float]
+    radius: float
+    z_range: tuple[float, float]
+
+
+def _state_matrices(g: Wall, material: Material, mesh):
+    from skfem import Basis, BilinearForm, ElementHex2
+    from skfem.helpers import dot
+    from skfem.models.elasticity import linear_elasticity
+
+    # only the numbering and the node locations are used: the element matrices come from the
+    # shape cache of :func:`assemble`, so one quadrature point suffices here
+    sb = Basis(mesh, ElementHex2(), intorder=1)
+    E, nu = material.youngs_modulus, material.poisson_ratio
+    lam = E * nu / ((1 + nu) * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    rho = material.density
+
+    @BilinearForm
+    def mass(u, v, w):
+        return rho * dot(u, v)
+
+    K, M = assemble(mesh, sb, (linear_elasticity(lam, mu), mass), vector=True, key=("elastic", lam, mu, rho))
+    tol = 1e-9 * max(g.height, g.length)
+    clamped = np.nonzero(np.abs(sb.doflocs[2] - g.clamp_z) < tol)[0]
+    _check("workpiece.geometry", "mesh", clamped.size > 0, "a mesh with a clamped face")
+    fixed = (3 * clamped[:, None] + np.arange(3)[None, :]).ravel()
+    free = np.setdiff1d(np.arange(K.shape[0]), fixed)
+    return sb, free, K[free][:, free].tocsc(), M[free][:, free].tocsc()
+
+
+def _contact_weights(mesh, sb, contact: Contact) -> tuple[np.ndarray, np.ndarray]:
+    """Nodal weights (summing to 1) of a uniform traction over the engaged facets, and their
+    centroid [m]."""
+    from skfem import ElementHex2, FacetBasis, LinearForm, asm
+
+    bf = mesh.boundary_facets()
+    fp = mesh.p[:, mesh.facets[:, bf]]
+    fc = fp.mean(axis=1)
+    axis = np.argmin(np.ptp(fp, axis=1), axis=0)
+    owner = mesh.f2t[0, bf]
+    ec = mesh.p[:, mesh.t[:, owner]].mean(axis=1)
+    sign = np.sign(fc[axis, np.arange(bf.size)] - ec[axis, np.arange(bf.size)])
+    facing = (axis == contact.normal_axis) & (sign == contact.normal_sign)
+    z0, z1 = contact.z_range
+    engaged = facing & (fc[2] >= z0 - 1e-12) & (fc[2] <= z1 + 1e-12)
+    along = np.abs(fc[0] - contact.center[0])
+    _check("toolpath", list(contact.center), bool(engaged.any()), "a station whose tool engages a face of the part")
+    near = engaged & (along <= contact.radius)
+    if not near.any():  # elements longer than the contact: the nearest engaged column of facets
+        near = engaged & np.isclose(along, along[engaged].min())
+    fb = FacetBasis(mesh, ElementHex2(), facets=bf[near])
+    w = asm(LinearForm(lambda v, _: v), fb)
+    area = float(w.sum())
+    return w / area, (sb.doflocs @ w) / area
+
+
+@dataclass(frozen=True)
+class StateModes:
+    """Modes of one in-process state of a part, reduced at the tool's contact.
+
+    Parameters
+    ----------
+    modes : ModalSet
+        Modes in the tool frame.
+    freq : ndarray
+        Natural frequencies of the modes kept, at the contact [Hz].
+    all_freq : ndarray
+        The lowest natural frequencies of the state, whether or not they move at the contact
+        [Hz].
+    contact_point : ndarray, shape (3,)
+        Centroid of the loaded facets, workpiece frame [m].
+    removed_volume : float
+        Volume of the elements removed [m^3].
+    elements, dofs : int
+        Elements and free degrees of freedom of the state's mesh.
+    """
+
+    modes: ModalSet
+    freq: np.ndarray
+    all_freq: np.ndarray
+    contact_point: np.ndarray
+    removed_volume: float
+    elements: int
+    dofs: int
+
+
+def in_process_modes(
+    g: Wall,
+    material: Material,
+    removed: tuple[Box, ...],
+    contact: Contact,
+    mesh=None,
+    modes_kept: int = 8,
+    rotation: float = 0.0,
+) -> StateModes:
+    """Modes of the wall with the material of ``removed`` cut away (element removal).
+
+    The part's mesh conforms to every box that any state removes (``mesh``, from
+    :func:`wall_mesh` with all the boxes of a tool path), so the state is the mesh minus the
+    elements whose centres lie in a removed box: no remeshing, and the same elements (with the
+    same element matrices) in every state.
+
+    Parameters
+    ----------
+    g : Wall
+        Geometry before the cut [m].
+    material : Material
+        Material [SI].
+    removed : tuple of Box
+        Material cut before this state [m].
+    contact : Contact
+        Where the tool engages the state's boundary.
+    mesh : skfem.MeshHex, optional
+        The conforming mesh of the whole path; None meshes the wall conforming to ``removed``.
+    modes_kept : int
+        Lowest modes computed [-].
+    rotation : float
+        Angle from the tool x axis (the feed) to the workpiece x axis, about z [rad].
+
+    Returns
+    -------
+    StateModes
+    """
+    _check("workpiece.modes_kept", modes_kept, int(modes_kept) == modes_kept and 1 <= modes_kept <= 1000,
+           "an integer in [1, 1000]")
+    full = wall_mesh(g, removed) if mesh is None else mesh
+    c = full.p[:, full.t].mean(axis=1)
+    gone = np.zeros(full.nelements, dtype=bool)
+    for b in removed:
+        gone |= np.all((c >= np.asarray(b.lower)[:, None]) & (c <= np.asarray(b.upper)[:, None]), axis=0)
+    corners = full.p[:, full.t]
+    vol = np.prod(np.ptp(corners, axis=1), axis=0)
+    state = full.remove_elements(np.nonzero(gone)[0]) if gone.any() else full
+    sb, free, K, M = _state_matrices(g, material, state)
+    omega, V = lowest_modes(K, M, int(modes_kept))
+    weights, centroid = _contact_weights(state, sb, contact)
+    F = np.zeros((3 * weights.size, 3))
+    for k in range(3):
+        F[k::3, k] = weights
+    shape = (F[free].T @ V).T
+    modes, kept_omega, _ = modal_form(omega, shape, material, rotation)
+    return StateModes(
+        modes=modes, freq=kept_omega / (2 * np.pi), all_freq=omega / (2 * np.pi),
+        contact_point=centroid, removed_volume=float(vol[gone].sum()),
+        elements=int(state.nelements), dofs=int(K.shape[0]),
+    )
