@@ -835,6 +835,7 @@ def simulation_result_from(result, record: list[str]) -> SimulationResult:
 # ------------------------------------------------------------------------------------- schemas
 def schemas() -> dict[str, type[BaseModel]]:
     """Name -> model of every published JSON Schema (``GET /v1/schemas/{name}``, ``docs/schemas/``)."""
+    from .atlas.spec import AtlasRequest, AtlasResult, MultibodySpec  # builds on this module
     from .io.models import Campaign  # io.models builds on this module
 
     return {
@@ -845,4 +846,7 @@ def schemas() -> dict[str, type[BaseModel]]:
         "lobe-result": LobeResult,
         "simulation-request": SimulationRequest,
         "simulation-result": SimulationResult,
+        "atlas-request": AtlasRequest,
+        "atlas-result": AtlasResult,
+        "machine-multibody": MultibodySpec,
     }

@@ -117,6 +117,41 @@ def merge_lobes(results: list[dict]) -> dict:
     return merged
 
 
+# ------------------------------------------------------------------------------ atlas chunking
+def split_atlas(request: dict, chunk_size: int) -> list[dict]:
+    """Split an atlas request into requests over runs of its stations: each chunk holds at most
+    ``chunk_size`` station-speeds (at least one station), so that stations run in parallel."""
+    from solver.atlas.spec import AtlasRequest
+
+    req = AtlasRequest.model_validate(request)
+    chosen = list(range(req.station_count())) if req.stations is None else sorted(req.stations)
+    per_chunk = max(1, chunk_size // max(1, req.spindle_speed_rpm.count))
+    if len(chosen) <= per_chunk:
+        return [request]
+    n_chunks = -(-len(chosen) // per_chunk)
+    bounds = np.linspace(0, len(chosen), n_chunks + 1).round().astype(int)
+    return [{**request, "stations": chosen[i0:i1]} for i0, i1 in zip(bounds[:-1], bounds[1:])]
+
+
+def merge_atlas(results: list[dict]) -> dict:
+    """Merge the atlas results of station chunks: stations in path order, the pass summaries
+    recomputed over all of them, ``elapsed_s`` the sum of the chunks' computing times."""
+    from solver.atlas.spec import AtlasResult, pass_summaries
+
+    if len(results) == 1:
+        return results[0]
+    parts = [AtlasResult.model_validate(r) for r in results]
+    stations = sorted((s for p in parts for s in p.stations), key=lambda s: (s.pass_, s.index))
+    first = parts[0]
+    merged = AtlasResult(
+        stations=stations,
+        passes=pass_summaries(stations, np.asarray(first.spindle_speed_rpm), first.max_axial_depth_mm),
+        spindle_speed_rpm=first.spindle_speed_rpm, max_axial_depth_mm=first.max_axial_depth_mm,
+        elapsed_s=float(sum(p.elapsed_s for p in parts)),
+    )
+    return json.loads(merged.model_dump_json())
+
+
 # ---------------------------------------------------------------------------- identification
 class IdentifyPayload:
     """The unit of an identification or a diagnosis job: the stored campaign's id and its zip
@@ -175,6 +210,12 @@ KINDS: dict[str, JobKind] = {
     "simulate": JobKind(
         request_model="solver.spec:SimulationRequest",
         solver="solver.api:solve_simulation",
+    ),
+    "atlas": JobKind(
+        request_model="solver.atlas.spec:AtlasRequest",
+        solver="solver.atlas.core:solve_atlas",
+        split=split_atlas,
+        merge=merge_atlas,
     ),
     "identify": JobKind(
         request_model="worker.kinds:IdentifyPayload",

@@ -12,6 +12,7 @@ import numpy as np
 #: whether the builder returns a dict name -> figure rather than one figure)
 CHART_BUILDERS: dict[str, tuple[str, str, bool]] = {
     "lobes": ("app.charts.lobes:lobe_figure", "solver.spec:LobeResult", False),
+    "atlas": ("app.charts.atlas:atlas_figure", "solver.atlas.spec:AtlasResult", False),
     "simulate": ("app.charts.simulate:simulation_figures", "solver.spec:SimulationResult", True),
     "identify": ("app.api.charts:identification_figures",
                  "solver.identify.report:IdentificationReport", True),

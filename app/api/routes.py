@@ -13,6 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, StreamingResponse
 
 from solver import spec
+from solver.atlas.spec import AtlasRequest
 from worker.store import IdempotencyConflict
 from ..jobs import JobService, job_view
 from .charts import figure_data, figures
@@ -65,6 +66,13 @@ def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempot
 def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Service,
                       idempotency_key: IdemKey = None):
     return submit_response(service, owner, "simulate", body, idempotency_key)
+
+
+@router.post("/v1/atlases", status_code=202, response_model=JobStatus, tags=["jobs"],
+             summary="Submit a stability atlas job along a tool path (millstab.atlas/1)",
+             responses={**_AUTH, **responses(413, 422)})
+def submit_atlas(body: AtlasRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
+    return submit_response(service, owner, "atlas", body, idempotency_key)
 
 
 def _job_or_404(service: JobService, job_id: str, owner: str):

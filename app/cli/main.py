@@ -10,6 +10,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import typer  # noqa: E402
 
+from . import atlas  # noqa: E402
 from . import diagnose  # noqa: E402
 from . import identify  # noqa: E402
 from . import lobes  # noqa: E402
@@ -35,6 +36,7 @@ identify.register(cli)
 diagnose.register(cli)
 serve.register(cli)
 simulate.register(cli)
+atlas.register(cli)
 
 
 def main() -> None:

@@ -290,7 +290,7 @@ def check_path(req: AtlasRequest) -> None:
 
 # ---------------------------------------------------------------------------------- results
 class AtlasStation(_Model):
-    pass_: int = Field(alias="pass", serialization_alias="pass")
+    pass_: int = Field(alias="pass")
     index: int = Field(description="Station number within its pass.")
     position_mm: list[float] = Field(description="Tool centre on the path, workpiece frame [mm].")
     removed_volume_mm3: float
@@ -303,16 +303,18 @@ class AtlasStation(_Model):
     planned_depth_mm: float
     stable_at_planned_depth: list[bool]
 
-    model_config = {**_Model.model_config, "populate_by_name": True}
+    model_config = {**_Model.model_config, "validate_by_name": True, "validate_by_alias": True,
+                    "serialize_by_alias": True}
 
 
 class AtlasPassSummary(_Model):
-    pass_: int = Field(alias="pass", serialization_alias="pass")
+    pass_: int = Field(alias="pass")
     best_speed_rpm: float
     margin: float = Field(description="Smallest limit along the pass at best_speed_rpm over the planned "
                           "depth (a limit beyond max_axial_depth_mm counts as max_axial_depth_mm).")
 
-    model_config = {**_Model.model_config, "populate_by_name": True}
+    model_config = {**_Model.model_config, "validate_by_name": True, "validate_by_alias": True,
+                    "serialize_by_alias": True}
 
 
 class AtlasResult(_Model):

@@ -1,0 +1,35 @@
+"""``millstab atlas REQUEST.json --out RESULT.json --html CHART.html``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import load_request, run_solver, write_json, write_text_atomic
+
+
+def atlas_command(
+    request: Path = typer.Argument(..., help="An atlas request (millstab.atlas/1), JSON."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the result JSON here (default stdout)."),
+    html: Optional[Path] = typer.Option(None, "--html", help="Write a self-contained Plotly page here."),
+) -> None:
+    """Stability atlas: the lobes at every station of a tool path, as the part thins."""
+    from solver.atlas.core import solve_atlas
+    from solver.atlas.spec import AtlasRequest
+
+    req = load_request(request, AtlasRequest)
+    result = run_solver(solve_atlas, req, label="atlas")
+    for st in result.stations:
+        for warning in st.lobes.warnings:
+            typer.echo(f"warning: pass {st.pass_} station {st.index}: {warning}", err=True)
+    write_json(result, out)
+    if html is not None:
+        from ..charts.atlas import atlas_figure
+
+        write_text_atomic(html, atlas_figure(result).to_html(include_plotlyjs=True, full_html=True))
+
+
+def register(cli: typer.Typer) -> None:
+    cli.command("atlas")(atlas_command)
