@@ -815,7 +815,10 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
         lu = spla.splu(sp.csc_matrix(K), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
         op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
         k = min(count, n - 2)
-        w2, V = spla.eigsh(K, k=k, M=M, sigma=0.0, which="LM", OPinv=op, ncv=min(n - 1, max(2 * k + 1, k + 20)))
+        # a fixed start vector: the same state gives the same modes to the last bit, run after run
+        v0 = np.full(n, 1.0 / math.sqrt(n))
+        w2, V = spla.eigsh(K, k=k, M=M, sigma=0.0, which="LM", OPinv=op, v0=v0,
+                           ncv=min(n - 1, max(2 * k + 1, k + 20)))
     order = np.argsort(w2)
     w2, V = w2[order], V[:, order]
     _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")
