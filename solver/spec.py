@@ -265,7 +265,7 @@ class Workpiece(_Model):
         0.0, description="Angle from the feed (tool x) to the bar depth (workpiece x), about z [deg]; "
         "0: the feed runs along the bar, 90: across it."
     )
-    modes_kept: Annotated[int, Field(ge=1, le=200)] = Field(
+    modes_kept: Annotated[int, Field(ge=1, le=1000)] = Field(
         10, description="Lowest finite-element modes computed (modes without motion at the cut "
         "point are dropped)."
     )

@@ -497,20 +497,8 @@ class _Eigen:
 def _eigen(geometry: TBar, material: Material, count: int) -> _Eigen:
     t0 = time.perf_counter()
     m = elastic_model(geometry, material)
-    n = m.K.shape[0]
-    if n <= 600:
-        # a tiny mesh: the dense solver is cheaper and can return every mode
-        import scipy.linalg as sla
-
-        k = min(count, n)
-        w2, V = sla.eigh(m.K.toarray(), m.M.toarray(), subset_by_index=[0, k - 1])
-    else:
-        # shift-invert about zero: the lowest modes of a clamped body are well separated from 0
-        w2, V = spla.eigsh(m.K, k=min(count, n - 2), M=m.M, sigma=0.0, which="LM")
-    order = np.argsort(w2)
-    w2, V = w2[order], V[:, order]
-    _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")
-    return _Eigen(omega=np.sqrt(w2), vectors=V, elapsed=time.perf_counter() - t0)
+    omega, V = lowest_modes(m.K, m.M, count)
+    return _Eigen(omega=omega, vectors=V, elapsed=time.perf_counter() - t0)
 
 
 def rayleigh_zeta(material: Material, omega: np.ndarray) -> np.ndarray:
@@ -617,8 +605,8 @@ def workpiece_modes(
     modes under stiffness-proportional damping) are dropped; an undamped or overdamped lowest
     mode is an input error.
     """
-    _check("workpiece.modes_kept", modes_kept, int(modes_kept) == modes_kept and 1 <= modes_kept <= 200,
-           "an integer in [1, 200]")
+    _check("workpiece.modes_kept", modes_kept, int(modes_kept) == modes_kept and 1 <= modes_kept <= 1000,
+           "an integer in [1, 1000]")
     _check("workpiece.rotation", rotation, math.isfinite(rotation), "finite")
     t0 = time.perf_counter()
     misses = _eigen.cache_info().misses
@@ -793,8 +781,34 @@ def wall_mesh(g: Wall, boxes: tuple[Box, ...] = ()):
     return mesh
 
 
+#: modes found per shift of the spectrum slicing in :func:`lowest_modes`
+SLICE_MODES = 120
+
+
+def _shift_invert(K, M, sigma: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` eigenpairs nearest ``sigma`` (shift-invert Lanczos)."""
+    n = K.shape[0]
+    A = sp.csc_matrix(K - sigma * M) if sigma != 0.0 else sp.csc_matrix(K)
+    # a fill-reducing symmetric ordering of the factor (the default column ordering fills a 3-D
+    # stiffness several times more)
+    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
+    # a fixed start vector: the same state gives the same modes to the last bit, run after run
+    v0 = np.full(n, 1.0 / math.sqrt(n))
+    return spla.eigsh(K, k=k, M=M, sigma=sigma, which="LM", OPinv=op, v0=v0,
+                      ncv=min(n - 1, max(2 * k + 1, k + 20)))
+
+
 def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The lowest ``count`` modes of K phi = w^2 M phi, mass-normalised.
+
+    Up to :data:`SLICE_MODES` modes come from one shift-invert Lanczos run about zero. More are
+    found by spectrum slicing: each further run about a shift sigma above the modes found so far
+    returns the modes nearest sigma, i.e. every eigenvalue within a distance r of it; as long as
+    sigma - r lies at or below the highest eigenvalue already found, no eigenvalue between the
+    slices is missed (the next shift is placed so, and a slice that does not reach down is
+    repeated with a lower shift). Each slice costs one sparse factorisation and a short Lanczos
+    run instead of one Lanczos basis of twice ``count`` vectors.
 
     Returns
     -------
@@ -810,15 +824,31 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
         k = min(count, n)
         w2, V = sla.eigh(K.toarray(), M.toarray(), subset_by_index=[0, k - 1])
     else:
-        # shift-invert about zero with a fill-reducing symmetric ordering of the factor (the
-        # default column ordering fills a 3-D stiffness several times more)
-        lu = spla.splu(sp.csc_matrix(K), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-        op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
-        k = min(count, n - 2)
-        # a fixed start vector: the same state gives the same modes to the last bit, run after run
-        v0 = np.full(n, 1.0 / math.sqrt(n))
-        w2, V = spla.eigsh(K, k=k, M=M, sigma=0.0, which="LM", OPinv=op, v0=v0,
-                           ncv=min(n - 1, max(2 * k + 1, k + 20)))
+        count = min(count, n - 2)
+        w2, V = _shift_invert(K, M, 0.0, min(count, SLICE_MODES))
+        order = np.argsort(w2)
+        w2, V = w2[order], V[:, order]
+        while w2.size < count:
+            top = w2[-1]
+            spacing = (w2[-1] - w2[0]) / max(w2.size - 1, 1)
+            k = min(SLICE_MODES, n - 2)
+            step = 0.5 * k * spacing  # the slice spans about k spacings around its shift
+            for _ in range(20):
+                e, U = _shift_invert(K, M, top + step, k)
+                if e.min() <= top * (1 + 1e-9):
+                    break
+                step *= 0.5  # the slice did not reach down to the modes found: shift lower
+            else:
+                raise RuntimeError("spectrum slicing did not close the gap above the modes found")
+            new = e > top * (1 + 1e-9)
+            # the slice's upper part may be incomplete (the nearest k lie on both sides): keep
+            # only what lies below the slice's mirror of its lowest eigenvalue
+            reach = (top + step) + ((top + step) - e.min())
+            new &= e <= reach
+            order = np.argsort(e[new])
+            w2 = np.concatenate([w2, e[new][order]])
+            V = np.concatenate([V, U[:, new][:, order]], axis=1)
+        w2, V = w2[:count], V[:, :count]
     order = np.argsort(w2)
     w2, V = w2[order], V[:, order]
     _check("workpiece", "mesh", bool(np.all(w2 > 0)), "a clamped body (positive eigenvalues)")

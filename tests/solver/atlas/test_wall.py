@@ -73,3 +73,19 @@ def test_wall_validation_names_the_field():
         fe.wall_mesh(fe.Wall(L, H, 0.003, base_length=0.1, base_width=0.04, base_thickness=0.01))
     with pytest.raises(InvalidInputError, match="workpiece.geometry.thickness"):
         fe.wall_mesh(fe.Wall(L, H, 0.0))
+
+
+def test_spectrum_slicing_finds_every_mode_of_a_dense_solve(monkeypatch):
+    # 20 modes per slice (instead of 120) on a small wall mesh: 150 modes from 8 slices against
+    # the dense generalized eigensolver on the same matrices
+    import scipy.linalg as sla
+
+    wall = fe.Wall(length=L, height=H, thickness=0.003, element_size=0.015)
+    mesh = fe.wall_mesh(wall)
+    _, _, K, M = fe._state_matrices(wall, ALU, mesh)
+    assert K.shape[0] > 600
+    monkeypatch.setattr(fe, "SLICE_MODES", 20)
+    omega, V = fe.lowest_modes(K, M, 150)
+    w2 = sla.eigh(K.toarray(), M.toarray(), eigvals_only=True, subset_by_index=[0, 149])
+    np.testing.assert_allclose(omega, np.sqrt(w2), rtol=1e-8)
+    np.testing.assert_allclose(V.T @ (M @ V), np.eye(150), atol=1e-8)
