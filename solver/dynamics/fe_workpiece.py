@@ -830,9 +830,11 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
         w2, V = w2[order], V[:, order]
         while w2.size < count:
             top = w2[-1]
-            spacing = (w2[-1] - w2[0]) / max(w2.size - 1, 1)
             k = min(SLICE_MODES, n - 2)
-            step = 0.5 * k * spacing  # the slice spans about k spacings around its shift
+            # the eigenvalues crowd with frequency: the local spacing of the highest ones found
+            m = min(max(k // 2, 2), w2.size)
+            spacing = (w2[-1] - w2[-m]) / (m - 1)
+            step = 0.4 * k * spacing  # the slice spans about k spacings around its shift
             for _ in range(20):
                 e, U = _shift_invert(K, M, top + step, k)
                 if e.min() <= top * (1 + 1e-9):
