@@ -68,7 +68,9 @@ def test_the_wall_thins_and_softens_along_the_path(atlas):
     # removed: 0.75 mm x 40 mm over the length travelled (60 mm per station step)
     assert [s["removed_volume_mm3"] for s in st] == pytest.approx([0, 1800, 3600, 3600, 5400, 7200], rel=1e-9)
     first = [s["workpiece_modes"][0]["frequency_hz"] for s in st]
-    assert all(a > b for a, b in zip(first, first[1:]))
+    # falls at every station of a pass; the end of pass 0 and the start of pass 1 are one state
+    assert first[0] > first[1] > first[2] and first[3] > first[4] > first[5]
+    assert first[2] == first[3]
     assert first[0] / first[-1] == pytest.approx(2.0, rel=0.1)  # f ~ t: 3 mm -> 1.5 mm
     # the wall modes move the tool's contact across the wall (tool y); the pass back turns the
     # feed around but not the axis of the mode
