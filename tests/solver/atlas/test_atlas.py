@@ -171,3 +171,25 @@ def test_a_multibody_machine_is_evaluated_at_each_stations_axes():
     bad["tool_body"] = "nope"
     data["system"]["machine"] = {"multibody": bad}
     assert "tool_body" in _err(data)
+
+
+def test_an_atlas_with_a_multibody_machine_runs_end_to_end():
+    # auto picks krylov for the 25 machine modes + 3 wall modes; the station's lobes are those
+    # of its reported modes
+    data = atlas_request(count=3)
+    data["system"]["machine"] = {"multibody": _wire_multibody(seed_machine())}
+    data["method"] = "auto"
+    data["stations"] = [5]
+    req = AtlasRequest.model_validate(data)
+    res = json.loads(solve_atlas(req).model_dump_json())
+    (s,) = res["stations"]
+    assert s["lobes"]["method"] == "krylov" and len(s["machine_modes"]) > 12
+    lobe_req = {
+        "system": {"tool": req.system.tool.model_dump(), "cutting": req.system.cutting.model_dump(),
+                   "machine": {"modes": s["machine_modes"] + s["workpiece_modes"]}},
+        "operation": {"radial_depth_mm": 0.75, "feed_per_tooth_mm": 0.05, "milling": "down"},
+        "spindle_speed_rpm": {"start": 8000, "stop": 20000, "count": 3},
+        "max_axial_depth_mm": 60, "method": "auto", "discretization": 20,
+    }
+    want = json.loads(solve_lobes(spec.LobeRequest.model_validate(lobe_req)).model_dump_json())
+    assert s["lobes"]["boundary"] == want["boundary"]
