@@ -265,7 +265,7 @@ class Workpiece(_Model):
         0.0, description="Angle from the feed (tool x) to the bar depth (workpiece x), about z [deg]; "
         "0: the feed runs along the bar, 90: across it."
     )
-    modes_kept: Annotated[int, Field(ge=1, le=200)] = Field(
+    modes_kept: Annotated[int, Field(ge=1, le=1000)] = Field(
         10, description="Lowest finite-element modes computed (modes without motion at the cut "
         "point are dropped)."
     )
@@ -850,6 +850,7 @@ def simulation_result_from(result, record: list[str]) -> SimulationResult:
 # ------------------------------------------------------------------------------------- schemas
 def schemas() -> dict[str, type[BaseModel]]:
     """Name -> model of every published JSON Schema (``GET /v1/schemas/{name}``, ``docs/schemas/``)."""
+    from .atlas.spec import AtlasRequest, AtlasResult, MultibodySpec  # builds on this module
     from .io.models import Campaign  # io.models builds on this module
 
     return {
@@ -860,4 +861,7 @@ def schemas() -> dict[str, type[BaseModel]]:
         "lobe-result": LobeResult,
         "simulation-request": SimulationRequest,
         "simulation-result": SimulationResult,
+        "atlas-request": AtlasRequest,
+        "atlas-result": AtlasResult,
+        "machine-multibody": MultibodySpec,
     }
