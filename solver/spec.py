@@ -761,6 +761,11 @@ class SimulationResult(_Model):
     once_per_tooth: OncePerTooth | None = None
     spectrum: ForceSpectrum | None = None
     surface: SurfaceMap | None = None
+    diverged_at_s: float | None = Field(
+        None, description="Time at which the simulated response diverged (the record stops there) [s]; "
+        "null when it stayed bounded."
+    )
+    note: str | None = Field(None, description="Why the run stopped early (a diverged response), in words.")
     provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 
@@ -844,6 +849,8 @@ def simulation_result_from(result, record: list[str]) -> SimulationResult:
         once_per_tooth=OncePerTooth(period_s=float(result.period), x_m=_floats(once[:, 0]), y_m=_floats(once[:, 1])),
         spectrum=spectrum,
         surface=surface,
+        diverged_at_s=_opt(result.diverged_at),
+        note=result.note,
     )
 
 

@@ -34,8 +34,13 @@ def force_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Fi
         k = _stride(len(y))
         t = [i * scale / result.sample_rate_hz for i in range(0, len(y), k)]
         fig.add_trace(go.Scatter(x=t, y=y[::k], mode="lines", name=name.replace("_N", "")))
-    fig.update_layout(title="Force on the workpiece", xaxis_title=f"time [{time_units}]",
-                      yaxis_title="force [N]")
+    title = "Force on the workpiece"
+    if result.diverged_at_s is not None:
+        title += f" (diverged at {result.diverged_at_s * scale:.4g} {time_units}: the record stops there)"
+    fig.update_layout(title=title, xaxis_title=f"time [{time_units}]", yaxis_title="force [N]")
+    if result.note:
+        fig.add_annotation(text=result.note, xref="paper", yref="paper", x=0.0, y=1.0, xanchor="left",
+                           yanchor="bottom", showarrow=False, font=dict(size=10, color="#d62728"))
     return fig
 
 
@@ -53,11 +58,21 @@ def spectrum_figure(result: spec.SimulationResult) -> go.Figure:
                 x=[p.frequency_hz for p in pk], y=[p.amplitude_n for p in pk], mode="markers",
                 marker=dict(symbol=symbol, size=10, color=color),
                 name="tooth harmonics" if kind == "tooth" else "chatter peaks"))
-    verdict = "stable" if result.stable else f"chatter at {result.chatter_frequency_hz:.0f} Hz"
+    verdict = _verdict(result)
     fig.update_layout(
         title=f"Force spectrum ({verdict}, ratio {result.indicators.sims_ratio:.3f})",
         xaxis_title="frequency [Hz]", yaxis_title="amplitude [N]")
     return fig
+
+
+def _verdict(result: spec.SimulationResult) -> str:
+    if result.stable:
+        return "stable"
+    if result.diverged_at_s is not None:
+        return "diverged"
+    if result.chatter_frequency_hz is None:
+        return "chatter"
+    return f"chatter at {result.chatter_frequency_hz:.0f} Hz"
 
 
 def chip_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Figure:

@@ -21,6 +21,8 @@ def simulate_command(
 
     req = load_request(request, spec.SimulationRequest)
     result = run_solver(solve_simulation, req, label="simulate")
+    if result.note:
+        typer.echo(f"note: {result.note}", err=True)
     write_json(result, out)
     if html is not None:
         from ..charts.simulate import simulation_page

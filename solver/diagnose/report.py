@@ -151,6 +151,7 @@ class DiagnosisReport(_Model):
     method: str = Field("zoa", description="Stability method of the predictions.")
     label_margin: float = Field(LABEL_MARGIN, description="Label margin s of P(chatter) = logistic(ln(a/a_lim)/s) [-].")
     notes: list[str] = Field(default_factory=list)
+    provenance: spec.Provenance | None = Field(None, description="Set by the web service and the CLI.")
 
 
 def diagnose(

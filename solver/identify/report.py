@@ -170,6 +170,7 @@ class IdentificationReport(_Model):
         None, description="Boundary of the nominal model, when predicted_stability is the identified one."
     )
     notes: list[str] = Field(default_factory=list, description="Why a section is absent, in words.")
+    provenance: spec.Provenance | None = Field(None, description="Set by the web service and the CLI.")
 
 
 def _direction(d: np.ndarray):

@@ -303,10 +303,14 @@ def simulate_steps(
                     # only the edge sweeping past phi = 0 or pi generates a wall
                     if abs(cosphi[k, b]) < 0.95 or xe == xs:
                         continue
-                    lo = min(xs, xe)
-                    hi = max(xs, xe)
-                    i0 = max(0, int(math.ceil((lo - dexel_x0) / dexel_dx)))
-                    i1 = min(nd - 1, int(math.floor((hi - dexel_x0) / dexel_dx)))
+                    a0 = (min(xs, xe) - dexel_x0) / dexel_dx
+                    a1 = (max(xs, xe) - dexel_x0) / dexel_dx
+                    # clamp in floating point: a diverging edge path (huge or not finite) has
+                    # no integer index, and it sweeps no dexel
+                    if not (a1 >= 0.0 and a0 <= nd - 1.0):
+                        continue
+                    i0 = int(math.ceil(max(a0, 0.0)))
+                    i1 = int(math.floor(min(a1, nd - 1.0)))
                     for i in range(i0, i1 + 1):
                         xi = dexel_x0 + i * dexel_dx
                         y = ys + (xi - xs) / (xe - xs) * (ye - ys)

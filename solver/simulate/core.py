@@ -8,6 +8,7 @@ indicators. See the kernel module for the model and its conventions.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ from .indicators import (
 )
 from .sensor import SensorModel, apply_sensor
 
+_log = logging.getLogger(__name__)
+
 #: internal steps per period of the highest mode (exact modal stepping; the limit is the coupling)
 STEPS_PER_MODE_PERIOD = 50
 #: smallest number of angle bins per revolution (resolution of the immersion window) [-]
@@ -36,6 +39,8 @@ MIN_STEPS_PER_REV = 360
 MAX_STEPS = 400_000_000
 #: largest number of output samples of one run
 MAX_SAMPLES = 50_000_000
+#: fewest output samples (times the oversampling) for the anti-aliasing decimation filter
+DECIMATE_MIN = 64
 #: largest axial slice spacing of the helix lag, when the slice count is chosen [rad]
 SLICE_LAG = math.radians(1.0)
 #: dexel spacing along the feed, as a fraction of the feed per tooth
@@ -48,6 +53,9 @@ MAX_DEXELS = 20_000
 GROWTH_THRESHOLD = 0.95
 #: once-per-period deviations below this fraction of the feed per tooth have converged
 CONVERGED_FRACTION = 1e-8
+#: a relative tool-workpiece displacement beyond this many tool radii has diverged: the tool
+#: would have left the workpiece (or broken) long before, and the cut model no longer holds
+DIVERGENCE_RADII = 1.0
 
 
 @dataclass(frozen=True)
@@ -172,6 +180,11 @@ class SimulationResult:
         Axial slices.
     elapsed : float
         Wall time [s].
+    diverged_at : float or None
+        Time at which the relative displacement grew past ``DIVERGENCE_RADII`` tool radii [s]; the
+        record stops just before it. None when the response stayed bounded.
+    note : str or None
+        Why the run stopped early (a diverged response), in words.
     """
 
     spindle_speed: float
@@ -205,6 +218,8 @@ class SimulationResult:
     steps_per_rev: int
     axial_slices: int
     elapsed: float
+    diverged_at: float | None = None
+    note: str | None = None
 
 
 def modal_step(modes: ModalSet, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -445,9 +460,12 @@ def simulate_cut(
     once = np.zeros((n_steps // period_steps + 1, 3))
 
     chunk = max(20_000, n_steps // 50)
+    bound = DIVERGENCE_RADII * R
+    diverged_at = None
     n0 = 0
     while n0 < n_steps:
         n1 = min(n_steps, n0 + chunk)
+        k0 = int(out_idx[0])
         status = kern.simulate_steps(
             n0, n1, dt, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
             temp_c, temp_b, pd, v_cut, feed_v, ramp_t,
@@ -458,36 +476,57 @@ def simulate_cut(
             1.0 / (sample_rate * over), out_force, out_tool, out_wp, out_chip, out_temp, out_idx,
             period_steps, once,
         )
-        if status != kern.OK:
-            raise InvalidInputError(
-                "axial_depth_mm", depth * 1e3,
-                "a cut whose vibration stays bounded (the simulated response diverged)")
+        k1 = int(out_idx[0])
+        first_bad = _first_unbounded(out_tool[k0:k1] - out_wp[k0:k1], bound)
+        if status != kern.OK or first_bad is not None:
+            # keep the record up to the last sample within the bound; the kernel stops at the
+            # first non-finite state, whose sample it has not written
+            n_fine = k0 + (first_bad if first_bad is not None else k1 - k0)
+            diverged_at = n_fine / (sample_rate * over)
+            n_valid_periods = min(once.shape[0], int(diverged_at / (period_steps * dt)) + 1)
+            once = once[:n_valid_periods]
+            break
         n0 = n1
         if progress is not None:
             progress(0.95 * n0 / n_steps)
-    n_fine = int(out_idx[0])
-    if over > 1:
+    else:
+        n_fine = int(out_idx[0])
+    note = None
+    if diverged_at is not None:
+        note = (f"the simulated response diverged: the relative tool-workpiece displacement grew "
+                f"past {DIVERGENCE_RADII:g} tool radius ({bound * 1e3:g} mm) at t = "
+                f"{diverged_at:.6g} s of {duration:.6g} s; the record stops there and no surface is "
+                f"given. The cut is far beyond its stability limit.")
+        _log.info("simulation diverged", extra={"diverged_at_s": diverged_at, "duration_s": duration,
+                                                "axial_depth_m": float(depth)})
+    if over > 1 and (diverged_at is None or n_fine > DECIMATE_MIN * over):
         out_force = sps.decimate(out_force[:n_fine], over, ftype="fir", axis=0, zero_phase=True)
-    n_out = min(n_out, out_force.shape[0])
+    else:
+        out_force = out_force[:n_fine:over]
+    n_out = min(n_out, out_force.shape[0], -(-n_fine // over))
     out_force = np.ascontiguousarray(out_force[:n_out])
     # displacement, chip and temperature are smooth or must stay non-negative: point-sampled
     out_tool, out_wp = out_tool[:n_fine:over][:n_out], out_wp[:n_fine:over][:n_out]
     out_chip, out_temp = out_chip[:n_fine:over][:n_out], out_temp[:n_fine:over][:n_out]
+    if n_out - steady0 < 64:
+        steady0 = 0  # a diverged run that stopped during the feed ramp: judge all of it
 
     recorded = out_force if sensor is None else apply_sensor(out_force, sample_rate, sensor)
     spec_ind = spectrum_indicators(recorded[steady0:, :2], sample_rate, tooth_freq,
                                    spindle_freq if not uniform else tooth_freq)
-    first_period = int(math.ceil(ramp_t / (period_steps * dt)))
+    first_period = int(math.ceil(ramp_t / (period_steps * dt))) if diverged_at is None else 0
     grow = growth_indicator(once[first_period:, :2], CONVERGED_FRACTION * cut.feed_per_tooth)
     growing = grow.growth > GROWTH_THRESHOLD and grow.late_rms > grow.floor
-    stable = bool(spec_ind.ratio <= 0.10 and not growing)
+    stable = bool(spec_ind.ratio <= 0.10 and not growing and diverged_at is None)
     rel = out_tool[steady0:, :2] - out_wp[steady0:, :2]
     if growing and spec_ind.ratio <= 0.10:
         rel = rel[rel.shape[0] // 2 :]  # growing chatter: judge where it has grown
     vib_freq = vibration_chatter_freq(rel, sample_rate, tooth_freq, spindle_freq if not uniform else tooth_freq)
+    if not math.isfinite(vib_freq) and diverged_at is not None:
+        vib_freq = spec_ind.chatter_freq
 
     surface_out = None
-    if dexel_on:
+    if dexel_on and diverged_at is None:
         # only dexels that a flute passed over at phi = 0 or pi during the run hold a finished wall
         rev = 2 * np.pi / omega
         x_range = (kern.feed_position(rev, feed_v, ramp_t), kern.feed_position(duration - 2 * rev, feed_v, ramp_t))
@@ -528,7 +567,17 @@ def simulate_cut(
         steps_per_rev=S,
         axial_slices=nz,
         elapsed=time.perf_counter() - t_start,
+        diverged_at=diverged_at,
+        note=note,
     )
+
+
+def _first_unbounded(rel: np.ndarray, bound: float) -> int | None:
+    """Index of the first row of ``rel`` (n, 3) whose norm is not finite or exceeds ``bound``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.linalg.norm(rel, axis=1) <= bound)
+    idx = np.flatnonzero(bad)
+    return int(idx[0]) if idx.size else None
 
 
 def _window_weights(phi: np.ndarray, dtheta: float, entry: float, exit_: float) -> np.ndarray:
