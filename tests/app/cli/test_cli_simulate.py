@@ -34,3 +34,22 @@ def test_simulate_rejects_bad_input_with_exit_2(tmp_path):
     res = CliRunner().invoke(cli, ["simulate", str(bad)])
     assert res.exit_code == 2
     assert "axial_depth_mm" in res.output
+
+
+def test_simulate_of_a_diverging_cut_exits_0_with_a_note(tmp_path):
+    req = json.loads(EXAMPLE.read_text())
+    req["system"]["tool"]["flutes"] = 8
+    req["axial_depth_mm"] = 500.0  # a thousand times the stability limit
+    req["revolutions"] = 40
+    path, out, html = tmp_path / "deep.json", tmp_path / "r.json", tmp_path / "r.html"
+    path.write_text(json.dumps(req))
+    res = CliRunner().invoke(cli, ["simulate", str(path), "--out", str(out), "--html", str(html)])
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    result = spec.SimulationResult.model_validate_json(text)
+    assert result.stable is False and result.diverged_at_s is not None
+    assert "diverged" in result.note
+    assert "note: the simulated response diverged" in res.stderr
+    page = html.read_text()
+    assert "Force spectrum (diverged" in page and "diverged at" in page
