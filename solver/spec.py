@@ -512,7 +512,8 @@ class SpectralMap(_Model):
 
 
 class Provenance(_Model):
-    """How a result served by the web service was made, so that it can be rerun and compared."""
+    """How a result was made (by the web service, or by the CLI for identifications and diagnoses),
+    so that it can be rerun and compared."""
 
     millstab_version: str
     request_sha256: str = Field(description="SHA-256 of the request as canonical JSON (sorted keys, "
@@ -520,8 +521,9 @@ class Provenance(_Model):
     settings: dict[str, str | int | float | bool | None] = Field(
         description="The request's top-level scalar settings (method, discretization, revolutions, ...).")
     elapsed_s: float = Field(description="Wall time from the job's start to its result [s].")
-    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order.")
-    job_id: str
+    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order "
+                               "(``cli@<host>`` for a CLI run).")
+    job_id: str | None = Field(None, description="The service's job; null for a CLI run.")
 
 
 class LobeResult(_Model):

@@ -221,13 +221,15 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
         return "unit-done" if state == "running" else ("lost" if state is None else state)
     merged = results[0] if kind.merge is None else dumps(kind.merge([json.loads(r) for r in results]))
     if unit.kind in PROVENANCE_KINDS:
-        merged = with_provenance(store, unit.job_id, merged)
+        merged = with_provenance(store, unit.job_id, merged, json.loads(unit.payload))
     store.complete_job(unit.job_id, merged)
     return "succeeded"
 
 
 #: kinds whose results have a ``provenance`` field (:class:`solver.spec.Provenance`)
-PROVENANCE_KINDS = frozenset({"lobes", "simulate"})
+PROVENANCE_KINDS = frozenset({"lobes", "simulate", "identify", "diagnose"})
+#: kinds that run on a stored campaign: their request is digested with the campaign's content
+CAMPAIGN_KINDS = frozenset({"identify", "diagnose"})
 
 
 def canonical_sha256(data) -> str:
@@ -247,23 +249,82 @@ def millstab_version() -> str:
         return "0+unknown"
 
 
-def with_provenance(store: Store, job_id: str, result_text: str) -> str:
+def report_settings(kind: str, report: dict) -> dict:
+    """The method settings an identification or diagnosis report records about itself."""
+    if kind == "identify":
+        predicted = report.get("predicted_stability") or {}
+        return {"lobe_method": predicted.get("method")}
+    if kind == "diagnose":
+        return {"method": report.get("method"), "margin": report.get("label_margin")}
+    raise ValueError(f"kind: got {kind!r}, expected one of {sorted(CAMPAIGN_KINDS)}")
+
+
+def campaign_request(campaign_sha256: str, settings: dict) -> dict:
+    """An identification or diagnosis request as it is digested (``request_sha256``): the
+    campaign named by the SHA-256 of its zip, and the method settings."""
+    return {"campaign_sha256": campaign_sha256, **settings}
+
+
+def with_provenance(store: Store, job_id: str, result_text: str, payload: dict | None = None) -> str:
     """The result with its ``provenance``: version, request digest and settings, wall time and
-    the workers of its chunks."""
+    the workers of its chunks.
+
+    A lobe or simulation request is digested as submitted. An identification or diagnosis is
+    digested as :func:`campaign_request` of the campaign's content (``payload`` names it) and the
+    report's method settings, so that the same campaign gives the same digest whatever its
+    upload's id, here and in the CLI.
+    """
     job = store.get_job(job_id)
     if job is None:
         return result_text
     request = json.loads(job.request)
     result = json.loads(result_text)
+    settings = {k: v for k, v in request.items() if isinstance(v, (str, int, float, bool, type(None)))}
+    digested = request
+    if job.kind in CAMPAIGN_KINDS and isinstance(payload, dict) and "campaign_sha256" in payload:
+        settings.update(report_settings(job.kind, result))
+        digested = campaign_request(str(payload["campaign_sha256"]), report_settings(job.kind, result))
     result["provenance"] = {
         "millstab_version": millstab_version(),
-        "request_sha256": canonical_sha256(request),
-        "settings": {k: v for k, v in request.items() if isinstance(v, (str, int, float, bool, type(None)))},
+        "request_sha256": canonical_sha256(digested),
+        "settings": settings,
         "elapsed_s": round(time.time() - (job.started_at or job.created_at), 6),
         "workers": [u["claimed_by"] for u in store.unit_rows(job_id)],
         "job_id": job_id,
     }
     return dumps(result)
+
+
+def campaign_sha256(path) -> str:
+    """SHA-256 of a campaign on disk: of the zip's bytes (as the service stores an upload), or of
+    a folder as :func:`canonical_sha256` of ``{relative path: SHA-256 of the file}``."""
+    import hashlib
+    from pathlib import Path
+
+    path = Path(path)
+    if path.is_file():
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    files = sorted(p for p in path.rglob("*") if p.is_file())
+    return canonical_sha256({p.relative_to(path).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                             for p in files})
+
+
+def local_provenance(kind: str, report, campaign_path, elapsed_s: float):
+    """``report`` (an identification or diagnosis model) with the provenance of a run outside
+    the service (the CLI): the same ``request_sha256`` as a service job on the same zip."""
+    import socket
+
+    from solver import spec
+
+    settings = report_settings(kind, json.loads(report.model_dump_json()))
+    prov = spec.Provenance(
+        millstab_version=millstab_version(),
+        request_sha256=canonical_sha256(campaign_request(campaign_sha256(campaign_path), settings)),
+        settings=settings,
+        elapsed_s=round(float(elapsed_s), 6),
+        workers=[f"cli@{socket.gethostname()}"],
+    )
+    return report.model_copy(update={"provenance": prov})
 
 
 def _resolve_blobs(store: Store, payload):

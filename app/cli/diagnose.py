@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from functools import partial
 from pathlib import Path
 from typing import Optional
@@ -24,12 +25,15 @@ def diagnose_command(
     effects (workpiece mode, temperature softening, ...), select by BIC and cross-validation, and
     report the corrected model."""
     from solver.diagnose import diagnose
+    from worker.execute import local_provenance
     from .identify import _load
 
     if not (0 < margin <= 2):
         fail(f"--margin: got {margin}, expected a relative depth in (0, 2]", EXIT_INVALID)
     data = _load(campaign)
+    t0 = time.perf_counter()
     report = run_solver(partial(diagnose, margin=margin), data, label="diagnose")
+    report = local_provenance("diagnose", report, campaign, time.perf_counter() - t0)
     write_json(report, out)
     if html is not None:
         from ..charts.diagnose import diagnosis_page

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -55,12 +56,15 @@ def identify_command(
     from functools import partial
 
     from solver.identify.report import solve_identification
+    from worker.execute import local_provenance
 
     if lobe_method not in LOBE_METHODS:
         fail(f"--lobe-method: got {lobe_method!r}, expected one of {', '.join(LOBE_METHODS)}", EXIT_INVALID)
     data = _load(campaign)
     solve = partial(solve_identification, lobe_method=None if lobe_method == "none" else lobe_method)
+    t0 = time.perf_counter()
     report = run_solver(solve, data, label="identify")
+    report = local_provenance("identify", report, campaign, time.perf_counter() - t0)
     write_json(report, out)
     if html is not None:
         from ..charts.identify import identification_page

@@ -161,8 +161,9 @@ async def test_identification_job_matches_the_direct_solver_and_charts_the_label
 
 
 def without_elapsed(obj):
+    """``obj`` without its computing times and its provenance (set by the service only)."""
     if isinstance(obj, dict):
-        return {k: without_elapsed(v) for k, v in obj.items() if k != "elapsed_s"}
+        return {k: without_elapsed(v) for k, v in obj.items() if k not in ("elapsed_s", "provenance")}
     if isinstance(obj, list):
         return [without_elapsed(v) for v in obj]
     return obj
