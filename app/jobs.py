@@ -135,9 +135,12 @@ class JobService:
         if limit and kind != "ping":
             try:
                 active = self.store.active_jobs(owner)
+                # a retry of a submit that was accepted is answered with its job, not refused
+                replay = (active >= limit and idempotency_key is not None
+                          and self.store.idempotent_job(owner, idempotency_key) is not None)
             except errors as exc:
                 raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
-            if active >= limit:
+            if active >= limit and not replay:
                 log_event(log, "job.refused", kind=kind, owner=owner, active=active, limit=limit)
                 raise TooManyJobs(f"{active} jobs of this key are queued or running, at most {limit} are "
                                   "allowed (MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY); retry when some have finished")

@@ -389,6 +389,11 @@ class RedisStore:
         job = self.get_job(jid)
         return job, outcome == "created"
 
+    def idempotent_job(self, owner: str, idempotency_key: str) -> Job | None:
+        """The job ``owner`` submitted with ``idempotency_key``, if any."""
+        job_id = self.r.get(self._k("idem", owner, idempotency_key))
+        return None if job_id is None else self.get_job(job_id, owner)
+
     def get_job(self, job_id: str, owner: str | None = None) -> Job | None:
         h = self.r.hgetall(self._k("job", job_id))
         if not h or (owner is not None and h.get("owner") != owner):

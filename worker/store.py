@@ -263,6 +263,13 @@ class Store:
             row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         return _job(row), True
 
+    def idempotent_job(self, owner: str, idempotency_key: str) -> Job | None:
+        """The job ``owner`` submitted with ``idempotency_key``, if any."""
+        row = self._conn().execute(
+            "SELECT * FROM jobs WHERE owner=? AND idempotency_key=?", (owner, idempotency_key)
+        ).fetchone()
+        return None if row is None else _job(row)
+
     def get_job(self, job_id: str, owner: str | None = None) -> Job | None:
         """The job ``job_id`` (None if absent, or owned by someone else when ``owner`` is given)."""
         row = self._conn().execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()

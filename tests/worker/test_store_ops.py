@@ -90,3 +90,11 @@ def test_queued_units_older_than_a_lease_are_listed_for_republishing(store):
     store.claim("w")
     assert store.queued_units(older_than_s=0.3) == []
     assert store.active_jobs("alice") == 1 and store.active_jobs("bob") == 0
+
+
+def test_the_job_of_an_idempotency_key_is_found_for_its_owner_only(store):
+    job, created = store.create_job("alice", "lobes", "{}", ["{}"], "h1", "key-1")
+    assert created
+    assert store.idempotent_job("alice", "key-1").id == job.id
+    assert store.idempotent_job("alice", "key-2") is None
+    assert store.idempotent_job("bob", "key-1") is None

@@ -63,6 +63,23 @@ async def test_active_jobs_per_key_is_429_and_stores_nothing(make_app, lobe_requ
         assert (await c.post("/v1/lobes", json=lobe_request(count=40))).status_code == 202
 
 
+async def test_a_replayed_submit_at_the_active_jobs_limit_returns_its_job(make_app, lobe_request):
+    app = make_app(max_active_jobs_per_key=1)  # no workers: the job stays queued
+    async with _client(app) as c:
+        body = lobe_request(count=30)
+        first = await c.post("/v1/lobes", json=body, headers={"Idempotency-Key": "k1"})
+        again = await c.post("/v1/lobes", json=body, headers={"Idempotency-Key": "k1"})
+        assert first.status_code == 202 and again.status_code == 202, again.text
+        assert again.headers["idempotent-replayed"] == "true"
+        assert again.json()["id"] == first.json()["id"]
+        # the same key with another body is still refused as such; a new key is over the limit
+        other = await c.post("/v1/lobes", json=lobe_request(count=31), headers={"Idempotency-Key": "k1"})
+        assert other.status_code == 422 and other.json()["type"] == "/problems/idempotency-key-reused"
+        fresh = await c.post("/v1/lobes", json=body, headers={"Idempotency-Key": "k2"})
+        assert fresh.status_code == 429
+        assert (await c.get("/v1/jobs")).json()["total"] == 1
+
+
 def _zip(files: dict[str, bytes]) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
