@@ -282,8 +282,9 @@ def with_provenance(store: Store, job_id: str, result_text: str, payload: dict |
     settings = {k: v for k, v in request.items() if isinstance(v, (str, int, float, bool, type(None)))}
     digested = request
     if job.kind in CAMPAIGN_KINDS and isinstance(payload, dict) and "campaign_sha256" in payload:
-        settings.update(report_settings(job.kind, result))
-        digested = campaign_request(str(payload["campaign_sha256"]), report_settings(job.kind, result))
+        method = report_settings(job.kind, result)
+        settings.update(method)
+        digested = campaign_request(str(payload["campaign_sha256"]), method)
     result["provenance"] = {
         "millstab_version": millstab_version(),
         "request_sha256": canonical_sha256(digested),
