@@ -512,7 +512,8 @@ class SpectralMap(_Model):
 
 
 class Provenance(_Model):
-    """How a result served by the web service was made, so that it can be rerun and compared."""
+    """How a result was made (by the web service, or by the CLI for identifications and diagnoses),
+    so that it can be rerun and compared."""
 
     millstab_version: str
     request_sha256: str = Field(description="SHA-256 of the request as canonical JSON (sorted keys, "
@@ -520,8 +521,9 @@ class Provenance(_Model):
     settings: dict[str, str | int | float | bool | None] = Field(
         description="The request's top-level scalar settings (method, discretization, revolutions, ...).")
     elapsed_s: float = Field(description="Wall time from the job's start to its result [s].")
-    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order.")
-    job_id: str
+    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order "
+                               "(``cli@<host>`` for a CLI run).")
+    job_id: str | None = Field(None, description="The service's job; null for a CLI run.")
 
 
 class LobeResult(_Model):
@@ -761,6 +763,11 @@ class SimulationResult(_Model):
     once_per_tooth: OncePerTooth | None = None
     spectrum: ForceSpectrum | None = None
     surface: SurfaceMap | None = None
+    diverged_at_s: float | None = Field(
+        None, description="Time at which the simulated response diverged (the record stops there) [s]; "
+        "null when it stayed bounded."
+    )
+    note: str | None = Field(None, description="Why the run stopped early (a diverged response), in words.")
     provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 
@@ -844,6 +851,8 @@ def simulation_result_from(result, record: list[str]) -> SimulationResult:
         once_per_tooth=OncePerTooth(period_s=float(result.period), x_m=_floats(once[:, 0]), y_m=_floats(once[:, 1])),
         spectrum=spectrum,
         surface=surface,
+        diverged_at_s=_opt(result.diverged_at),
+        note=result.note,
     )
 
 
