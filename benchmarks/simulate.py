@@ -20,7 +20,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from solver.kernels.simulate import warm  # noqa: E402
+from solver.simulate.warmup import warm  # noqa: E402
 from solver.model import Cut, CutLaw, MillingSystem, ModalSet, Tool  # noqa: E402
 from solver.simulate import modal_step, simulate_cut  # noqa: E402
 

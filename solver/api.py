@@ -27,7 +27,16 @@ def solve_lobes(request: spec.LobeRequest, progress: Progress | None = None) -> 
     lobes = compute_lobes(
         system, omega, request.max_axial_depth_mm * 1e-3, request.method, options, progress
     )
-    return spec.lobe_result_from(lobes)
+    return _speeds_as_requested(spec.lobe_result_from(lobes), request.spindle_speed_rpm.values())
+
+
+def _speeds_as_requested(result: spec.LobeResult, rpm: np.ndarray) -> spec.LobeResult:
+    """The boundary at the speeds as requested: the round trip through rad/s would turn 8000
+    into 7999.999999999999."""
+    if len(result.boundary) != len(rpm):
+        return result
+    boundary = [p.model_copy(update={"spindle_speed_rpm": float(n)}) for p, n in zip(result.boundary, rpm)]
+    return result.model_copy(update={"boundary": boundary})
 
 
 def solve_identification(campaign, progress: Progress | None = None):

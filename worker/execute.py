@@ -169,7 +169,8 @@ def run_unit(store: Store, unit: Unit, time_limit_s: float | None = None,
     if results is None:
         state = store.job_state(unit.job_id)
         return "unit-done" if state == "running" else ("lost" if state is None else state)
-    merged = results[0] if kind.merge is None else dumps(kind.merge([json.loads(r) for r in results]))
+    merged = (results[0] if kind.merge is None
+              else dumps(kind.merge([json.loads(r) for r in results], json.loads(unit.payload))))
     store.complete_job(unit.job_id, merged)
     return "succeeded"
 

@@ -29,7 +29,9 @@ class JobKind:
         ``split(request_json, chunk_size) -> list of request_json``: chunks that run in parallel.
         None: the job is one unit.
     merge : callable or None
-        ``merge(list of result_json) -> result_json``: the job result from its chunk results.
+        ``merge(list of result_json, chunk_request_json) -> result_json``: the job result from
+        its chunk results (``chunk_request_json``: the request of one chunk, for what is the
+        same in every chunk).
     public : bool
         Whether clients may submit it (``ping`` is the health check's own kind).
     """
@@ -72,12 +74,31 @@ def split_lobes(request: dict, chunk_size: int) -> list[dict]:
     return out
 
 
-def merge_lobes(results: list[dict]) -> dict:
+def _resolution_warnings(boundary: list[dict], request: dict) -> list[str]:
+    """The time-domain resolution warning of :mod:`solver.stability` for these boundary points."""
+    from types import SimpleNamespace
+
+    from solver.spec import LobeRequest
+    from solver.stability import resolution_warnings
+
+    req = LobeRequest.model_validate(request)
+    # the warning reads only the speeds [rad/s] and the chatter frequencies [Hz] of the boundary
+    lobes = SimpleNamespace(
+        omega_spindle=np.array([p["spindle_speed_rpm"] for p in boundary], dtype=float) * 2 * np.pi / 60,
+        chatter_freq=np.array([np.nan if p["chatter_frequency_hz"] is None else p["chatter_frequency_hz"]
+                               for p in boundary], dtype=float),
+    )
+    return list(resolution_warnings(lobes, req.system.tool.flutes, req.discretization))
+
+
+def merge_lobes(results: list[dict], chunk_request: dict | None = None) -> dict:
     """Merge the lobe results of consecutive speed chunks into one result.
 
     The boundary points are concatenated in speed order; the per-lobe curves (zoa) are joined by
     lobe number; spectral maps are joined along the speed axis when their depth grids agree;
-    ``elapsed_s`` is the sum of the chunks' computing times.
+    ``elapsed_s`` is the sum of the chunks' computing times. The time-domain methods' resolution
+    warning is counted again over all the speeds (``chunk_request`` gives flutes and
+    discretization); other warnings are kept once each.
     """
     if len(results) == 1:
         return results[0]
@@ -85,7 +106,14 @@ def merge_lobes(results: list[dict]) -> dict:
     merged: dict[str, Any] = {k: v for k, v in first.items()}
     merged["boundary"] = [p for r in results for p in r["boundary"]]
     merged["elapsed_s"] = float(sum(r.get("elapsed_s", 0.0) for r in results))
-    merged["warnings"] = [w for r in results for w in r.get("warnings", [])]
+    warnings: list[str] = []
+    time_domain = first.get("method") in ("sdm", "fdm", "krylov") and chunk_request is not None
+    for r in results:
+        own = set(_resolution_warnings(r["boundary"], chunk_request)) if time_domain else set()
+        warnings += [w for w in r.get("warnings", []) if w not in own and w not in warnings]
+    if time_domain:
+        warnings += _resolution_warnings(merged["boundary"], chunk_request)
+    merged["warnings"] = warnings
     if all(r.get("lobes") is not None for r in results):
         by_number: dict[int, dict[tuple, tuple]] = {}
         for r in results:

@@ -11,7 +11,7 @@ import time
 
 #: modules whose ``warm()`` compiles their kernels on tiny inputs
 KERNEL_MODULES: tuple[str, ...] = (
-    "solver.kernels.simulate",
+    "solver.simulate.warmup",  # the time-domain kernels, driven through simulate_cut
     "solver.kernels.frequency",
     "solver.kernels.stability",
 )

@@ -29,7 +29,7 @@ from fastapi.responses import JSONResponse, Response
 from ..jobs import JobService
 from .deps import get_owner, get_service, get_settings
 from .models import CampaignList, CampaignSummary, DiagnosisRequest, IdentificationRequest, JobStatus
-from .problems import ApiProblem, responses
+from .problems import ApiProblem, json_body, responses
 from .settings import ApiSettings
 
 router = APIRouter()
@@ -220,17 +220,17 @@ def delete_campaign(campaign_id: str, owner: Owner, settings: Settings_):
     return Response(status_code=204)
 
 
-@router.post("/v1/identifications", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/identifications", status_code=202, dependencies=[Depends(json_body)], response_model=JobStatus, tags=["jobs"],
              summary="Submit an identification job on a stored campaign (millstab.identification/1 result)",
-             responses={**responses(401, 404, 413, 422)})
+             responses={**responses(400, 401, 404, 413, 415, 422)})
 def submit_identification(body: IdentificationRequest, owner: Owner, service: Service, settings: Settings_,
                           idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
     return _submit_on_campaign(service, settings, owner, "identify", body.campaign_id, idempotency_key)
 
 
-@router.post("/v1/diagnoses", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/diagnoses", status_code=202, dependencies=[Depends(json_body)], response_model=JobStatus, tags=["jobs"],
              summary="Submit a diagnosis job on a stored campaign (millstab.diagnosis/1 result)",
-             responses={**responses(401, 404, 413, 422)})
+             responses={**responses(400, 401, 404, 413, 415, 422)})
 def submit_diagnosis(body: DiagnosisRequest, owner: Owner, service: Service, settings: Settings_,
                      idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
     return _submit_on_campaign(service, settings, owner, "diagnose", body.campaign_id, idempotency_key)

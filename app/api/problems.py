@@ -12,6 +12,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from worker.execute import problem
 
+from ..validation import field_errors
+
 PROBLEM_JSON = "application/problem+json"
 
 
@@ -63,6 +65,29 @@ _TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not 
            503: "Service unavailable"}
 
 
+def json_body(request: Request) -> None:
+    """Dependency of the routes that take a JSON body: any other declared media type is refused
+    with 415 (a body without a Content-Type is read as JSON)."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype and ctype != "application/json" and not (ctype.startswith("application/") and ctype.endswith("+json")):
+        raise ApiProblem(415, "Unsupported media type", f"send the request as JSON with Content-Type "
+                         f"application/json (got {ctype})", "/problems/unsupported-media-type")
+
+
+def _json_problem(error: dict, body, path: str) -> dict:
+    """422 for a body that is not valid JSON, naming line and column as a JSON parser does."""
+    loc = error.get("loc", ())
+    pos = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else 0
+    text = body.decode("utf-8", "replace") if isinstance(body, bytes) else str(body or "")
+    line = text.count("\n", 0, pos) + 1
+    column = pos - (text.rfind("\n", 0, pos) + 1) + 1
+    reason = (error.get("ctx") or {}).get("error", "JSON decode error")
+    where = f"line {line}, column {column}"
+    return problem(422, "Invalid request", f"the body is not valid JSON ({where}: {reason})",
+                   "/problems/invalid-json", instance=path,
+                   errors=[{"field": "(body)", "message": f"{where}: {reason}", "where": where}])
+
+
 def install(app: FastAPI) -> None:
     """Register the handlers that turn every error into problem+json."""
 
@@ -72,18 +97,11 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
-        errors = []
-        for e in exc.errors():
-            loc = list(e.get("loc", ()))
-            if loc and loc[0] == "body":
-                loc = loc[1:]
-            got = e.get("input")
-            if isinstance(got, (dict, list)):
-                got = type(got).__name__
-            elif not isinstance(got, (str, int, float, bool, type(None))):
-                got = str(got)
-            errors.append({"field": ".".join(str(p) for p in loc) or "(body)",
-                           "message": str(e.get("msg", "")).removeprefix("Value error, "), "value": got})
+        raw = exc.errors()
+        bad_json = next((e for e in raw if e.get("type") == "json_invalid"), None)
+        if bad_json is not None:
+            return problem_response(_json_problem(bad_json, exc.body, request.url.path))
+        errors = field_errors(raw, skip_prefix=("body",))
         body = problem(422, "Invalid request", "; ".join(f"{x['field']}: {x['message']}" for x in errors),
                        "/problems/invalid-input", errors=errors, instance=request.url.path)
         return problem_response(body)

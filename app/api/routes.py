@@ -18,7 +18,7 @@ from ..jobs import JobService, job_view
 from .charts import figure_data, figures
 from .deps import get_owner, get_service, get_settings
 from .models import ExampleInfo, Health, JobList, JobStatus
-from .problems import ApiProblem, responses
+from .problems import ApiProblem, json_body, responses
 from .settings import ApiSettings
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
@@ -34,6 +34,8 @@ IdemKey = Annotated[
 ]
 
 _AUTH = responses(401)
+#: the routes that take a JSON body refuse other media types (415)
+JSON_BODY = [Depends(json_body)]
 
 
 def submit_response(service: JobService, owner: str, kind: str, body, key: str | None,
@@ -52,16 +54,16 @@ def submit_response(service: JobService, owner: str, kind: str, body, key: str |
     return JSONResponse(view, status_code=202, headers=headers)
 
 
-@router.post("/v1/lobes", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/lobes", status_code=202, dependencies=JSON_BODY, response_model=JobStatus, tags=["jobs"],
              summary="Submit a stability lobe job (millstab.lobes/1)",
-             responses={**_AUTH, **responses(413, 422)})
+             responses={**_AUTH, **responses(413, 415, 422)})
 def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
     return submit_response(service, owner, "lobes", body, idempotency_key)
 
 
-@router.post("/v1/simulations", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/simulations", status_code=202, dependencies=JSON_BODY, response_model=JobStatus, tags=["jobs"],
              summary="Submit a time-domain simulation job (millstab.simulate/1)",
-             responses={**_AUTH, **responses(413, 422)})
+             responses={**_AUTH, **responses(413, 415, 422)})
 def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Service,
                       idempotency_key: IdemKey = None):
     return submit_response(service, owner, "simulate", body, idempotency_key)

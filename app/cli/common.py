@@ -14,6 +14,8 @@ from pydantic import BaseModel, ValidationError
 
 from solver.errors import InvalidInputError
 
+from ..validation import field_errors, format_errors
+
 M = TypeVar("M", bound=BaseModel)
 
 EXIT_INVALID = 2
@@ -21,15 +23,8 @@ EXIT_FAILURE = 1
 
 
 def format_validation_error(err: ValidationError) -> str:
-    """One line per problem: ``path: message (got value)``."""
-    lines = []
-    for e in err.errors():
-        path = ".".join(str(p) for p in e["loc"]) or "(document)"
-        got = e.get("input")
-        shown = json.dumps(got)[:80] if not isinstance(got, (dict, list)) else type(got).__name__
-        msg = e["msg"].removeprefix("Value error, ")
-        lines.append(f"{path}: {msg} (got {shown})")
-    return "\n".join(lines)
+    """One line per invalid field: ``path: message (got value)``."""
+    return format_errors(field_errors(err.errors()))
 
 
 def fail(message: str, code: int = EXIT_INVALID) -> None:

@@ -344,20 +344,3 @@ def simulate_steps(
         for i in range(10 + nf):
             last[i] = cur[i]
     return OK
-
-
-def warm() -> None:
-    """Compile (or load from cache) the kernels on a tiny cut."""
-    from ..model import CutLaw, Cut, MillingSystem, ModalSet, Tool
-    from ..simulate import simulate_cut
-
-    modes = ModalSet(np.array([2 * np.pi * 1000.0]), np.array([0.02]), np.array([1e7]),
-                     np.array([[1.0, 0.0, 0.0]]))
-    system = MillingSystem(
-        tool=Tool(diameter=0.01, flutes=2, helix=0.0, pitch=np.full(2, np.pi)),
-        law=CutLaw(K_t=6e8, K_r=2e8),
-        machine=modes,
-        workpiece=modes,
-        cut=Cut(radial_depth=0.005, feed_per_tooth=1e-4, down_milling=True),
-    )
-    simulate_cut(system, 2 * np.pi * 10000 / 60, 1e-3, revolutions=4, sample_rate=20000.0)
