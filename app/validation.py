@@ -110,6 +110,7 @@ def format_errors(errors: list[dict]) -> str:
     """One line per field: ``path: message (got value)``."""
     lines = []
     for e in errors:
-        got = f" (got {json.dumps(e['value'])[:80]})" if "value" in e else ""
+        shown = "value" in e and not e["message"].startswith("got ")
+        got = f" (got {json.dumps(e['value'])[:80]})" if shown else ""
         lines.append(f"{e['field']}: {e['message']}{got}")
     return "\n".join(lines)

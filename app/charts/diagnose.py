@@ -69,7 +69,8 @@ def diagnosis_page(report: DiagnosisReport, title: str = "diagnosis") -> str:
     figs = [boundary_figure(report, b) for b in report.boundaries]
     if report.hypotheses:
         figs.append(hypotheses_figure(report))
-    parts = [f.to_html(include_plotlyjs=(i == 0), full_html=False) for i, f in enumerate(figs)]
+    from .page import figure_page
+
     esc = _html.escape
     where = "".join(f"<li>{esc(w.what)}{'' if w.significant else ' (within noise)'}</li>" for w in report.where)
     b, a = report.fit.before, report.fit.after
@@ -78,13 +79,11 @@ def diagnosis_page(report: DiagnosisReport, title: str = "diagnosis") -> str:
         return "n/a" if v is None else f"{v:.3f}"
 
     table = (
-        "<table border='1' cellpadding='4'><tr><th></th><th>label accuracy</th><th>force nrmse</th></tr>"
+        "<table><tr><th></th><th>label accuracy</th><th>force nrmse</th></tr>"
         f"<tr><td>nominal</td><td>{num(b.label_accuracy)}</td><td>{num(b.force_nrmse)}</td></tr>"
         f"<tr><td>corrected</td><td>{num(a.label_accuracy)}</td><td>{num(a.force_nrmse)}</td></tr></table>"
     )
-    return (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>" + esc(title) + "</title></head><body>"
-        + f"<h1>{esc(title)}</h1><p>selected: <b>{esc(', '.join(report.selected))}</b></p>"
-        + f"<h2>Where the nominal model misses</h2><ul>{where or '<li>nowhere</li>'}</ul>"
-        + f"<h2>Fit</h2>{table}" + "".join(parts) + "</body></html>\n"
-    )
+    intro = (f"<p>selected: <b>{esc(', '.join(report.selected))}</b></p>"
+             f"<h2>Where the nominal model misses</h2><ul>{where or '<li>nowhere</li>'}</ul>"
+             f"<h2>Fit</h2>{table}")
+    return figure_page(f"Diagnosis: {title}", figs, intro)

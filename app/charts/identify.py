@@ -202,13 +202,6 @@ def identification_page(report: IdentificationReport, data: CampaignData) -> str
         figs.insert(0, frf_figure(report, data))
     if report.cutting is not None:
         figs.append(coefficient_figure(report))
-    parts = [f.to_html(include_plotlyjs=(i == 0), full_html=False) for i, f in enumerate(figs)]
-    title = data.campaign.title or "identification"
-    return (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>" + _esc(title) + "</title></head><body>"
-        + f"<h1>{_esc(title)}</h1>" + "".join(parts) + "</body></html>\n"
-    )
+    from .page import figure_page
 
-
-def _esc(s: str) -> str:
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return figure_page(f"Identification: {data.campaign.title or 'campaign'}", figs)

@@ -104,9 +104,11 @@ def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
 
 def simulation_page(result: spec.SimulationResult) -> str:
     """A self-contained HTML page with every chart (plotly.js inlined once)."""
-    parts = []
-    for i, fig in enumerate(simulation_figures(result).values()):
-        parts.append(fig.to_html(include_plotlyjs=(i == 0), full_html=False))
-    title = "millstab simulation"
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title></head>"
-            f"<body><h1>{title}</h1>" + "".join(parts) + "</body></html>")
+    from .page import figure_page
+
+    title = "Simulation"
+    if result.spindle_speed_rpm is not None and result.axial_depth_mm is not None:
+        title += f" at {result.spindle_speed_rpm:.0f} rpm, {result.axial_depth_mm:.3g} mm"
+    verdict = "stable" if result.stable else (
+        "chatter" + (f" at {result.chatter_frequency_hz:.0f} Hz" if result.chatter_frequency_hz else ""))
+    return figure_page(title, list(simulation_figures(result).values()), f"<p>Verdict: <b>{verdict}</b></p>")

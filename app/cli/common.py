@@ -61,6 +61,18 @@ def write_json(data: BaseModel | dict, out: Path | None) -> None:
     write_text_atomic(Path(out), text + "\n")
 
 
+def emit(kind: str, result: BaseModel | dict, out: Path | None) -> dict:
+    """Write a result (``write_json``) and, when it goes to a file, one summary line on stderr;
+    returns the result as plain data."""
+    from .summary import SUMMARIES
+
+    data = json.loads(result.model_dump_json()) if isinstance(result, BaseModel) else result
+    write_json(data, out)
+    if out is not None:
+        typer.echo(f"{SUMMARIES[kind](data)} -> {out}", err=True)
+    return data
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename: never half-written."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,8 @@ from typing import Optional
 
 import typer
 
-from .common import EXIT_INVALID, fail, run_solver, write_json, write_text_atomic
+from .common import EXIT_INVALID, emit, fail, run_solver, write_text_atomic
+from .remote import run_remote_on_campaign, server_option
 
 
 def diagnose_command(
@@ -19,6 +20,7 @@ def diagnose_command(
         0.1, "--margin",
         help="Label margin s: P(chatter) = logistic(ln(a/a_lim)/s), a relative depth in (0, 2].",
     ),
+    server: Optional[str] = server_option(),
 ) -> None:
     """Diagnosis: compare every cut with the nominal model, locate the mismatches, fit the candidate
     effects (workpiece mode, temperature softening, ...), select by BIC and cross-validation, and
@@ -29,8 +31,16 @@ def diagnose_command(
     if not (0 < margin <= 2):
         fail(f"--margin: got {margin}, expected a relative depth in (0, 2]", EXIT_INVALID)
     data = _load(campaign)
-    report = run_solver(partial(diagnose, margin=margin), data, label="diagnose")
-    write_json(report, out)
+    if server:
+        from solver.diagnose.report import DiagnosisReport, LABEL_MARGIN
+
+        if margin != LABEL_MARGIN:
+            fail(f"--margin: the service diagnoses with the default margin {LABEL_MARGIN}; run without "
+                 "--server for another", EXIT_INVALID)
+        report = DiagnosisReport.model_validate(run_remote_on_campaign(server, "diagnose", campaign, "diagnose"))
+    else:
+        report = run_solver(partial(diagnose, margin=margin), data, label="diagnose")
+    emit("diagnose", report, out)
     if html is not None:
         from ..charts.diagnose import diagnosis_page
 

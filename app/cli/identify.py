@@ -7,7 +7,8 @@ from typing import Optional
 
 import typer
 
-from .common import EXIT_INVALID, fail, run_solver, write_json, write_text_atomic
+from .common import EXIT_INVALID, emit, fail, run_solver, write_text_atomic
+from .remote import run_remote_on_campaign, server_option
 
 campaign_app = typer.Typer(help="Campaign folders and zips.", no_args_is_help=True)
 
@@ -49,6 +50,7 @@ def identify_command(
         help="Method of the predicted stability boundary over the campaign's speeds: "
         + ", ".join(LOBE_METHODS) + " (none: no prediction).",
     ),
+    server: Optional[str] = server_option(),
 ) -> None:
     """Identification: machine modes from FRFs, cutting coefficients, chatter labels of the cuts,
     and the stability boundary the identified model predicts, with the cuts overlaid."""
@@ -59,9 +61,17 @@ def identify_command(
     if lobe_method not in LOBE_METHODS:
         fail(f"--lobe-method: got {lobe_method!r}, expected one of {', '.join(LOBE_METHODS)}", EXIT_INVALID)
     data = _load(campaign)
-    solve = partial(solve_identification, lobe_method=None if lobe_method == "none" else lobe_method)
-    report = run_solver(solve, data, label="identify")
-    write_json(report, out)
+    if server:
+        if lobe_method != "zoa":
+            fail("--lobe-method: the service predicts the boundary with zoa; run without --server "
+                 f"for {lobe_method}", EXIT_INVALID)
+        from solver.identify.report import IdentificationReport
+
+        report = IdentificationReport.model_validate(run_remote_on_campaign(server, "identify", campaign, "identify"))
+    else:
+        solve = partial(solve_identification, lobe_method=None if lobe_method == "none" else lobe_method)
+        report = run_solver(solve, data, label="identify")
+    emit("identify", report, out)
     if html is not None:
         from ..charts.identify import identification_page
 

@@ -7,28 +7,33 @@ from typing import Optional
 
 import typer
 
-from .common import load_request, run_solver, write_json, write_text_atomic
+from .common import emit, load_request, run_solver, write_text_atomic
+from .remote import run_remote, server_option
 
 
 def lobes_command(
-    request: Path = typer.Argument(..., help="A lobe request (millstab.lobes/1), JSON."),
+    request: Path = typer.Argument(..., metavar="REQUEST.json", help="A lobe request (millstab.lobes/1), JSON."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the result JSON here (default stdout)."),
     html: Optional[Path] = typer.Option(None, "--html", help="Write a self-contained Plotly page here."),
+    server: Optional[str] = server_option(),
 ) -> None:
     """Stability lobe diagram: the largest chatter-free axial depth at each spindle speed."""
     from solver import spec
     from solver.api import solve_lobes
 
     req = load_request(request, spec.LobeRequest)
-    result = run_solver(solve_lobes, req, label="lobes")
+    if server:
+        result = spec.LobeResult.model_validate(run_remote(server, "lobes", req.model_dump(mode="json"), "lobes"))
+    else:
+        result = run_solver(solve_lobes, req, label="lobes")
     for warning in result.warnings:
         typer.echo(f"warning: {warning}", err=True)
-    write_json(result, out)
+    emit("lobes", result, out)
     if html is not None:
         from ..charts.lobes import lobe_figure
+        from ..charts.page import figure_page
 
-        fig = lobe_figure(result)
-        write_text_atomic(html, fig.to_html(include_plotlyjs=True, full_html=True))
+        write_text_atomic(html, figure_page("Stability lobes", [lobe_figure(result)]))
 
 
 def register(cli: typer.Typer) -> None:

@@ -10,6 +10,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import typer  # noqa: E402
 
+from . import check  # noqa: E402
 from . import diagnose  # noqa: E402
 from . import identify  # noqa: E402
 from . import lobes  # noqa: E402
@@ -22,6 +23,8 @@ cli = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain click help: the rich panels list --help with a "<bool>" type column
+    rich_markup_mode=None,
 )
 
 
@@ -35,6 +38,7 @@ identify.register(cli)
 diagnose.register(cli)
 serve.register(cli)
 simulate.register(cli)
+check.register(cli)
 
 
 def main() -> None:

@@ -27,7 +27,7 @@ from pydantic import ValidationError
 
 from .. import model
 from .frf import read_frf_csv, read_frf_uff, write_frf_csv, write_frf_uff
-from .models import Campaign, consistency_problems
+from .models import Campaign, consistency_problems, reference_problems
 from .problems import CampaignError, FileProblems, Problem, with_lines
 from .signals import SIGNAL_FORMATS, Recording, read_signals, write_signals
 
@@ -231,6 +231,9 @@ def _read_from(src: _Source) -> CampaignData:
             shown = "" if isinstance(got, (dict, list)) else f" (got {json.dumps(got, default=str)[:60]})"
             loc = tuple(e["loc"])
             problems.append(Problem(CAMPAIGN_FILE, _json_path(loc), msg + shown))
+        # the cross-references too, so that one check lists every problem
+        reported = {p.where for p in problems}
+        problems += [Problem(CAMPAIGN_FILE, path, m) for path, m in reference_problems(doc) if path not in reported]
         raise CampaignError(with_lines(problems, CAMPAIGN_FILE, text)) from None
 
     problems = [Problem(CAMPAIGN_FILE, p, m) for p, m in consistency_problems(camp)]

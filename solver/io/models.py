@@ -107,25 +107,43 @@ class Campaign(_Model):
             return None
 
 
+def reference_problems(doc: dict) -> list[tuple[str, str]]:
+    """Duplicate ids and unknown workpieces of a campaign document, read from the raw JSON, so
+    that they are reported together with its schema problems: ``(json path, message)`` pairs.
+    Entries that are not objects, and ids that are not strings, are left to the schema."""
+    out: list[tuple[str, str]] = []
+
+    def entries(name: str) -> list[tuple[int, dict]]:
+        items = doc.get(name)
+        return [(i, e) for i, e in enumerate(items) if isinstance(e, dict)] if isinstance(items, list) else []
+
+    for name in ("frfs", "cuts"):
+        seen: dict[str, int] = {}
+        for i, e in entries(name):
+            ident = e.get("id")
+            if not isinstance(ident, str):
+                continue
+            if ident in seen:
+                out.append((f"{name}[{i}].id", f"duplicate id {ident!r} (also {name}[{seen[ident]}])"))
+            else:
+                seen[ident] = i
+    workpieces = doc.get("workpieces")
+    names = sorted(workpieces) if isinstance(workpieces, dict) else []
+    for i, cut in entries("cuts"):
+        ref = cut.get("workpiece")
+        if isinstance(ref, str) and ref not in names:
+            known = ", ".join(names) or "none defined"
+            out.append((f"cuts[{i}].workpiece", f"got {ref!r}, expected one of the workpieces ({known})"))
+    return out
+
+
 def consistency_problems(c: Campaign) -> list[tuple[str, str]]:
     """Cross-field problems of a campaign that parsed: ``(json path, message)`` pairs."""
-    out: list[tuple[str, str]] = []
-    seen: dict[str, int] = {}
-    for i, f in enumerate(c.frfs):
-        if f.id in seen:
-            out.append((f"frfs[{i}].id", f"duplicate id {f.id!r} (also frfs[{seen[f.id]}])"))
-        seen[f.id] = i
-    seen = {}
+    doc = {"frfs": [{"id": f.id} for f in c.frfs], "workpieces": dict.fromkeys(c.workpieces),
+           "cuts": [{"id": cut.id, "workpiece": cut.workpiece} for cut in c.cuts]}
+    out = reference_problems(doc)
     diameter = None if c.model is None else c.model.system.tool.diameter_mm
     for i, cut in enumerate(c.cuts):
-        if cut.id in seen:
-            out.append((f"cuts[{i}].id", f"duplicate id {cut.id!r} (also cuts[{seen[cut.id]}])"))
-        seen[cut.id] = i
-        if cut.workpiece is not None and cut.workpiece not in c.workpieces:
-            known = ", ".join(sorted(c.workpieces)) or "none defined"
-            out.append(
-                (f"cuts[{i}].workpiece", f"got {cut.workpiece!r}, expected one of the workpieces ({known})")
-            )
         if diameter is not None and cut.radial_depth_mm is not None and cut.radial_depth_mm > diameter * (1 + 1e-12):
             out.append(
                 (f"cuts[{i}].radial_depth_mm",

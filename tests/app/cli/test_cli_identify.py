@@ -51,6 +51,31 @@ def test_check_lists_every_problem_with_exit_2(tmp_path):
     assert "Traceback" not in p.stderr
 
 
+def test_check_lists_cross_references_with_the_schema_problems(tmp_path):
+    camp = tmp_path / "bad"
+    camp.mkdir()
+    cut = {"spindle_speed_rpm": 8000, "axial_depth_mm": 1}
+    (camp / "campaign.json").write_text(json.dumps({
+        "format": "millstab.campaign/1",
+        "cuts": [{"id": "a", **cut, "workpiece": "thin_wall"}, {"id": "a", **cut, "axial_depth_mm": -2}],
+    }))
+    p = _run("campaign", "check", str(camp))
+    assert p.returncode == 2
+    # the schema problem, the duplicate id and the unknown workpiece, in one check
+    assert "cuts[1].axial_depth_mm" in p.stderr
+    assert "duplicate id 'a' (also cuts[0])" in p.stderr
+    assert "got 'thin_wall', expected one of the workpieces (none defined)" in p.stderr
+    assert "3 problem(s)" in p.stderr
+
+
+def test_identify_with_out_prints_one_summary_line(tmp_path):
+    out = tmp_path / "report.json"
+    p = _run("identify", str(_campaign(tmp_path)), "--out", str(out), "--lobe-method", "none")
+    assert p.returncode == 0, p.stderr
+    [line] = [ln for ln in p.stderr.splitlines() if ln.startswith("identify:")]
+    assert line.endswith(f"-> {out}") and "modes" in line and "Kt" in line
+
+
 def test_check_the_bundled_seed_paper_campaign():
     p = _run("campaign", "check", str(REPO / "tests" / "data" / "seed-paper-stability"))
     assert p.returncode == 0 and "cuts: 104 (stable 82, chatter 22" in p.stdout

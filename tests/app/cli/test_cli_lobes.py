@@ -43,7 +43,10 @@ def test_valid_request_writes_a_valid_result_and_a_chart(tmp_path):
     assert min(d for d in depths if d is not None) == pytest.approx(0.2980, rel=2e-3)
     assert all(p.bifurcation == "hopf" for p in result.boundary if p.axial_depth_limit_mm is not None)
     page = html.read_text(encoding="utf-8")
-    assert "<html>" in page[:100] and "Plotly.newPlot" in page and "boundary (zoa)" in page
+    assert page.startswith("<!DOCTYPE html>") and "Plotly.newPlot" in page and "boundary (zoa)" in page
+    # a titled page in the dashboard's look (its style sheet and header bar)
+    assert "<title>Stability lobes - millstab</title>" in page and "<header><h1>millstab</h1>" in page
+    assert "font-family: system-ui" in page
 
 
 def test_result_goes_to_stdout_without_out(tmp_path):

@@ -1,0 +1,78 @@
+"""What every command prints besides its result: a summary line with ``--out``, clean help,
+messages naming the real field."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+from typer.testing import CliRunner
+
+from app.cli.main import cli
+
+from _service_kit import benchmark_lobe_request
+
+
+def _run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def _write(tmp_path, data, name="req.json"):
+    p = tmp_path / name
+    p.write_text(json.dumps(data), encoding="utf-8")
+    return p
+
+
+def test_lobes_with_out_prints_the_minimum_and_its_speed(tmp_path):
+    out = tmp_path / "res.json"
+    r = _run("lobes", _write(tmp_path, benchmark_lobe_request(count=201)), "--out", out)
+    assert r.exit_code == 0, r.output
+    assert r.stdout == ""
+    [line] = r.stderr.strip().splitlines()
+    result = json.loads(out.read_text())
+    low = min((p for p in result["boundary"] if p["axial_depth_limit_mm"] is not None),
+              key=lambda p: p["axial_depth_limit_mm"])
+    assert line.startswith("lobes (zoa, 201 speeds): minimum depth limit 0.298 mm at ")
+    assert f"at {low['spindle_speed_rpm']:.0f} rpm" in line and line.endswith(f"-> {out}")
+
+
+def test_lobes_stable_everywhere_says_so(tmp_path):
+    req = benchmark_lobe_request(count=5) | {"max_axial_depth_mm": 0.1}
+    r = _run("lobes", _write(tmp_path, req), "--out", tmp_path / "r.json")
+    assert "stable up to the maximum depth at every speed" in r.stderr
+
+
+def test_without_out_the_result_is_alone_on_stdout(tmp_path):
+    r = _run("lobes", _write(tmp_path, benchmark_lobe_request(count=3)))
+    assert r.exit_code == 0 and json.loads(r.stdout)["format"] == "millstab.lobes-result/1"
+    assert "minimum depth limit" not in r.stderr
+
+
+@pytest.mark.parametrize("command", [[], ["lobes"], ["simulate"], ["identify"], ["diagnose"], ["campaign", "check"],
+                                     ["check"]])
+def test_help_lists_no_type_for_help(command):
+    r = _run(*command, "--help")
+    assert r.exit_code == 0, r.output
+    assert re.search(r"--help\s+Show this message", r.stdout), r.stdout
+    assert "<bool>" not in r.stdout and "BOOLEAN" not in r.stdout
+
+
+def test_cli_message_names_the_cross_field(tmp_path):
+    req = benchmark_lobe_request(count=3)
+    req["operation"]["radial_depth_mm"] = 12.0
+    r = _run("lobes", _write(tmp_path, req))
+    assert r.exit_code == 2
+    assert "operation.radial_depth_mm: got 12.0, expected at most the tool diameter (10.0)\n" in r.stderr
+    assert "(body)" not in r.stderr and "(document)" not in r.stderr
+
+
+def test_cli_message_has_no_union_branches_or_type_names(tmp_path):
+    req = benchmark_lobe_request(count=3)
+    req["system"]["machine"]["modes"][0]["direction"] = "q"
+    del req["system"]["tool"]
+    r = _run("lobes", _write(tmp_path, req))
+    assert r.exit_code == 2
+    assert "system.machine.modes.0.direction: Input should be 'x', 'y' or 'z', or a valid list (got \"q\")" in r.stderr
+    assert "system.tool: Field required\n" in r.stderr
+    assert "literal[" not in r.stderr and "(got dict)" not in r.stderr
