@@ -96,7 +96,8 @@ def merge_lobes(results: list[dict], chunk_request: dict | None = None) -> dict:
 
     The boundary points are concatenated in speed order; the per-lobe curves (zoa) are joined by
     lobe number; spectral maps are joined along the speed axis when their depth grids agree;
-    ``elapsed_s`` is the sum of the chunks' computing times. The time-domain methods' resolution
+    ``elapsed_s`` is the sum of the chunks' computing times; the boundary's speeds are those of
+    the whole request (as a request in one piece gives them). The time-domain methods' resolution
     warning is counted again over all the speeds (``chunk_request`` gives flutes and
     discretization); other warnings are kept once each.
     """
@@ -104,7 +105,11 @@ def merge_lobes(results: list[dict], chunk_request: dict | None = None) -> dict:
         return results[0]
     first = results[0]
     merged: dict[str, Any] = {k: v for k, v in first.items()}
-    merged["boundary"] = [p for r in results for p in r["boundary"]]
+    boundary = [p for r in results for p in r["boundary"]]
+    # the speeds of the whole request: a chunk re-spaces its speeds from its own ends, a few ulp
+    # off; the first and the last speed are the request's start and stop exactly
+    grid = np.linspace(boundary[0]["spindle_speed_rpm"], boundary[-1]["spindle_speed_rpm"], len(boundary))
+    merged["boundary"] = [{**p, "spindle_speed_rpm": float(n)} for p, n in zip(boundary, grid)]
     merged["elapsed_s"] = float(sum(r.get("elapsed_s", 0.0) for r in results))
     warnings: list[str] = []
     time_domain = first.get("method") in ("sdm", "fdm", "krylov") and chunk_request is not None

@@ -63,8 +63,8 @@ async def test_large_lobe_job_is_chunked_and_merged_exactly(client, app, lobe_re
     want = direct(body)
     got_rpm = [p["spindle_speed_rpm"] for p in result["boundary"]]
     want_rpm = [p["spindle_speed_rpm"] for p in want["boundary"]]
-    # chunk speeds are re-spaced from their own ends: equal to rounding (1e-9 rpm of 25000)
-    assert got_rpm == pytest.approx(want_rpm, rel=1e-12, abs=1e-8)
+    # the speeds as the request in one piece gives them (chunks re-space theirs, the merge does not)
+    assert got_rpm == want_rpm
     for g, w in zip(result["boundary"], want["boundary"]):
         if w["axial_depth_limit_mm"] is None:
             assert g["axial_depth_limit_mm"] is None
