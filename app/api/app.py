@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from ..jobs import JobService
-from . import problems
+from . import openapi, problems
 from .limits import BodyLimit
 from .campaigns import router as campaign_router
 from .routes import router
@@ -68,7 +68,8 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         version=_version(),
         summary="Milling stability: lobe diagrams and time-domain simulation as jobs.",
         description="Submit a job, follow it (`/v1/jobs/{id}`, server-sent `/events`), read its result "
-        "and chart. Errors are RFC 9457 problem details. See docs/service.md.",
+        "and chart. Errors are RFC 9457 problem details. An `X-API-Key` header is needed except for calls "
+        "from localhost to a service in the embedded mode. See docs/service.md.",
         lifespan=lifespan,
     )
     app.state.settings = settings
@@ -77,6 +78,7 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
     app.state.stopping = threading.Event()
     app.state.workers = None
     problems.install(app)
+    openapi.install(app)
     app.include_router(router)
     app.include_router(campaign_router)
 

@@ -65,6 +65,19 @@ _TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not 
            503: "Service unavailable"}
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the OpenAPI document gives the request's path (Starlette's 405 names only the
+    first route's); empty for a path outside the document."""
+    import re
+
+    methods: set[str] = set()
+    for template, ops in request.app.openapi().get("paths", {}).items():
+        pattern = "^" + re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, request.url.path):
+            methods |= {m.upper() for m in ops}
+    return sorted(methods)
+
+
 def json_body(request: Request) -> None:
     """Dependency of the routes that take a JSON body: any other declared media type is refused
     with 415 (a body without a Content-Type is read as JSON)."""
@@ -110,8 +123,17 @@ def install(app: FastAPI) -> None:
     async def _http(request: Request, exc: StarletteHTTPException):
         title = _TITLES.get(exc.status_code, "Error")
         detail = exc.detail if isinstance(exc.detail, str) else title
-        return problem_response(problem(exc.status_code, title, detail, instance=request.url.path),
-                                getattr(exc, "headers", None))
+        headers = dict(getattr(exc, "headers", None) or {})
+        type_ = "about:blank"
+        if exc.status_code == 405:
+            given = headers.pop("Allow", None) or headers.pop("allow", "")
+            allowed = allowed_methods(request) or [m.strip() for m in given.split(",") if m.strip()]
+            headers["Allow"] = ", ".join(allowed)
+            detail = f"{request.method} is not allowed here; allowed: {', '.join(allowed)}"
+        elif exc.status_code == 400 and "parsing the body" in detail:
+            # FastAPI's answer to a JSON body that is not UTF-8 text
+            detail, type_ = "the body is not UTF-8 text, expected JSON", "/problems/invalid-json"
+        return problem_response(problem(exc.status_code, title, detail, type_, instance=request.url.path), headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):

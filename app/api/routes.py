@@ -34,6 +34,18 @@ IdemKey = Annotated[
 ]
 
 _AUTH = responses(401)
+#: one server-sent event of /v1/jobs/{job_id}/events: `data` is the job's status (JSON), or null
+#: when the job was deleted meanwhile
+SSE_EVENT = {
+    "type": "object",
+    "properties": {
+        "event": {"type": "string", "enum": ["progress", "end"]},
+        "data": {"type": "string", "contentMediaType": "application/json",
+                 "description": "The job's status (as GET /v1/jobs/{job_id}), or null"},
+        "id": {"type": "string"},
+    },
+    "required": ["event", "data"],
+}
 #: the routes that take a JSON body refuse other media types (415)
 JSON_BODY = [Depends(json_body)]
 
@@ -147,7 +159,7 @@ def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[A
 
 @router.get("/v1/jobs/{job_id}/events", tags=["jobs"],
             summary="Server-sent events: a `progress` event on each change, `end` when the job is finished",
-            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}},
+            responses={200: {"content": {"text/event-stream": {"schema": SSE_EVENT}}},
                        **_AUTH, **responses(404)})
 async def job_events(job_id: str, request: Request, owner: Owner, service: Service):
     job = await run_in_threadpool(_job_or_404, service, job_id, owner)
