@@ -8,12 +8,16 @@ FastAPI's generated document is completed here once, on first request of ``/open
   gets 401, documented on every guarded operation;
 - every 422 is ``application/problem+json`` (FastAPI documents its own validation shape);
 - routes taking a JSON body document 400 (a body that is not UTF-8) and 415 (another media type);
+- the lobe and simulation submits carry a small example body that runs;
 - the 422 of a submit names the cross-field rules that a schema-valid body may still break;
 - the 202 of a submit links to the job's status, result, chart, events and cancel, and the 201 of
   a campaign upload to the campaign and to the jobs that run on it (``$response.body#/id``).
 """
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -49,6 +53,19 @@ JOB_LINKS = {
 }
 
 
+EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
+
+
+def request_examples() -> dict[str, dict]:
+    """A small valid body per submit route, from the shipped examples (a few speeds, a short cut),
+    so that a client, or a contract test, can start from one that runs."""
+    lobes = json.loads((EXAMPLES_DIR / "lobes_benchmark.json").read_text(encoding="utf-8"))
+    lobes |= {"spindle_speed_rpm": {"start": 8000.0, "stop": 12000.0, "count": 5}, "method": "zoa"}
+    sim = json.loads((EXAMPLES_DIR / "simulate_seed_stable_16400rpm.json").read_text(encoding="utf-8"))
+    sim |= {"revolutions": 10, "record": ["Fx_N", "Fy_N"]}
+    return {"/v1/lobes": lobes, "/v1/simulations": sim}
+
+
 def _operation_ids(doc: dict) -> dict[str, str]:
     """Route function name -> operationId (FastAPI's ids start with the function's name)."""
     out = {}
@@ -65,6 +82,7 @@ def _operation_ids(doc: dict) -> dict[str, str]:
 def complete(doc: dict) -> dict:
     """Complete FastAPI's document in place (see the module docstring); returns it."""
     ids = _operation_ids(doc)
+    examples = request_examples()
     for path, ops in doc["paths"].items():
         for method, op in ops.items():
             if op.get("security"):
@@ -78,6 +96,8 @@ def complete(doc: dict) -> dict:
                         "Invalid request (problem details, one entry per field). Besides the schema, the "
                         "body must satisfy: " + "; ".join(rules) + ".")
             body = op.get("requestBody", {}).get("content", {})
+            if path in examples and "application/json" in body:
+                body["application/json"]["example"] = examples[path]
             if "application/json" in body:
                 responses.setdefault("400", {"description": "The body is not UTF-8 text",
                                              "content": _PROBLEM_CONTENT})

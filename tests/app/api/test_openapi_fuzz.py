@@ -1,54 +1,51 @@
-"""schemathesis against /openapi.json: a few hundred generated requests over every operation;
-no 5xx, and every response (status, content type, headers, body) matches the documented schema."""
+"""``schemathesis run URL/openapi.json --checks all`` against a real ``millstab serve``: the
+examples, coverage, fuzzing and stateful phases (which follow the OpenAPI links from each submit to
+its job) find no server error and no response that differs from the document. The run reads the
+repository's ``schemathesis.toml`` (cwd), as a developer's run does; it is bounded in time."""
 
 from __future__ import annotations
 
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
-import schemathesis
-from hypothesis import HealthCheck, given, settings as hsettings
 
-from app.api import create_app
-from app.api.settings import ApiSettings
-from worker.embedded import EmbeddedWorkers
+from _cluster_kit import Cluster
 
+pytestmark = pytest.mark.integration
 
-@pytest.fixture(scope="module")
-def fuzz_env(tmp_path_factory):
-    s = ApiSettings(data_dir=tmp_path_factory.mktemp("fuzz"), workers=1, health_timeout_s=2.0)
-    app = create_app(s)
-    workers = EmbeddedWorkers(s, use_threads=True)
-    workers.start()
-    _, key = app.state.service.store.create_key("fuzz")
-    yield app, key
-    # generated requests may be large valid jobs: stop them before the workers
-    store = app.state.service.store
-    for job_id in store.unfinished_jobs():
-        store.cancel_job(job_id)
-    workers.stop()
-    app.state.service.close()
+REPO = Path(__file__).resolve().parents[3]
+#: time budget of the whole run [s]: each phase gets its share, the stateful one reaches jobs
+MAX_TIME_S = 60
 
 
-def test_every_operation_conforms_to_its_schema(fuzz_env):
-    app, key = fuzz_env
-    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
-    operations = [result.ok() for result in schema.get_all_operations()]
-    assert len(operations) >= 12
-    calls = 0
-    for op in operations:
+def _schemathesis() -> list[str]:
+    exe = Path(sys.executable).with_name("schemathesis")
+    return [str(exe)] if exe.exists() else [shutil.which("schemathesis") or "schemathesis"]
 
-        @given(case=op.as_strategy())
-        @hsettings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), database=None)
-        def check(case):
-            nonlocal calls
-            calls += 1
-            # cross-field rules (radial depth <= diameter, stop > start, ...) are not expressible
-            # in JSON Schema, so a schema-valid body may rightly get 422: that check is excluded.
-            # /healthz answers its documented 503 when the generated jobs keep every worker busy
-            # past its timeout: there, a 5xx is the right answer (its schema is still checked)
-            excluded = [schemathesis.checks.positive_data_acceptance]
-            if op.path == "/healthz":
-                excluded.append(schemathesis.checks.not_a_server_error)
-            case.call_and_validate(headers={"X-API-Key": key}, excluded_checks=excluded)
 
-        check()
-    assert calls >= 200
+def test_schemathesis_run_with_every_check_is_clean(tmp_path):
+    server = Cluster(tmp_path, None, workers=1)
+    server.serve()
+    try:
+        p = subprocess.run(
+            [*_schemathesis(), "run", f"{server.url}/openapi.json", "--checks", "all",
+             "--phases", "examples,coverage,fuzzing,stateful", "--max-examples", "5", "--workers", "1",
+             "--max-time", str(MAX_TIME_S), "--no-shrink", "--no-color", "--request-timeout", "20",
+             "--seed", "1"],
+            cwd=REPO, capture_output=True, text=True, timeout=MAX_TIME_S * 4)
+    finally:
+        server.stop()
+    out = p.stdout
+    assert p.returncode == 0, out[-6000:] + p.stderr[-2000:]
+    # every operation was exercised, every phase ran and passed
+    selected = re.search(r"Selected: (\d+)/(\d+)", out)
+    assert selected and selected[1] == selected[2] and f"Tested: {selected[1]}" in out, out[-3000:]
+    for phase in ("Examples", "Coverage", "Fuzzing", "Stateful"):
+        assert re.search(rf"✅\s+{phase}", out), (phase, out[-3000:])
+    # the stateful phase followed the links from the submits to their jobs
+    links = re.search(r"API Links:\s+(\d+) covered", out)
+    assert links and int(links[1]) >= 5, out[-3000:]
