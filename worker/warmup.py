@@ -7,6 +7,7 @@ Run when a worker process starts and before the test suite, so that no job pays 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import time
 
 #: modules whose ``warm()`` compiles their kernels on tiny inputs
@@ -25,5 +26,55 @@ def warm_all() -> float:
     return time.perf_counter() - t0
 
 
+def uncached_kernels(folder=None) -> list[str]:
+    """The modules of ``solver/kernels`` that numba will compile on first use rather than load
+    from its on-disk cache.
+
+    numba names a cache index ``<module>.<function>-<first line>.py<XY>.nbi`` in the
+    ``__pycache__`` next to the module (only for kernels called from Python: helpers inlined in
+    other kernels get none). A module needs compiling when it has no index at all, or when a
+    kernel's index names another first line (its source moved).
+
+    Parameters
+    ----------
+    folder : path, optional
+        The kernels' folder; default that of :mod:`solver.kernels`.
+    """
+    import ast
+    import sys
+    from pathlib import Path
+
+    folder = Path(folder or Path(importlib.util.find_spec("solver.kernels").origin).parent)
+    cache = folder / "__pycache__"
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}"
+    out = []
+    for path in sorted(folder.glob("*.py")):
+        kernels = {}
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if isinstance(node, ast.FunctionDef) and any(
+                    (d.id if isinstance(d, ast.Name) else getattr(getattr(d, "func", None), "id", None)) == "jit"
+                    for d in node.decorator_list):
+                kernels[node.name] = min(d.lineno for d in node.decorator_list)
+        if not kernels:
+            continue
+        indexed = {}
+        for index in cache.glob(f"{path.stem}.*.{tag}.nbi") if cache.is_dir() else ():
+            name, _, line = index.name[len(path.stem) + 1:].removesuffix(f".{tag}.nbi").rpartition("-")
+            indexed.setdefault(name, set()).add(int(line) if line.isdigit() else -1)
+        moved = any(name in indexed and line not in indexed[name] for name, line in kernels.items())
+        if not indexed or moved:
+            out.append(path.stem)
+    return out
+
+
 if __name__ == "__main__":
+    import sys
+
+    if "--announce" in sys.argv[1:]:
+        # `./dev serve`: say so when the kernels are compiled, not when they load from the cache
+        missing = uncached_kernels()
+        if missing:
+            print(f"compiling the numba kernels of {', '.join(missing)} (once; later starts load them "
+                  "from the cache)",
+                  file=sys.stderr, flush=True)
     print(f"numba kernels warm in {warm_all():.1f} s")
