@@ -60,11 +60,8 @@ def lobe_figure(
         rows=2, cols=1, shared_xaxes=True, row_heights=[0.7, 0.3], vertical_spacing=0.06,
         subplot_titles=("Stability lobes", "Chatter frequency at the boundary"),
     )
-    hover = (
-        "speed %{x:.0f} rpm<br>depth %{y:.4g} " + depth_unit
-        + "<br>frequency %{customdata[0]:.1f} Hz<extra>%{fullData.name}</extra>"
-    )
     for i, lobe in enumerate(result.lobes or []):
+        # one legend entry for all the grey lobes; each lobe's number is in its hover text
         fig.add_trace(
             go.Scatter(
                 x=lobe.spindle_speed_rpm,
@@ -72,11 +69,13 @@ def lobe_figure(
                 customdata=[[f] for f in lobe.chatter_frequency_hz],
                 mode="lines",
                 line=dict(width=1, color="#9aa5b1"),
-                name=f"lobe {lobe.lobe_number}",
+                name="lobes (one per lobe number)",
                 legendgroup="lobes",
-                legendgrouptitle_text="lobes" if i == 0 else None,
                 showlegend=i == 0,
-                hovertemplate=hover,
+                hovertemplate=(
+                    "speed %{x:.0f} rpm<br>depth %{y:.4g} " + depth_unit
+                    + f"<br>frequency %{{customdata[0]:.1f}} Hz<extra>lobe {lobe.lobe_number}</extra>"
+                ),
             ),
             row=1, col=1,
         )
@@ -137,13 +136,25 @@ def lobe_figure(
             row=1, col=1,
         )
     finite = [p.axial_depth_limit_mm * scale for p in pts if p.axial_depth_limit_mm is not None]
-    if finite:
-        # lobes are drawn above the boundary too; keep the boundary, not the lobe tops, in view
-        top = max(finite) * 1.6
-        fig.update_yaxes(range=[0, top], row=1, col=1)
+    # lobes are drawn above the boundary too; keep the boundary, not the lobe tops, in view
+    top = max(finite) * 1.6 if finite else 1.0
+    fig.update_yaxes(range=[0, top], row=1, col=1)
+    free = [p for p in pts if p.axial_depth_limit_mm is None]
+    if free:
+        # no limit up to the depth searched: marked along the top of the view, not left as a gap
+        fig.add_trace(
+            go.Scatter(
+                x=[p.spindle_speed_rpm for p in free], y=[top * 0.97] * len(free),
+                mode="markers", marker=dict(symbol="triangle-up", size=7, color="#2ca02c"),
+                name="stable up to the depth searched",
+                hovertemplate="speed %{x:.0f} rpm<br>stable up to the maximum depth searched<extra></extra>",
+            ),
+            row=1, col=1,
+        )
     fig.update_yaxes(title_text=f"axial depth [{depth_unit}]", rangemode="tozero", row=1, col=1)
     fig.update_yaxes(title_text="frequency [Hz]", row=2, col=1)
     fig.update_xaxes(title_text="spindle speed [rpm]", row=2, col=1)
-    fig.update_layout(hovermode="closest", legend=dict(orientation="h", y=-0.12),
+    # the legend right of the panels, clear of the speed axis' title
+    fig.update_layout(hovermode="closest", legend=dict(orientation="v", x=1.02, xanchor="left", y=1, yanchor="top"),
                       margin=dict(t=50, l=60, r=20, b=60))
     return fig

@@ -200,3 +200,40 @@ def test_seed_campaign_diagnosis_shows_the_selected_effect_and_its_chart(page, s
     assert traces[f"boundary ({first['after']['method']})"] == [p["axial_depth_limit_mm"] for p in first["after"]["boundary"]]
     bars = page.evaluate("Array.from(document.getElementById('chart-hypotheses').data[0].y)")
     assert bars == [h["delta_bic"] for h in report["hypotheses"]]
+
+
+def test_results_stay_in_their_tab_and_the_progress_bar_resets(page, server):
+    page.select_option('[data-path="method"]', "zoa")
+    page.fill('[data-path="spindle_speed_rpm.count"]', "21")
+    page.click("#run")
+    page.wait_for_function("window.millstab.state === 'done'", timeout=60000)
+    assert page.is_visible("#chart .main-svg") and page.evaluate("document.getElementById('progress').value") == 1
+    # the campaign tab does not show the lobe result; back in its own tab, it is there again
+    page.click('.tab[data-tab="campaign"]')
+    assert not page.is_visible("#output") and not page.is_visible("#download")
+    page.click('.tab[data-tab="input"]')
+    assert page.is_visible("#output") and page.is_visible("#chart .main-svg")
+    # another request: the bar of the last job is reset
+    page.select_option("#example", label="simulate_seed_stable_16400rpm")
+    page.wait_for_function("document.getElementById('kind').value === 'simulate'")
+    assert page.evaluate("document.getElementById('progress').value") == 0
+    assert page.inner_text("#status") == ""
+
+
+def test_lobe_chart_names_the_grey_lobes_once_and_marks_speeds_without_limit(page):
+    page.select_option('[data-path="method"]', "zoa")
+    page.fill('[data-path="max_axial_depth_mm"]', "1.5")
+    page.fill('[data-path="spindle_speed_rpm.count"]', "101")
+    page.click("#run")
+    page.wait_for_function("window.millstab.state === 'done'", timeout=60000)
+    legend = page.evaluate("Array.from(document.querySelectorAll('#chart .legend .traces .legendtext'))"
+                           ".map(e => e.textContent)")
+    assert legend.count("lobes (one per lobe number)") == 1 and not any(t.startswith("lobe ") for t in legend)
+    assert "stable up to the depth searched" in legend
+    # the legend is right of the plot area: it does not cover the speed axis' title
+    box = page.evaluate("""() => {
+        const l = document.querySelector('#chart .legend').getBoundingClientRect();
+        const t = document.querySelector('#chart .g-xtitle, #chart .g-x2title').getBoundingClientRect();
+        return {legendLeft: l.left, legendTop: l.top, legendBottom: l.bottom, titleRight: t.right, titleTop: t.top};
+    }""")
+    assert box["legendLeft"] >= box["titleRight"] or box["legendBottom"] <= box["titleTop"], box

@@ -14,7 +14,25 @@ const DEFAULT_LOBES = {
   method: "zoa",
 };
 const state = { doc: structuredClone(DEFAULT_LOBES), kind: "lobes" };
-window.millstab = { state: "idle", result: null, figure: null, figures: [], jobId: null, campaignId: null };
+window.millstab = { state: "idle", result: null, figure: null, figures: [], jobId: null, campaignId: null,
+                    outputTab: null };
+
+function currentTab() { return document.querySelector(".tab.active").dataset.tab; }
+
+// The result area belongs to the tab whose job drew it: hidden in the other tab, emptied when a
+// new job starts.
+function clearOutput() {
+  Plotly.purge("chart");
+  const more = $("#more-charts");
+  more.querySelectorAll(".more-chart").forEach((d) => Plotly.purge(d));
+  more.innerHTML = "";
+  $("#result-warnings").hidden = true;
+  $("#result-warnings").textContent = "";
+  $("#download").hidden = true;
+  window.millstab.outputTab = currentTab();
+  window.millstab.chartNames = [];
+  $("#output").classList.remove("hidden");
+}
 
 function headers(extra = {}) {
   const h = { ...extra };
@@ -92,6 +110,8 @@ function fillFormOnly() {
 
 function loadDoc(doc, kind) {
   state.doc = doc;
+  $("#progress").value = 0;  // a new request: the bar of the last job no longer applies
+  $("#status").textContent = "";
   if (!kind) kind = typeof doc.spindle_speed_rpm === "number" || "axial_depth_mm" in doc ? "simulate" : "lobes";
   clearMessages();
   setKind(kind);
@@ -224,6 +244,9 @@ async function showResult(job, loc) {
 function showTab(name) {
   document.querySelectorAll(".tab").forEach((t) => t.classList.toggle("active", t.dataset.tab === name));
   document.querySelectorAll(".panel").forEach((p) => p.classList.toggle("hidden", p.id !== name));
+  const mine = window.millstab.outputTab === null || window.millstab.outputTab === name;
+  $("#output").classList.toggle("hidden", !mine);
+  if (mine) document.querySelectorAll("#output .js-plotly-plot").forEach((d) => Plotly.Plots.resize(d));
 }
 
 function esc(s) {
@@ -251,6 +274,7 @@ async function uploadCampaign() {
   $("#diagnosis-summary").innerHTML = "";
   setCampaignButtons(false);
   window.millstab.campaignId = null;
+  $("#campaign-progress").value = 0;
   if (!file) { $("#campaign-status").textContent = "choose a campaign zip first"; return; }
   window.millstab.state = "uploading";
   $("#campaign-status").textContent = "checking…";
@@ -301,6 +325,7 @@ function showDiagnosis(report) {
 async function campaignJob(url, kind) {
   setCampaignButtons(false);
   $("#campaign-progress").value = 0;
+  clearOutput();
   $("#diagnosis-summary").innerHTML = "";
   window.millstab.state = "submitting";
   try {
@@ -341,7 +366,7 @@ async function run() {
   window.millstab.state = "submitting";
   $("#run").disabled = true;
   $("#progress").value = 0;
-  $("#download").hidden = true;
+  clearOutput();
   try {
     const url = state.kind === "lobes" ? "/v1/lobes" : "/v1/simulations";
     const r = await fetch(url, { method: "POST", headers: headers({ "Content-Type": "application/json" }),

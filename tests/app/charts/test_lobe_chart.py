@@ -42,19 +42,38 @@ def test_boundary_trace_is_the_result_boundary(zoa_result):
 
 def test_every_lobe_is_drawn(zoa_result):
     fig = lobe_figure(zoa_result)
-    lobes = _trace(fig, "lobe ")
+    lobes = _trace(fig, "lobes")
     assert len(lobes) == len(zoa_result.lobes)
     for trace, lobe in zip(lobes, zoa_result.lobes):
         assert list(trace.x) == lobe.spindle_speed_rpm
         assert list(trace.y) == lobe.axial_depth_mm
         assert [c[0] for c in trace.customdata] == lobe.chatter_frequency_hz
-        assert trace.name == f"lobe {lobe.lobe_number}"
+        assert f"<extra>lobe {lobe.lobe_number}</extra>" in trace.hovertemplate
+    # one legend entry names the grey lobes, not the number of the first one
+    assert [t.showlegend for t in lobes] == [True] + [False] * (len(lobes) - 1)
+    assert lobes[0].name == "lobes (one per lobe number)"
+
+
+def test_speeds_without_a_limit_are_marked(zoa_result):
+    fig = lobe_figure(zoa_result)
+    (marks,) = _trace(fig, "stable up to the depth searched")
+    free = [p.spindle_speed_rpm for p in zoa_result.boundary if p.axial_depth_limit_mm is None]
+    assert free and list(marks.x) == free
+    top = fig.layout.yaxis.range[1]
+    assert all(0 < y <= top for y in marks.y)
+
+
+def test_the_legend_is_clear_of_the_speed_axis_title(zoa_result):
+    legend = lobe_figure(zoa_result).layout.legend
+    assert legend.orientation == "v" and legend.x > 1 and legend.xanchor == "left"
 
 
 def test_hover_text_has_speed_depth_and_frequency(zoa_result):
     fig = lobe_figure(zoa_result, cuts=[{"id": "c1", "spindle_speed_rpm": 9000, "axial_depth_mm": 1.0,
                                          "label": "stable"}])
     for t in fig.data:
+        if t.name == "stable up to the depth searched":
+            continue  # no depth limit there, hence no depth or frequency to give
         h = t.hovertemplate
         assert "rpm" in h and "depth" in h and "frequency" in h and "Hz" in h, t.name
 
