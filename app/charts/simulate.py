@@ -4,11 +4,14 @@ chatter peaks marked, chip thickness evolution, and the dexel surface map."""
 from __future__ import annotations
 
 import plotly.graph_objects as go
+from plotly.subplots import make_subplots
 
 from solver import spec
 
 #: most points drawn per time trace (a 1 s recording at 50 kHz would make a heavy page)
 MAX_TRACE_POINTS = 20_000
+#: revolutions in view when a force chart opens; the range slider below reaches the rest
+SHOWN_REVOLUTIONS = 5
 
 
 def _stride(n: int, limit: int = MAX_TRACE_POINTS) -> int:
@@ -34,8 +37,17 @@ def force_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Fi
         k = _stride(len(y))
         t = [i * scale / result.sample_rate_hz for i in range(0, len(y), k)]
         fig.add_trace(go.Scatter(x=t, y=y[::k], mode="lines", name=name.replace("_N", "")))
-    fig.update_layout(title="Force on the workpiece", xaxis_title=f"time [{time_units}]",
-                      yaxis_title="force [N]")
+    title = "Force on the workpiece"
+    n = max((len(result.signals.get(c) or []) for c in ("Fx_N", "Fy_N", "Fz_N")), default=0)
+    duration = n / result.sample_rate_hz * scale
+    if result.spindle_speed_rpm and n:
+        # many revolutions drawn at once are a solid band: open on the last few, slider for the rest
+        shown = SHOWN_REVOLUTIONS * 60.0 / result.spindle_speed_rpm * scale
+        if shown < duration:
+            fig.update_xaxes(range=[duration - shown, duration])
+            title += f" (last {SHOWN_REVOLUTIONS} revolutions; drag the slider for the others)"
+    fig.update_xaxes(rangeslider=dict(visible=True, thickness=0.08))
+    fig.update_layout(title=title, xaxis_title=f"time [{time_units}]", yaxis_title="force [N]")
     return fig
 
 
@@ -78,15 +90,23 @@ def chip_figure(result: spec.SimulationResult, time_units: str = "ms") -> go.Fig
 
 def surface_figure(result: spec.SimulationResult) -> go.Figure:
     """Dexel map of each machined wall: material left (positive) or gouged, over feed x height."""
-    fig = go.Figure()
     s = result.surface
     if s is None:
-        return fig
-    for w in s.walls:
-        fig.add_trace(go.Heatmap(x=s.x_mm, y=s.z_mm, z=w.deviation_um, colorscale="RdBu",
-                                 zmid=0.0, name=w.name, colorbar=dict(title="[um]")))
-    fig.update_layout(title="Machined wall (dexel heights)", xaxis_title="x along the feed [mm]",
-                      yaxis_title="z above the tool tip [mm]")
+        return go.Figure()
+    # one panel per wall, labelled, on one colour scale (one colour bar, symmetric about 0)
+    walls = s.walls
+    fig = make_subplots(rows=max(1, len(walls)), cols=1, shared_xaxes=True, vertical_spacing=0.12,
+                        subplot_titles=[f"{w.name} wall" for w in walls] or None)
+    peak = max((abs(v) for w in walls for row in w.deviation_um for v in row if v is not None), default=1.0) or 1.0
+    for i, w in enumerate(walls, start=1):
+        fig.add_trace(go.Heatmap(x=s.x_mm, y=s.z_mm, z=w.deviation_um, coloraxis="coloraxis", name=f"{w.name} wall",
+                                 hovertemplate="x %{x:.2f} mm<br>z %{y:.2f} mm<br>%{z:.2f} µm<extra>%{fullData.name}</extra>"),
+                      row=i, col=1)
+        fig.update_yaxes(title_text="z [mm]", row=i, col=1)
+    fig.update_xaxes(title_text="x along the feed [mm]", row=max(1, len(walls)), col=1)
+    fig.update_layout(title="Machined walls: material left (+) or gouged (-)",
+                      coloraxis=dict(colorscale="RdBu", cmin=-peak, cmax=peak,
+                                     colorbar=dict(title=dict(text="deviation [µm]"))))
     return fig
 
 

@@ -35,3 +35,42 @@ def test_figures_carry_the_result_data():
     assert max(chip.y) > 0.2  # chatter: the chip grows above the feed per tooth [mm]
     heat = figs["surface"].data[0]
     assert np.asarray(heat.z).shape == (len(result.surface.z_mm), len(result.surface.x_mm))
+
+
+def _stable_result(revolutions: int):
+    req = json.loads((EXAMPLES / "simulate_seed_stable_16400rpm.json").read_text())
+    req["revolutions"] = revolutions
+    return solve_simulation(spec.SimulationRequest.model_validate(req))
+
+
+def test_machined_walls_are_one_labelled_panel_each_on_one_colour_bar():
+    result = _stable_result(20)
+    fig = simulation_figures(result)["surface"]
+    walls = result.surface.walls
+    assert len(walls) == 2
+    heat = [t for t in fig.data if t.type == "heatmap"]
+    assert [t.name for t in heat] == [f"{w.name} wall" for w in walls]
+    # each wall in its own panel, titled with its name
+    assert {t.yaxis for t in heat} == {"y", "y2"}
+    assert [a.text for a in fig.layout.annotations] == [f"{w.name} wall" for w in walls]
+    # one colour bar, in µm, symmetric about zero and covering every wall's values
+    assert all(t.coloraxis == "coloraxis" for t in heat)
+    assert fig.layout.coloraxis.colorbar.title.text == "deviation [µm]"
+    peak = max(abs(v) for w in walls for row in w.deviation_um for v in row)
+    assert fig.layout.coloraxis.cmin == -peak and fig.layout.coloraxis.cmax == peak
+    for t, w in zip(heat, walls):
+        assert np.asarray(t.z).tolist() == w.deviation_um
+
+
+def test_a_long_force_record_opens_on_its_last_revolutions_with_a_slider():
+    result = _stable_result(40)
+    fig = simulation_figures(result)["force"]
+    assert fig.layout.xaxis.rangeslider.visible
+    duration_ms = len(result.signals["Fx_N"]) / result.sample_rate_hz * 1e3
+    lo, hi = fig.layout.xaxis.range
+    rev_ms = 60e3 / result.spindle_speed_rpm
+    assert hi == duration_ms and abs((hi - lo) - 5 * rev_ms) < 1e-9
+    assert "last 5 revolutions" in fig.layout.title.text
+    # every sample (thinned as before) is still in the figure, for the slider
+    fx = next(t for t in fig.data if t.name == "Fx")
+    assert len(fx.y) == len(result.signals["Fx_N"][::-(-len(result.signals["Fx_N"]) // 20_000)])
