@@ -87,12 +87,12 @@ def identification_figures(report, data) -> dict:
 
 def diagnosis_figures(report) -> dict:
     """The figures of a diagnosis: the corrected lobes against the nominal boundary with the cuts,
-    one per operating condition the report gives a boundary for (``stability``, ``stability_2``,
-    ...), then the hypotheses' change of BIC (``hypotheses``, when any was fitted)."""
+    one per operating condition the report gives a boundary for, coolest first (``stability``,
+    ``stability_2``, ...), then the hypotheses' change of BIC (``hypotheses``, when any was fitted)."""
     from ..charts import diagnose as charts
 
     out = {("stability" if i == 0 else f"stability_{i + 1}"): charts.boundary_figure(report, b)
-           for i, b in enumerate(report.boundaries)}
+           for i, b in enumerate(charts.ordered_boundaries(report))}
     if report.hypotheses:
         out["hypotheses"] = charts.hypotheses_figure(report)
     return out

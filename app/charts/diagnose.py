@@ -43,11 +43,19 @@ def boundary_figure(report: DiagnosisReport, boundary: BoundarySection) -> go.Fi
         row=1, col=1,
     )
     sel = ", ".join(report.selected)
+    # two lines, the condition under the headline: one line was cut at the chart's width
     fig.update_layout(title=(
-        f"workpiece {boundary.workpiece}, {boundary.workpiece_temperature_degc:g} degC, "
-        f"a_e = {boundary.radial_depth_mm:g} mm, {boundary.milling} milling: corrected ({sel}) vs nominal"
-    ))
+        f"Corrected ({sel}) vs nominal<br><sup>workpiece {boundary.workpiece}, "
+        f"{boundary.workpiece_temperature_degc:g} °C, a_e = {boundary.radial_depth_mm:g} mm, "
+        f"{boundary.milling} milling</sup>"
+    ), margin=dict(t=100))
     return fig
+
+
+def ordered_boundaries(report: DiagnosisReport) -> list[BoundarySection]:
+    """The report's conditions coolest first (then by workpiece, radial depth, milling)."""
+    return sorted(report.boundaries, key=lambda b: (b.workpiece_temperature_degc, b.workpiece,
+                                                    b.radial_depth_mm, b.milling))
 
 
 def hypotheses_figure(report: DiagnosisReport) -> go.Figure:
@@ -66,7 +74,7 @@ def hypotheses_figure(report: DiagnosisReport) -> go.Figure:
 
 def diagnosis_page(report: DiagnosisReport, title: str = "diagnosis") -> str:
     """A self-contained HTML page: findings, before/after metrics, lobes per condition, hypotheses."""
-    figs = [boundary_figure(report, b) for b in report.boundaries]
+    figs = [boundary_figure(report, b) for b in ordered_boundaries(report)]
     if report.hypotheses:
         figs.append(hypotheses_figure(report))
     from .page import figure_page

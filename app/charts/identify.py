@@ -140,7 +140,7 @@ def stability_chart(
 
 
 def _condition(b: PredictedBoundary) -> str:
-    return f"a_e = {b.radial_depth_mm:g} mm, {b.milling} milling, {b.workpiece_temperature_degc:g} degC"
+    return f"a_e = {b.radial_depth_mm:g} mm, {b.milling} milling, {b.workpiece_temperature_degc:g} °C"
 
 
 def predicted_stability_charts(report: IdentificationReport, data: CampaignData) -> list[go.Figure]:
@@ -159,7 +159,8 @@ def predicted_stability_charts(report: IdentificationReport, data: CampaignData)
     nominal = {} if report.nominal_stability is None else {
         (b.radial_depth_mm, b.milling, b.workpiece_temperature_degc): b for b in report.nominal_stability.boundaries}
     figs = []
-    for b in ps.boundaries:
+    # coolest condition first
+    for b in sorted(ps.boundaries, key=lambda b: (b.workpiece_temperature_degc, b.radial_depth_mm, b.milling)):
         cuts = []
         for p in ps.cuts:
             if p.id not in b.cuts:
@@ -181,7 +182,8 @@ def predicted_stability_charts(report: IdentificationReport, data: CampaignData)
         agree = "" if not mine else (
             f"; prediction agrees with {sum(p.predicted_label == p.observed_label for p in mine)} "
             f"of {len(mine)} labelled cuts")
-        fig.update_layout(title=f"Stability chart with recorded cuts: {ps.model} model, {_condition(b)}{agree}",
+        # two lines, the condition under the headline: one line was cut at the chart's width
+        fig.update_layout(title=f"Stability chart, {ps.model} model<br><sup>{_condition(b)}{agree}</sup>",
                           margin=dict(t=100))
         # the campaign's speeds, and every cut in view (lobe_figure frames the boundary only)
         speeds = [q.spindle_speed_rpm for q in b.lobes.boundary]

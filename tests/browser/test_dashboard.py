@@ -195,9 +195,18 @@ def test_seed_campaign_diagnosis_shows_the_selected_effect_and_its_chart(page, s
     assert names[0] == "stability" and names[-1] == "hypotheses"
     traces = page.evaluate("Object.fromEntries(document.getElementById('chart').data"
                            ".map(t => [t.name, Array.from(t.y || [])]))")
-    first = report["boundaries"][0]
+    # the conditions coolest first
+    first = min(report["boundaries"], key=lambda b: (b["workpiece_temperature_degc"], b["workpiece"],
+                                                       b["radial_depth_mm"], b["milling"]))
     assert traces["nominal boundary (before)"] == [p["axial_depth_limit_mm"] for p in first["before"]["boundary"]]
     assert traces[f"boundary ({first['after']['method']})"] == [p["axial_depth_limit_mm"] for p in first["after"]["boundary"]]
+    # the chart's title is not cut: its headline and its condition fit the chart's width
+    widths = page.evaluate("""() => {
+        const svg = document.querySelector('#chart .main-svg').getBoundingClientRect();
+        const t = document.querySelector('#chart .gtitle').getBoundingClientRect();
+        return [t.left, t.right, svg.left, svg.right];
+    }""")
+    assert widths[0] >= widths[2] and widths[1] <= widths[3], widths
     bars = page.evaluate("Array.from(document.getElementById('chart-hypotheses').data[0].y)")
     assert bars == [h["delta_bic"] for h in report["hypotheses"]]
 

@@ -38,3 +38,20 @@ def test_hypotheses_figure_and_page(report):
     assert list(fig.data[0].y) == [h.delta_bic for h in report.hypotheses]
     page = diagnosis_page(report, "seed")
     assert page.count("<div") >= len(report.boundaries) + 1 and "stable above the predicted limit" in page
+
+
+def test_conditions_come_coolest_first_with_their_condition_in_the_title(report):
+    from app.api.charts import diagnosis_figures
+
+    temps = sorted({b.workpiece_temperature_degc for b in report.boundaries})
+    assert len(temps) >= 2  # the seed campaign: 25 and 100 degC
+    figs = diagnosis_figures(report)
+    stability = [f for name, f in figs.items() if name.startswith("stability")]
+    titles = [f.layout.title.text for f in stability]
+    shown = [float(t.split("<sup>")[1].split(", ")[1].removesuffix(" °C")) for t in titles]
+    assert shown == sorted(shown) and shown[0] == temps[0]
+    # the headline and the condition on two lines: no line longer than the chart holds
+    for t in titles:
+        head, cond = t.split("<br>")
+        assert head.startswith("Corrected (") and cond.startswith("<sup>workpiece ")
+        assert len(head) <= 60 and len(cond) <= 80 + len("<sup></sup>")
