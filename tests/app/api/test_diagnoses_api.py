@@ -39,7 +39,9 @@ async def test_diagnosis_job_matches_the_direct_solver_and_charts_before_and_aft
     assert n_boundaries >= 1  # the seed campaign has a nominal model: every condition gets its lobes
     assert names == ["stability"] + [f"stability_{i + 2}" for i in range(n_boundaries - 1)] + ["hypotheses"]
     changed = []
-    for name, boundary in zip(names, want.boundaries):
+    from app.charts.diagnose import ordered_boundaries
+
+    for name, boundary in zip(names, ordered_boundaries(want)):  # the conditions coolest first
         fig = await client.get(f"{loc}/chart", params={"figure": name})
         assert fig.status_code == 200 and "bdata" not in fig.text
         traces = {t.get("name"): t["y"] for t in fig.json()["data"]}

@@ -91,7 +91,8 @@ def test_identify_writes_report_and_page(tmp_path):
     assert {c["id"]: c["label"] for c in rep["cuts"]} == {"a": "stable", "b": "stable", "c": "chatter"}
     assert rep["cutting"]["cuts_used"] == ["a", "b"]
     page = html.read_text()
-    assert "Stability chart with recorded cuts" in page and "Tool-point FRF" in page
+    assert "Stability chart, identified model" in page and "Tool-point FRF" in page
+    assert "<title>Identification: " in page and "<header><h1>millstab</h1>" in page
     # the identified model's boundary over the cuts' speeds, the cuts judged against it
     ps = rep["predicted_stability"]
     assert ps["model"] == "identified" and ps["method"] == "zoa" and "machine.modes" in ps["identified"]

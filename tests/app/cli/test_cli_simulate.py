@@ -23,7 +23,8 @@ def test_simulate_writes_a_valid_result_and_page(tmp_path):
     assert set(result.signals) >= {"Fx_N", "Fy_N", "chip_thickness_mm"}
     assert len(result.signals["Fx_N"]) == len(result.signals["Fy_N"]) > 1000
     page = html.read_text()
-    assert page.startswith("<!DOCTYPE html>") and "Force spectrum" in page and "dexel" in page
+    assert page.startswith("<!DOCTYPE html>") and "Force spectrum" in page and "Machined walls" in page
+    assert "<title>Simulation at 17800 rpm" in page and "Verdict: <b>chatter" in page
 
 
 def test_simulate_rejects_bad_input_with_exit_2(tmp_path):
