@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import TypeVar
@@ -82,29 +83,55 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 
 class ProgressBar:
-    """A progress callback that draws a bar on stderr once the work has lasted a second."""
+    """A progress callback that draws a bar on stderr once the work has lasted ``delay_s``.
 
-    def __init__(self, label: str, delay_s: float = 1.0, width: int = 30):
+    The bar is redrawn with the elapsed time every ``redraw_s`` from a background thread too, so
+    that a long step between two progress reports (reading a campaign, fitting a model) still
+    shows that the work goes on.
+    """
+
+    def __init__(self, label: str, delay_s: float = 1.0, width: int = 30, redraw_s: float = 0.5):
         self.label = label
         self.delay_s = delay_s
         self.width = width
         self.start = time.perf_counter()
         self.shown = False
         self.enabled = True
+        self.fraction = 0.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._redraw, args=(redraw_s,), name="progress", daemon=True)
+        self._thread.start()
+
+    def _redraw(self, period: float) -> None:
+        while not self._stop.wait(period):
+            self._draw()
+
+    def _draw(self) -> None:
+        elapsed = time.perf_counter() - self.start
+        if not self.enabled or elapsed < self.delay_s:
+            return
+        with self._lock:
+            if self._stop.is_set():
+                return
+            filled = int(round(self.width * self.fraction))
+            sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] "
+                             f"{self.fraction:4.0%}  {elapsed:.0f} s")
+            sys.stderr.flush()
+            self.shown = True
 
     def __call__(self, fraction: float) -> None:
-        if not self.enabled or time.perf_counter() - self.start < self.delay_s:
-            return
-        fraction = min(max(fraction, 0.0), 1.0)
-        filled = int(round(self.width * fraction))
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {fraction:4.0%}")
-        sys.stderr.flush()
-        self.shown = True
+        self.fraction = min(max(float(fraction), 0.0), 1.0)
+        self._draw()
 
     def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        with self._lock:
+            if self._stop.is_set():
+                return
+            self._stop.set()
+            if self.shown:
+                sys.stderr.write("\n")
+                sys.stderr.flush()
 
 
 def run_solver(func, *args, label: str = "working"):

@@ -76,3 +76,29 @@ def test_cli_message_has_no_union_branches_or_type_names(tmp_path):
     assert "system.machine.modes.0.direction: Input should be 'x', 'y' or 'z', or a valid list (got \"q\")" in r.stderr
     assert "system.tool: Field required\n" in r.stderr
     assert "literal[" not in r.stderr and "(got dict)" not in r.stderr
+
+
+def test_progress_bar_keeps_drawing_between_reports(capsys):
+    import time
+
+    from app.cli.common import ProgressBar
+
+    bar = ProgressBar("identify", delay_s=0.0, redraw_s=0.05)
+    bar(0.3)
+    time.sleep(0.4)  # a long step without a progress report
+    bar.close()
+    err = capsys.readouterr().err
+    frames = [f for f in err.split("\r") if f]
+    assert len(frames) >= 3 and all(f.startswith("identify [#########") and " 30%" in f for f in frames)
+    assert err.endswith("\n")
+    time.sleep(0.15)
+    assert capsys.readouterr().err == ""  # nothing drawn once closed
+
+
+def test_progress_bar_stays_silent_for_quick_work(capsys):
+    from app.cli.common import ProgressBar
+
+    bar = ProgressBar("lobes", delay_s=1.0, redraw_s=0.05)
+    bar(1.0)
+    bar.close()
+    assert capsys.readouterr().err == ""
