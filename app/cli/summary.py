@@ -50,7 +50,14 @@ def identification_summary(report: dict) -> str:
     agreement = report.get("agreement")
     if agreement and agreement.get("labelled"):
         parts.append(f"labels agree on {agreement['agree']} of {agreement['labelled']} cuts")
-    return "identify: " + ("; ".join(parts) if parts else "nothing identified (see notes)")
+    predicted = report.get("predicted_stability")
+    if predicted and (predicted.get("agreement") or {}).get("labelled"):
+        a = predicted["agreement"]
+        parts.append(f"the {predicted['model']} model ({predicted['method']}) predicts {a['agree']} of "
+                     f"{a['labelled']} labelled cuts")
+    if not parts:
+        return "identify: nothing identified (see the report's notes)"
+    return "identify: " + "; ".join(parts)
 
 
 def diagnosis_summary(report: dict) -> str:

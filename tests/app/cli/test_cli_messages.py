@@ -102,3 +102,13 @@ def test_progress_bar_stays_silent_for_quick_work(capsys):
     bar(1.0)
     bar.close()
     assert capsys.readouterr().err == ""
+
+
+def test_identify_summary_counts_the_predicted_labels():
+    from app.cli.summary import identification_summary
+
+    report = {"machine": None, "cutting": None, "agreement": None,
+              "predicted_stability": {"model": "nominal", "method": "zoa",
+                                      "agreement": {"agree": 87, "labelled": 104}}}
+    assert identification_summary(report) == "identify: the nominal model (zoa) predicts 87 of 104 labelled cuts"
+    assert identification_summary({}) == "identify: nothing identified (see the report's notes)"
