@@ -29,7 +29,7 @@ def test_lobes_with_out_prints_the_minimum_and_its_speed(tmp_path):
     r = _run("lobes", _write(tmp_path, benchmark_lobe_request(count=201)), "--out", out)
     assert r.exit_code == 0, r.output
     assert r.stdout == ""
-    [line] = r.stderr.strip().splitlines()
+    line = r.stderr.strip().splitlines()[-1]  # after the progress bar, if the work lasted
     result = json.loads(out.read_text())
     low = min((p for p in result["boundary"] if p["axial_depth_limit_mm"] is not None),
               key=lambda p: p["axial_depth_limit_mm"])
