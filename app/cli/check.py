@@ -77,7 +77,7 @@ def gate(stations: list[Station], min_margin: float) -> list[Verdict]:
                       "search deeper (max_axial_depth_mm)")
         else:
             passed = m >= min_margin
-            reason = f"limit {s.limit_mm:.4g} mm, margin {m:.3g} {'>=' if passed else '<'} {min_margin:g}"
+            reason = f"limit {s.limit_mm:.4g} mm, margin {m:.3f} {'>=' if passed else '<'} {min_margin:g}"
         out.append(Verdict(s, m, passed, reason))
     return out
 
@@ -155,7 +155,7 @@ def print_verdicts(verdicts: list[Verdict], min_margin: float) -> bool:
     if failed:
         worst = min(failed, key=lambda v: v.margin)
         typer.echo(f"check: {len(failed)} of {len(verdicts)} planned cuts are not stable with margin "
-                   f"{min_margin:g} (worst {worst.station.name}: {worst.margin:.3g})", err=True)
+                   f"{min_margin:g} (worst {worst.station.name}: {worst.margin:.3f})", err=True)
     else:
         typer.echo(f"check: all {len(verdicts)} planned cuts are stable with margin {min_margin:g}", err=True)
     return not failed
