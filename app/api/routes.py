@@ -18,7 +18,7 @@ from ..jobs import JobService, job_view
 from .charts import figure_data, figures
 from .deps import get_owner, get_service, get_settings
 from .models import ExampleInfo, Health, JobList, JobStatus
-from .problems import ApiProblem, json_body, responses
+from .problems import ApiProblem, json_model_body, responses
 from .settings import ApiSettings
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
@@ -46,8 +46,6 @@ SSE_EVENT = {
     },
     "required": ["event", "data"],
 }
-#: the routes that take a JSON body refuse other media types (415)
-JSON_BODY = [Depends(json_body)]
 
 
 def submit_response(service: JobService, owner: str, kind: str, body, key: str | None,
@@ -66,14 +64,17 @@ def submit_response(service: JobService, owner: str, kind: str, body, key: str |
     return JSONResponse(view, status_code=202, headers=headers)
 
 
-@router.post("/v1/lobes", status_code=202, dependencies=JSON_BODY, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/lobes", status_code=202, dependencies=[Depends(json_model_body(spec.LobeRequest))],
+             response_model=JobStatus, tags=["jobs"],
              summary="Submit a stability lobe job (millstab.lobes/1)",
              responses={**_AUTH, **responses(413, 415, 422)})
 def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
     return submit_response(service, owner, "lobes", body, idempotency_key)
 
 
-@router.post("/v1/simulations", status_code=202, dependencies=JSON_BODY, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/simulations", status_code=202,
+             dependencies=[Depends(json_model_body(spec.SimulationRequest))],
+             response_model=JobStatus, tags=["jobs"],
              summary="Submit a time-domain simulation job (millstab.simulate/1)",
              responses={**_AUTH, **responses(413, 415, 422)})
 def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Service,

@@ -70,3 +70,19 @@ async def test_a_missing_object_shows_no_type_name(client, lobe_request):
     [err] = r.json()["errors"]
     assert err["field"] == "system.tool" and "value" not in err
     assert '"dict"' not in r.text
+
+
+@pytest.mark.parametrize(("path", "value", "field"), [
+    (("harmonics",), False, "harmonics"),
+    (("system", "tool", "flutes"), True, "system.tool.flutes"),
+    (("system", "machine", "modes", 0, "frequency_hz"), True, "system.machine.modes.0.frequency_hz"),
+])
+async def test_a_boolean_is_not_a_number(client, lobe_request, path, value, field):
+    body = lobe_request(count=3)
+    node = body
+    for step in path[:-1]:
+        node = node[step]
+    node[path[-1]] = value
+    r = await client.post("/v1/lobes", json=body)
+    assert r.status_code == 422, r.text
+    assert [e["field"] for e in r.json()["errors"]] == [field]
