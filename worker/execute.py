@@ -219,7 +219,8 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
     if results is None:
         state = store.job_state(unit.job_id)
         return "unit-done" if state == "running" else ("lost" if state is None else state)
-    merged = results[0] if kind.merge is None else dumps(kind.merge([json.loads(r) for r in results]))
+    merged = (results[0] if kind.merge is None
+              else dumps(kind.merge([json.loads(r) for r in results], json.loads(unit.payload))))
     if unit.kind in PROVENANCE_KINDS:
         merged = with_provenance(store, unit.job_id, merged, json.loads(unit.payload))
     store.complete_job(unit.job_id, merged)

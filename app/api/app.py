@@ -15,7 +15,7 @@ from worker.logs import configure_from, get_logger, log_event
 
 from ..jobs import JobService, ServiceUnavailable, TooManyJobs
 from ..metrics import Metrics
-from . import problems
+from . import openapi, problems
 from .limits import BodyLimit
 from .observe import RequestLog
 from .quotas import RateLimit
@@ -76,7 +76,8 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         version=_version(),
         summary="Milling stability: lobe diagrams and time-domain simulation as jobs.",
         description="Submit a job, follow it (`/v1/jobs/{id}`, server-sent `/events`), read its result "
-        "and chart. Errors are RFC 9457 problem details. See docs/service.md.",
+        "and chart. Errors are RFC 9457 problem details. An `X-API-Key` header is needed except for calls "
+        "from localhost to a service in the embedded mode. See docs/service.md.",
         lifespan=lifespan,
     )
     app.state.settings = settings
@@ -108,6 +109,7 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
 
         return Response(metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
+    openapi.install(app)
     app.include_router(router)
     app.include_router(campaign_router)
 

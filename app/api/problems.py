@@ -12,6 +12,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from worker.execute import problem
 
+from ..validation import field_errors
+
 PROBLEM_JSON = "application/problem+json"
 
 
@@ -63,6 +65,93 @@ _TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not 
            503: "Service unavailable"}
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the OpenAPI document gives the request's path (Starlette's 405 names only the
+    first route's); empty for a path outside the document."""
+    import re
+
+    methods: set[str] = set()
+    for template, ops in request.app.openapi().get("paths", {}).items():
+        pattern = "^" + re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, request.url.path):
+            methods |= {m.upper() for m in ops}
+    return sorted(methods)
+
+
+def json_body(request: Request) -> None:
+    """Dependency of the routes that take a JSON body: any other declared media type is refused
+    with 415 (a body without a Content-Type is read as JSON)."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype and ctype != "application/json" and not (ctype.startswith("application/") and ctype.endswith("+json")):
+        raise ApiProblem(415, "Unsupported media type", f"send the request as JSON with Content-Type "
+                         f"application/json (got {ctype})", "/problems/unsupported-media-type")
+
+
+def _numeric_only(schema: dict, defs: dict) -> bool:
+    """Whether a JSON Schema node admits numbers (and null) but no boolean."""
+    schema = defs.get(schema.get("$ref", "").rsplit("/", 1)[-1], schema) if "$ref" in schema else schema
+    branches = schema.get("anyOf") or schema.get("oneOf")
+    if branches:
+        kinds = [_numeric_only(b, defs) or b.get("type") == "null" for b in branches]
+        return all(kinds) and any(_numeric_only(b, defs) for b in branches)
+    return schema.get("type") in ("number", "integer")
+
+
+def booleans_as_numbers(value, schema: dict, defs: dict, path: str = "") -> list[str]:
+    """Paths where ``value`` holds a JSON boolean for a number: pydantic's lax mode reads
+    ``true`` as 1, which the published schema does not allow."""
+    if "$ref" in schema:
+        schema = defs.get(schema["$ref"].rsplit("/", 1)[-1], {})
+    if isinstance(value, bool):
+        return [path or "(request)"] if _numeric_only(schema, defs) else []
+    found: list[str] = []
+    for branch in schema.get("anyOf") or schema.get("oneOf") or []:
+        found += [p for p in booleans_as_numbers(value, branch, defs, path) if p not in found]
+    if isinstance(value, dict):
+        for key, sub in (schema.get("properties") or {}).items():
+            if key in value:
+                found += booleans_as_numbers(value[key], sub, defs, f"{path}.{key}" if path else key)
+    elif isinstance(value, list) and isinstance(schema.get("items"), dict):
+        for i, item in enumerate(value):
+            found += booleans_as_numbers(item, schema["items"], defs, f"{path}.{i}" if path else str(i))
+    return found
+
+
+def json_model_body(model):
+    """Dependency of a JSON route whose body is ``model``: :func:`json_body`, and 422 for a
+    boolean where the model's schema takes a number."""
+    schema = model.model_json_schema()
+    defs = schema.get("$defs", {})
+
+    async def check(request: Request) -> None:
+        json_body(request)
+        try:
+            data = await request.json()
+        except ValueError:
+            return  # malformed JSON: FastAPI's own error names line and column
+        bad = booleans_as_numbers(data, schema, defs)
+        if bad:
+            errors = [{"field": p, "message": "Input should be a number, not a boolean"} for p in bad]
+            raise ApiProblem(422, "Invalid request", "; ".join(f"{e['field']}: {e['message']}" for e in errors),
+                             "/problems/invalid-input", errors=errors)
+
+    return check
+
+
+def _json_problem(error: dict, body, path: str) -> dict:
+    """422 for a body that is not valid JSON, naming line and column as a JSON parser does."""
+    loc = error.get("loc", ())
+    pos = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else 0
+    text = body.decode("utf-8", "replace") if isinstance(body, bytes) else str(body or "")
+    line = text.count("\n", 0, pos) + 1
+    column = pos - (text.rfind("\n", 0, pos) + 1) + 1
+    reason = (error.get("ctx") or {}).get("error", "JSON decode error")
+    where = f"line {line}, column {column}"
+    return problem(422, "Invalid request", f"the body is not valid JSON ({where}: {reason})",
+                   "/problems/invalid-json", instance=path,
+                   errors=[{"field": "(body)", "message": f"{where}: {reason}", "where": where}])
+
+
 def install(app: FastAPI) -> None:
     """Register the handlers that turn every error into problem+json."""
 
@@ -72,18 +161,11 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
-        errors = []
-        for e in exc.errors():
-            loc = list(e.get("loc", ()))
-            if loc and loc[0] == "body":
-                loc = loc[1:]
-            got = e.get("input")
-            if isinstance(got, (dict, list)):
-                got = type(got).__name__
-            elif not isinstance(got, (str, int, float, bool, type(None))):
-                got = str(got)
-            errors.append({"field": ".".join(str(p) for p in loc) or "(body)",
-                           "message": str(e.get("msg", "")).removeprefix("Value error, "), "value": got})
+        raw = exc.errors()
+        bad_json = next((e for e in raw if e.get("type") == "json_invalid"), None)
+        if bad_json is not None:
+            return problem_response(_json_problem(bad_json, exc.body, request.url.path))
+        errors = field_errors(raw, skip_prefix=("body",))
         body = problem(422, "Invalid request", "; ".join(f"{x['field']}: {x['message']}" for x in errors),
                        "/problems/invalid-input", errors=errors, instance=request.url.path)
         return problem_response(body)
@@ -92,8 +174,17 @@ def install(app: FastAPI) -> None:
     async def _http(request: Request, exc: StarletteHTTPException):
         title = _TITLES.get(exc.status_code, "Error")
         detail = exc.detail if isinstance(exc.detail, str) else title
-        return problem_response(problem(exc.status_code, title, detail, instance=request.url.path),
-                                getattr(exc, "headers", None))
+        headers = dict(getattr(exc, "headers", None) or {})
+        type_ = "about:blank"
+        if exc.status_code == 405:
+            given = headers.pop("Allow", None) or headers.pop("allow", "")
+            allowed = allowed_methods(request) or [m.strip() for m in given.split(",") if m.strip()]
+            headers["Allow"] = ", ".join(allowed)
+            detail = f"{request.method} is not allowed here; allowed: {', '.join(allowed)}"
+        elif exc.status_code == 400 and "parsing the body" in detail:
+            # FastAPI's answer to a JSON body that is not UTF-8 text
+            detail, type_ = "the body is not UTF-8 text, expected JSON", "/problems/invalid-json"
+        return problem_response(problem(exc.status_code, title, detail, type_, instance=request.url.path), headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):

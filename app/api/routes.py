@@ -19,7 +19,7 @@ from ..jobs import JobService, job_view
 from .charts import figure_data, figures
 from .deps import get_owner, get_service, get_settings
 from .models import ExampleInfo, Health, JobList, JobStatus
-from .problems import ApiProblem, responses
+from .problems import ApiProblem, json_model_body, responses
 from .settings import ApiSettings
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
@@ -35,6 +35,18 @@ IdemKey = Annotated[
 ]
 
 _AUTH = responses(401)
+#: one server-sent event of /v1/jobs/{job_id}/events: `data` is the job's status (JSON), or null
+#: when the job was deleted meanwhile
+SSE_EVENT = {
+    "type": "object",
+    "properties": {
+        "event": {"type": "string", "enum": ["progress", "end"]},
+        "data": {"type": "string", "contentMediaType": "application/json",
+                 "description": "The job's status (as GET /v1/jobs/{job_id}), or null"},
+        "id": {"type": "string"},
+    },
+    "required": ["event", "data"],
+}
 
 
 def submit_response(service: JobService, owner: str, kind: str, body, key: str | None,
@@ -53,16 +65,19 @@ def submit_response(service: JobService, owner: str, kind: str, body, key: str |
     return JSONResponse(view, status_code=202, headers=headers)
 
 
-@router.post("/v1/lobes", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/lobes", status_code=202, dependencies=[Depends(json_model_body(spec.LobeRequest))],
+             response_model=JobStatus, tags=["jobs"],
              summary="Submit a stability lobe job (millstab.lobes/1)",
-             responses={**_AUTH, **responses(413, 422)})
+             responses={**_AUTH, **responses(413, 415, 422)})
 def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
     return submit_response(service, owner, "lobes", body, idempotency_key)
 
 
-@router.post("/v1/simulations", status_code=202, response_model=JobStatus, tags=["jobs"],
+@router.post("/v1/simulations", status_code=202,
+             dependencies=[Depends(json_model_body(spec.SimulationRequest))],
+             response_model=JobStatus, tags=["jobs"],
              summary="Submit a time-domain simulation job (millstab.simulate/1)",
-             responses={**_AUTH, **responses(413, 422)})
+             responses={**_AUTH, **responses(413, 415, 422)})
 def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Service,
                       idempotency_key: IdemKey = None):
     return submit_response(service, owner, "simulate", body, idempotency_key)
@@ -156,7 +171,7 @@ def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[A
 
 @router.get("/v1/jobs/{job_id}/events", tags=["jobs"],
             summary="Server-sent events: a `progress` event on each change, `end` when the job is finished",
-            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}},
+            responses={200: {"content": {"text/event-stream": {"schema": SSE_EVENT}}},
                        **_AUTH, **responses(404)})
 async def job_events(job_id: str, request: Request, owner: Owner, service: Service,
                      last_event_id: Annotated[str | None, Header(

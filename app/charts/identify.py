@@ -143,7 +143,7 @@ def stability_chart(
 
 
 def _condition(b: PredictedBoundary) -> str:
-    return f"a_e = {b.radial_depth_mm:g} mm, {b.milling} milling, {b.workpiece_temperature_degc:g} degC"
+    return f"a_e = {b.radial_depth_mm:g} mm, {b.milling} milling, {b.workpiece_temperature_degc:g} °C"
 
 
 def predicted_stability_charts(report: IdentificationReport, data: CampaignData) -> list[go.Figure]:
@@ -162,7 +162,8 @@ def predicted_stability_charts(report: IdentificationReport, data: CampaignData)
     nominal = {} if report.nominal_stability is None else {
         (b.radial_depth_mm, b.milling, b.workpiece_temperature_degc): b for b in report.nominal_stability.boundaries}
     figs = []
-    for b in ps.boundaries:
+    # coolest condition first
+    for b in sorted(ps.boundaries, key=lambda b: (b.workpiece_temperature_degc, b.radial_depth_mm, b.milling)):
         cuts = []
         for p in ps.cuts:
             if p.id not in b.cuts:
@@ -184,7 +185,8 @@ def predicted_stability_charts(report: IdentificationReport, data: CampaignData)
         agree = "" if not mine else (
             f"; prediction agrees with {sum(p.predicted_label == p.observed_label for p in mine)} "
             f"of {len(mine)} labelled cuts")
-        fig.update_layout(title=f"Stability chart with recorded cuts: {ps.model} model, {_condition(b)}{agree}",
+        # two lines, the condition under the headline: one line was cut at the chart's width
+        fig.update_layout(title=f"Stability chart, {ps.model} model<br><sup>{_condition(b)}{agree}</sup>",
                           margin=dict(t=100))
         # the campaign's speeds, and every cut in view (lobe_figure frames the boundary only)
         speeds = [q.spindle_speed_rpm for q in b.lobes.boundary]
@@ -205,13 +207,6 @@ def identification_page(report: IdentificationReport, data: CampaignData) -> str
         figs.insert(0, frf_figure(report, data))
     if report.cutting is not None:
         figs.append(coefficient_figure(report))
-    parts = [f.to_html(include_plotlyjs=(i == 0), full_html=False) for i, f in enumerate(figs)]
-    title = data.campaign.title or "identification"
-    return (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>" + _esc(title) + "</title></head><body>"
-        + f"<h1>{_esc(title)}</h1>" + "".join(parts) + "</body></html>\n"
-    )
+    from .page import figure_page
 
-
-def _esc(s: str) -> str:
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return figure_page(f"Identification: {data.campaign.title or 'campaign'}", figs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import TypeVar
@@ -14,6 +15,8 @@ from pydantic import BaseModel, ValidationError
 
 from solver.errors import InvalidInputError
 
+from ..validation import field_errors, format_errors
+
 M = TypeVar("M", bound=BaseModel)
 
 EXIT_INVALID = 2
@@ -21,15 +24,8 @@ EXIT_FAILURE = 1
 
 
 def format_validation_error(err: ValidationError) -> str:
-    """One line per problem: ``path: message (got value)``."""
-    lines = []
-    for e in err.errors():
-        path = ".".join(str(p) for p in e["loc"]) or "(document)"
-        got = e.get("input")
-        shown = json.dumps(got)[:80] if not isinstance(got, (dict, list)) else type(got).__name__
-        msg = e["msg"].removeprefix("Value error, ")
-        lines.append(f"{path}: {msg} (got {shown})")
-    return "\n".join(lines)
+    """One line per invalid field: ``path: message (got value)``."""
+    return format_errors(field_errors(err.errors()))
 
 
 def fail(message: str, code: int = EXIT_INVALID) -> None:
@@ -66,6 +62,18 @@ def write_json(data: BaseModel | dict, out: Path | None) -> None:
     write_text_atomic(Path(out), text + "\n")
 
 
+def emit(kind: str, result: BaseModel | dict, out: Path | None) -> dict:
+    """Write a result (``write_json``) and, when it goes to a file, one summary line on stderr;
+    returns the result as plain data."""
+    from .summary import SUMMARIES
+
+    data = json.loads(result.model_dump_json()) if isinstance(result, BaseModel) else result
+    write_json(data, out)
+    if out is not None:
+        typer.echo(f"{SUMMARIES[kind](data)} -> {out}", err=True)
+    return data
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename: never half-written."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -75,29 +83,55 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 
 class ProgressBar:
-    """A progress callback that draws a bar on stderr once the work has lasted a second."""
+    """A progress callback that draws a bar on stderr once the work has lasted ``delay_s``.
 
-    def __init__(self, label: str, delay_s: float = 1.0, width: int = 30):
+    The bar is redrawn with the elapsed time every ``redraw_s`` from a background thread too, so
+    that a long step between two progress reports (reading a campaign, fitting a model) still
+    shows that the work goes on.
+    """
+
+    def __init__(self, label: str, delay_s: float = 1.0, width: int = 30, redraw_s: float = 0.5):
         self.label = label
         self.delay_s = delay_s
         self.width = width
         self.start = time.perf_counter()
         self.shown = False
         self.enabled = True
+        self.fraction = 0.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._redraw, args=(redraw_s,), name="progress", daemon=True)
+        self._thread.start()
+
+    def _redraw(self, period: float) -> None:
+        while not self._stop.wait(period):
+            self._draw()
+
+    def _draw(self) -> None:
+        elapsed = time.perf_counter() - self.start
+        if not self.enabled or elapsed < self.delay_s:
+            return
+        with self._lock:
+            if self._stop.is_set():
+                return
+            filled = int(round(self.width * self.fraction))
+            sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] "
+                             f"{self.fraction:4.0%}  {elapsed:.0f} s")
+            sys.stderr.flush()
+            self.shown = True
 
     def __call__(self, fraction: float) -> None:
-        if not self.enabled or time.perf_counter() - self.start < self.delay_s:
-            return
-        fraction = min(max(fraction, 0.0), 1.0)
-        filled = int(round(self.width * fraction))
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {fraction:4.0%}")
-        sys.stderr.flush()
-        self.shown = True
+        self.fraction = min(max(float(fraction), 0.0), 1.0)
+        self._draw()
 
     def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        with self._lock:
+            if self._stop.is_set():
+                return
+            self._stop.set()
+            if self.shown:
+                sys.stderr.write("\n")
+                sys.stderr.flush()
 
 
 def run_solver(func, *args, label: str = "working"):
