@@ -12,17 +12,22 @@ baseline steps as a measured one.
 from __future__ import annotations
 
 import copy
+import logging
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import spec
+from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..io.models import Campaign, CutEntry, NominalModel, SignalsEntry
 from ..io.signals import Recording
 from ..identify.coefficients import rigid_cut_forces
 from .likelihood import ModelState, Predictor
 from .observations import CutObservation, cut_geometry
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -168,3 +173,589 @@ def simulated_campaign(nominal: NominalModel, truth: ModelState, cuts: list[Plan
         ))
     camp = Campaign(title=title, model=nominal, workpieces=copy.deepcopy(workpieces), cuts=entries)
     return CampaignData(campaign=camp, recordings=recordings)
+
+
+# ---------------------------------------------------------------------------------------------
+# Concealed-effect campaigns recorded from the time-domain simulator
+# ---------------------------------------------------------------------------------------------
+
+#: the concealed effects a generated campaign may hide (``"none"``: the nominal model is right
+#: up to calibration error)
+EFFECTS = ("none", "workpiece_mode", "temperature_softening", "process_damping", "runout",
+           "sensor_dynamics", "edge_forces", "cross_coupling")
+#: format tag of the truth file written beside a generated campaign
+TRUTH_FORMAT = "concealed-effect-truth/1"
+GENERATOR = "millstab.solver.diagnose.synthetic/1"
+#: the two fixtures on the dynamometer
+BLOCK, BAR = "block", "bar"
+#: ratio-criterion threshold of the labels (seed paper)
+LABEL_THRESHOLD = 0.10
+#: dynamometer ranges a shop chooses from [N]
+RANGES_N = (250.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0)
+LOW_BAND_RPM = (600.0, 2500.0)
+#: least warm-up before a record, in tooth periods (regenerative transients die out) [-]
+WARMUP_TEETH = 20
+HIGH_BAND_RPM = (9000.0, 24000.0)
+
+
+@dataclass(frozen=True)
+class ShopCut:
+    """One cut of a generated campaign's plan.
+
+    Parameters
+    ----------
+    id : str
+    spindle_speed_rpm, axial_depth_mm, feed_per_tooth_mm : float
+    workpiece : str
+        ``"block"`` or ``"bar"``.
+    temperature_degc : float
+        Workpiece preheat temperature [degC].
+    role : str
+        Why the cut is in the plan: ``"feed"`` (shallow cut at another feed, for the cutting
+        coefficients), ``"ladder"`` (depth ladder on the block at 25 degC), ``"fixture"`` (depth
+        ladder on the bar), ``"temperature"`` (a cut at 50 or 100 degC).
+    """
+
+    id: str
+    spindle_speed_rpm: float
+    axial_depth_mm: float
+    feed_per_tooth_mm: float
+    workpiece: str
+    temperature_degc: float
+    role: str
+
+
+@dataclass(frozen=True)
+class ShopCampaign:
+    """A drawn campaign before its cuts are simulated: truth, nominal model, plan, chain.
+
+    Parameters
+    ----------
+    campaign_id : str
+        Opaque name (it does not reveal the effect).
+    seed : int
+        Seed the campaign was drawn from.
+    effect : str
+        One of :data:`EFFECTS`.
+    parameters : dict
+        The effect's parameters under the names of the truth files and of the diagnosis report.
+    truth_systems : dict of str to dict
+        Truth ``system`` document (``system.md``) of each fixture.
+    nominal_system, operation : dict
+        The campaign's nominal model (what the shop believes) and default operation.
+    sensor : dict or None
+        Dynamometer resonance (``frequency_hz``, ``damping_ratio``) of a ``sensor_dynamics``
+        campaign; None for a dynamometer flat over the band.
+    cuts : tuple of ShopCut
+    plan : dict
+        Speeds and depths the plan was made from (nominal limits at the high speeds).
+    measurement : dict
+        Record length, warm-up, sample rate, noise levels of the chain and of the FRFs.
+    title : str
+    """
+
+    campaign_id: str
+    seed: int
+    effect: str
+    parameters: dict
+    truth_systems: dict
+    nominal_system: dict
+    operation: dict
+    sensor: dict | None
+    cuts: tuple
+    plan: dict
+    measurement: dict
+    title: str
+
+
+@dataclass(frozen=True)
+class GeneratedCampaign:
+    """A generated campaign, its truth document and what it cost.
+
+    Parameters
+    ----------
+    data : CampaignData
+        The campaign (write it with :func:`~solver.io.write_campaign`).
+    truth : dict
+        The truth file's document (format :data:`TRUTH_FORMAT`).
+    elapsed : float
+        Wall time of the generation [s].
+    """
+
+    data: CampaignData
+    truth: dict
+    elapsed: float
+
+
+def _round_to(x: float, step: float) -> float:
+    return float(step * round(x / step))
+
+
+def _mode(f: float, zeta: float, k: float, direction) -> dict:
+    return {"frequency_hz": round(float(f), 2), "damping_ratio": round(float(zeta), 5),
+            "stiffness_n_per_m": float(f"{k:.4g}"), "direction": direction}
+
+
+def _zoa_limits(system_doc: dict, operation: dict, rpm: np.ndarray, max_depth_mm: float = 10.0) -> np.ndarray:
+    """Zero-order limit of a system at speeds ``rpm`` [mm] (NaN: stable up to ``max_depth_mm``)."""
+    from ..stability import compute_lobes
+
+    si = spec.system_to_si(spec.System.model_validate(system_doc), spec.Operation.model_validate(operation))
+    lobes = compute_lobes(si, np.asarray(rpm, dtype=float) * 2 * np.pi / 60, max_depth_mm * 1e-3, method="zoa")
+    return np.asarray(lobes.depth_limit, dtype=float) * 1e3
+
+
+def campaign_id_for(seed: int, index: int = 0) -> str:
+    """The opaque id of the ``index``-th campaign drawn from ``seed``."""
+    import hashlib
+
+    return "campaign_" + hashlib.sha1(f"millstab-concealed-{seed}-{index}".encode()).hexdigest()[:10]
+
+
+def draw_campaign(effect: str, seed: int, index: int = 0) -> ShopCampaign:
+    """Draw a shop-floor-like campaign concealing ``effect``.
+
+    The base campaign (tool, immersion, milling direction, machine modes, cutting coefficients,
+    calibration errors of the nominal model, plan, chain levels) depends on ``seed`` only; the
+    effect's parameters come from a second stream. Two effects drawn with the same seed therefore
+    differ by the effect alone, which is what the tests compare.
+
+    Parameters
+    ----------
+    effect : str
+        One of :data:`EFFECTS`.
+    seed : int
+    index : int
+        Position in a benchmark set (part of the campaign id).
+
+    Returns
+    -------
+    ShopCampaign
+    """
+    if effect not in EFFECTS:
+        raise InvalidInputError("effect", effect, "one of " + ", ".join(EFFECTS))
+    rng = np.random.default_rng([seed, 0])
+    erng = np.random.default_rng([seed, 1 + EFFECTS.index(effect)])
+
+    # ---- tool, operation, aluminium
+    flutes = int(rng.choice([2, 3, 4]))
+    diameter = float(rng.choice([8.0, 10.0, 12.0, 16.0]))
+    helix = float(rng.choice([15.0, 20.0, 30.0]))
+    immersion = float(rng.uniform(0.25, 0.5))
+    radial = _round_to(immersion * diameter, 0.1)
+    milling = str(rng.choice(["down", "up"]))
+    feed = float(rng.choice([0.05, 0.08, 0.1]))
+    kt = _round_to(rng.uniform(700.0, 1000.0), 1.0)
+    kr = _round_to(kt * rng.uniform(0.25, 0.4), 1.0)
+    operation = {"radial_depth_mm": radial, "feed_per_tooth_mm": feed, "milling": milling,
+                 "workpiece_temperature_degc": 25.0}
+
+    # ---- machine: an x and a y mode close together, a stiffer third one; scaled so that the
+    # absolute (zero-order) limit lies in 0.9-1.4 mm, where the depth ladders cross it
+    fx, fy = rng.uniform(1200.0, 3000.0), rng.uniform(1200.0, 3000.0)
+    f3 = max(fx, fy) * rng.uniform(1.4, 1.9)
+    kx, ky = rng.uniform(0.8, 1.6), rng.uniform(0.8, 1.6)
+    modes = [[fx, rng.uniform(0.015, 0.04), kx, "x"], [fy, rng.uniform(0.015, 0.04), ky, "y"],
+             [f3, rng.uniform(0.02, 0.04), 3.0 * max(kx, ky), str(rng.choice(["x", "y"]))]]
+
+    def system_doc(mode_list, cutting_extra=None, tool_extra=None, workpiece=None) -> dict:
+        return {
+            "tool": {"diameter_mm": diameter, "flutes": flutes, "helix_angle_deg": helix, **(tool_extra or {})},
+            "cutting": {"kt_n_per_mm2": kt, "kr_n_per_mm2": kr, **(cutting_extra or {})},
+            "machine": {"modes": [_mode(*m) for m in mode_list]},
+            **({"workpiece": {"modes": workpiece}} if workpiece else {}),
+        }
+
+    speeds_all = np.linspace(LOW_BAND_RPM[0], HIGH_BAND_RPM[1], 160)
+    unit = [[f, z, 1e7 * k, d] for f, z, k, d in modes]
+    b_unit = np.nanmin(_zoa_limits(system_doc(unit), operation, speeds_all, max_depth_mm=1e4))
+    scale = rng.uniform(0.9, 1.4) / b_unit
+    truth_modes = [[f, z, 1e7 * k * scale, d] for f, z, k, d in modes]
+    base = system_doc(truth_modes)
+
+    # ---- nominal model: modes and coefficients off by calibration errors
+    nominal_modes = [[f * (1 + np.clip(rng.normal(0, 0.012), -0.03, 0.03)),
+                      z * (1 + rng.uniform(-0.15, 0.15)),
+                      k * (1 + rng.uniform(-0.12, 0.12)), d] for f, z, k, d in truth_modes]
+    nominal = system_doc(nominal_modes)
+    nominal["cutting"] = {"kt_n_per_mm2": _round_to(kt * (1 + rng.uniform(-0.15, 0.15)), 1.0),
+                          "kr_n_per_mm2": _round_to(kr * (1 + rng.uniform(-0.2, 0.2)), 1.0)}
+
+    # ---- plan (from the nominal model, as the shop plans it)
+    low1 = _round_to(rng.uniform(600.0, 1300.0), 10.0)
+    low2 = _round_to(rng.uniform(1400.0, 2500.0), 10.0)
+    high = np.arange(HIGH_BAND_RPM[0], HIGH_BAND_RPM[1] + 1, 60.0)
+    lim = _zoa_limits(nominal, operation, high)
+    lim_f = np.where(np.isfinite(lim), lim, 10.0)
+    h_peak = float(high[int(np.argmax(lim_f))])
+    h_valley = float(high[int(np.argmin(lim_f))])
+    h_mid = float(high[int(np.argmin(np.abs(lim_f - 1.6 * lim_f.min())))])
+    blim = {"H_peak": float(lim_f.max()), "H_valley": float(lim_f.min()),
+            "H_mid": float(lim_f[high == h_mid][0])}
+    t_start = max(0.5, np.floor(2 * blim["H_mid"]) / 2 - 0.5)
+    temp_ladder = [float(t_start + 0.5 * i) for i in range(4)]
+    feeds = [_round_to(feed * m, 0.005) for m in (0.5, 1.0, 1.5)]
+    ladder = [0.5, 1.0, 1.5, 2.0, 2.5]
+    plan_cuts: list[tuple] = []
+    for s in (low2, h_peak):
+        plan_cuts += [(s, 0.5, f, BLOCK, 25.0, "feed") for f in feeds]
+    for s in (low1, low2, h_valley, h_mid, h_peak):
+        plan_cuts += [(s, a, feed, BLOCK, 25.0, "ladder") for a in ladder]
+    for s in (low1, h_mid):
+        plan_cuts += [(s, a, feed, BAR, 25.0, "fixture") for a in ladder[:4]]
+    for temp in (50.0, 100.0):
+        plan_cuts += [(h_peak, 0.5, feed, BLOCK, temp, "temperature")]
+        plan_cuts += [(h_mid, a, feed, BLOCK, temp, "temperature") for a in temp_ladder]
+    cuts = tuple(ShopCut(f"c{i + 1:03d}", float(s), float(a), float(f), w, float(t), role)
+                 for i, (s, a, f, w, t, role) in enumerate(plan_cuts))
+
+    measurement = {
+        "sample_rate_hz": 50_000.0, "record_s": 0.2, "warmup_s": float(_round_to(rng.uniform(0.1, 0.15), 0.01)),
+        "lowpass_hz": 20_000.0, "noise_rel_of_range": float(rng.uniform(0.01, 0.02)),
+        "offset_rel_of_full_scale": 0.002, "drift_rel_of_full_scale": 0.002, "bits": 16,
+        "frf_noise_rel": float(rng.uniform(0.01, 0.03)), "sims_threshold": LABEL_THRESHOLD,
+    }
+
+    # ---- the effect, in the truth only
+    truth = {BLOCK: copy.deepcopy(base), BAR: copy.deepcopy(base)}
+    parameters: dict = {}
+    sensor = None
+    dom = min(truth_modes, key=lambda m: m[2] * m[1])  # the dynamically most flexible mode
+    if effect == "workpiece_mode":
+        f_w = _round_to(erng.uniform(500.0, 1500.0), 0.1)
+        z_w = float(erng.uniform(0.01, 0.03))
+        # a tall thin bar: more flexible than the machine (dynamic stiffness k zeta 0.3-0.8 of its
+        # most flexible mode 0.2-0.5), mostly bending across the feed
+        k_w = float(f"{erng.uniform(0.2, 0.5) * dom[2] * dom[1] / z_w:.3g}")
+        direction = str(erng.choice(["x", "y", "y", "y"]))
+        truth[BAR]["workpiece"] = {"modes": [_mode(f_w, z_w, k_w, direction)]}
+        parameters = {"frequency_hz": f_w, "stiffness_n_per_m": k_w, "damping_ratio": round(z_w, 5),
+                      "direction": direction, "workpiece": BAR}
+    elif effect == "temperature_softening":
+        b = round(float(erng.uniform(0.12, 0.3)), 4)
+        for doc in truth.values():
+            doc["cutting"]["temperature_law"] = {"scale_c_per_degc": 0.04, "exponent_b": b}
+        parameters = {"scale_c_per_degc": 0.04, "exponent_b": b}
+    elif effect == "process_damping":
+        # as much added damping at the slow ladder's limit as the flexible mode has, within a factor
+        v_low = 0.5 * diameter * 1e-3 * low1 * 2 * np.pi / 60
+        c_modal = 2 * dom[1] * dom[2] / (2 * np.pi * dom[0])
+        c = float(f"{erng.uniform(0.6, 1.5) * c_modal * v_low / 1.2e-3:.3g}")
+        for doc in truth.values():
+            doc["cutting"]["process_damping"] = {"coefficient_n_per_m": c}
+        parameters = {"coefficient_n_per_m": c}
+    elif effect == "runout":
+        r = round(float(erng.uniform(0.1, 0.25) * feed * 1e3), 2)
+        ang = round(float(erng.uniform(0.0, 360.0)), 1)
+        for doc in truth.values():
+            doc["tool"].update({"runout_um": r, "runout_angle_deg": ang})
+        parameters = {"runout_um": r, "runout_angle_deg": ang}
+    elif effect == "sensor_dynamics":
+        sensor = {"frequency_hz": _round_to(erng.uniform(1500.0, 4000.0), 1.0),
+                  "damping_ratio": round(float(erng.uniform(0.02, 0.06)), 4)}
+        parameters = dict(sensor)
+    elif effect == "edge_forces":
+        kte, kre = round(float(erng.uniform(15.0, 40.0)), 2), round(float(erng.uniform(10.0, 30.0)), 2)
+        for doc in truth.values():
+            doc["cutting"].update({"kte_n_per_mm": kte, "kre_n_per_mm": kre})
+        parameters = {"kte_n_per_mm": kte, "kre_n_per_mm": kre}
+    elif effect == "cross_coupling":
+        theta = round(float(erng.uniform(15.0, 40.0) * erng.choice([-1.0, 1.0])), 2)
+        c, s = np.cos(np.radians(theta)), np.sin(np.radians(theta))
+        rot = {"x": [round(c, 6), round(s, 6), 0.0], "y": [round(-s, 6), round(c, 6), 0.0]}
+        for doc in truth.values():
+            for m in doc["machine"]["modes"]:
+                m["direction"] = rot[m["direction"]]
+        parameters = {"rotation_deg": theta}
+
+    title = (f"Stability test, D{diameter:g} {flutes}-flute end mill, helix {helix:g} deg, Al 7075, "
+             f"{100 * radial / diameter:.0f}% radial immersion, {milling} milling")
+    plan = {"L1": low1, "L2": low2, "H_peak": h_peak, "H_valley": h_valley, "H_mid": h_mid,
+            "nominal_blim_mm": blim, "nominal_bcrit_mm": float(np.nanmin(_zoa_limits(nominal, operation, speeds_all))),
+            "depth_ladder_mm": ladder, "temp_ladder": temp_ladder, "feeds_mm": feeds}
+    return ShopCampaign(campaign_id=campaign_id_for(seed, index), seed=int(seed), effect=effect,
+                        parameters=parameters, truth_systems=truth, nominal_system=nominal, operation=operation,
+                        sensor=sensor, cuts=cuts, plan=plan, measurement=measurement, title=title)
+
+
+def _simulate_shop_cut(job: tuple) -> dict:
+    """Simulate one cut of a campaign (module level: runs in a process pool)."""
+    from ..simulate import simulate_cut
+
+    system_doc, operation, rpm, depth_mm, fs, record_s, warmup_s = job
+    flutes = system_doc["tool"]["flutes"]
+    # the cut runs for the warm-up, and at least WARMUP_TEETH tooth periods, before the record
+    warmup_s = max(warmup_s, WARMUP_TEETH * 60.0 / (rpm * flutes))
+    si = spec.system_to_si(spec.System.model_validate(system_doc), spec.Operation.model_validate(operation))
+    revs = int(np.ceil((record_s + warmup_s) * rpm / 60.0)) + 1
+    res = simulate_cut(si, rpm * 2 * np.pi / 60, depth_mm * 1e-3, revolutions=revs, sample_rate=fs,
+                       surface="angular", ramp_revolutions=0.3 * warmup_s * rpm / 60.0)
+    n = int(round(record_s * fs))
+    return {"force": np.ascontiguousarray(res.force_true[-n:, :2]), "stable": bool(res.stable),
+            "growth": float(res.growth), "multiplier": float(res.multiplier), "sims_ratio": float(res.sims_ratio),
+            "chatter_freq": float(res.chatter_freq), "period": float(res.period), "elapsed": float(res.elapsed)}
+
+
+def ratio_label(forces: np.ndarray, sample_rate: float, spindle_speed_rpm: float, flutes: int,
+                asynchronous: bool = False) -> dict:
+    """The spectrum-ratio criterion on a whole number of revolutions at the end of a record.
+
+    On ``r`` whole revolutions the spindle harmonic ``h`` falls on bin ``h r`` of the spectrum
+    (:func:`~solver.identify.chatter.amplitude_spectrum`, Hann window), so a forced component
+    occupies that bin and its two neighbours (the window's main lobe) at every speed, 600 rpm in
+    0.2 s included. The ratio is the largest amplitude off the forced bins (and above half the
+    spindle frequency and off the main lobe of DC, where drift lies) over the largest tooth-harmonic amplitude.
+
+    Parameters
+    ----------
+    forces : ndarray, shape (n,) or (n, channels)
+        Recorded forces [N].
+    sample_rate : float
+        [Hz].
+    spindle_speed_rpm : float
+    flutes : int
+    asynchronous : bool
+        Count only content off the spindle harmonics (a tool with runout forces every spindle
+        harmonic). Needs at least four revolutions, so that bins remain between the harmonics'
+        main lobes; with fewer, the tooth harmonics alone count as forced.
+
+    Returns
+    -------
+    dict
+        ``ratio`` (the larger over the channels), ``frequency_hz`` of that channel's largest
+        free peak, ``revolutions`` analysed, ``tooth_amplitude_N`` and ``basis``
+        (``"tooth"`` or ``"asynchronous"``).
+    """
+    from ..identify.chatter import amplitude_spectrum
+
+    spindle = spindle_speed_rpm / 60.0
+    x = np.asarray(forces, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    revs = int(np.floor(x.shape[0] / sample_rate * spindle + 1e-9))
+    if revs < 1 or flutes < 1:
+        raise InvalidInputError("forces", f"{x.shape[0]} samples", "a record of at least one revolution")
+    n = min(x.shape[0], int(round(revs * sample_rate / spindle)))
+    use_async = asynchronous and revs >= 4
+    period = revs if use_async else revs * flutes  # bins between forced harmonics
+    best = None
+    for col in x[-n:].T:
+        freq, amp = amplitude_spectrum(col, sample_rate)
+        idx = np.arange(amp.size)
+        d_tooth = np.abs(idx - revs * flutes * np.maximum(np.rint(idx / (revs * flutes)), 1))
+        d_forced = np.abs(idx - period * np.maximum(np.rint(idx / period), 1))
+        tooth_amp = float(amp[d_tooth <= 1].max())
+        free = (d_forced > 1) & (idx >= max(2.0, revs / 2))  # bin 1 is in the main lobe of DC
+        if free.any() and tooth_amp > 0:
+            k = int(np.argmax(np.where(free, amp, -1.0)))
+            chat, shift = float(amp[k]), 0.0
+            if 0 < k < amp.size - 1 and min(amp[k - 1], amp[k], amp[k + 1]) > 0:
+                la, lb, lc = np.log(amp[k - 1: k + 2])  # Gaussian interpolation of the peak
+                den = la - 2 * lb + lc
+                shift = 0.5 * (la - lc) / den if den < 0 else 0.0
+            ratio, f_peak = chat / tooth_amp, float(freq[k] + shift * (freq[1] - freq[0]))
+        else:
+            ratio, f_peak = 0.0, float("nan")
+        if best is None or ratio > best["ratio"]:
+            best = {"ratio": float(ratio), "frequency_hz": f_peak, "revolutions": revs,
+                    "tooth_amplitude_N": tooth_amp, "basis": "asynchronous" if use_async else "tooth"}
+    return best
+
+
+def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) -> GeneratedCampaign:
+    """Record every cut of a drawn campaign with the time-domain simulator and the dynamometer chain.
+
+    Each cut is simulated with :func:`~solver.simulate.simulate_cut` from the truth model of its
+    fixture, for the warm-up and the record; the last ``record_s`` of the force on the workpiece
+    go through the dynamometer's resonance (``sensor_dynamics`` only,
+    :func:`~solver.simulate.apply_sensor`) and the acquisition chain
+    (:func:`~solver.simulate.record_chain`: zero-phase anti-alias low-pass, noise, offset,
+    drift, 16-bit quantisation over a range chosen for the campaign's largest force). Labels and
+    chatter frequencies are the ratio criterion on the stored forces (:func:`ratio_label`);
+    where the shallow feed cuts already show once-per-revolution content, only asynchronous
+    content counts, plus synchronous content well above theirs. FRFs xx and yy at the tool point
+    are synthesised from the truth machine modes with complex noise.
+
+    Parameters
+    ----------
+    drawn : ShopCampaign
+    workers : int
+        Processes simulating cuts in parallel (1: in this process).
+    cut_ids : iterable of str, optional
+        Record only these cuts (fast tests); default all.
+
+    Returns
+    -------
+    GeneratedCampaign
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ..dynamics.modal_fit import synthesize_frf
+    from ..io.models import FrfEntry
+    from ..model import Frf
+    from ..simulate import DynamometerChain, SensorModel, apply_sensor, record_chain
+
+    t0 = time.perf_counter()
+    meas = drawn.measurement
+    fs, record_s, warmup_s = meas["sample_rate_hz"], meas["record_s"], meas["warmup_s"]
+    cuts = [c for c in drawn.cuts if cut_ids is None or c.id in set(cut_ids)]
+    if not cuts:
+        raise InvalidInputError("cut_ids", cut_ids, "ids of cuts of the plan")
+    flutes = drawn.nominal_system["tool"]["flutes"]
+
+    def op_of(c: ShopCut) -> dict:
+        return {**drawn.operation, "feed_per_tooth_mm": c.feed_per_tooth_mm,
+                "workpiece_temperature_degc": c.temperature_degc}
+
+    jobs = [(drawn.truth_systems[c.workpiece], op_of(c), c.spindle_speed_rpm, c.axial_depth_mm, fs, record_s,
+             warmup_s) for c in cuts]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            sims = list(pool.map(_simulate_shop_cut, jobs))
+    else:
+        sims = [_simulate_shop_cut(j) for j in jobs]
+
+    # ---- measurement chain
+    sensor = None if drawn.sensor is None else SensorModel(resonance=drawn.sensor["frequency_hz"],
+                                                           damping_ratio=drawn.sensor["damping_ratio"])
+    measured = [s["force"] if sensor is None else apply_sensor(s["force"], fs, sensor) for s in sims]
+    peak = max(float(np.abs(m).max()) for m in measured)
+    full_scale = next((r for r in RANGES_N if r >= 1.25 * peak), RANGES_N[-1])
+    rng = np.random.default_rng([drawn.seed, 99])
+    stored = []
+    for c, m in zip(cuts, measured):
+        chain = DynamometerChain(full_scale=full_scale, lowpass=meas["lowpass_hz"],
+                                 noise=meas["noise_rel_of_range"], offset=meas["offset_rel_of_full_scale"],
+                                 drift=meas["drift_rel_of_full_scale"], bits=meas["bits"],
+                                 seed=int(rng.integers(2**31)) + int(c.id[1:]))
+        stored.append(record_chain(m, fs, chain))
+
+    # ---- labels: the ratio criterion; asynchronous content only if the feed cuts show runout
+    plain = [ratio_label(x, fs, c.spindle_speed_rpm, flutes) for c, x in zip(cuts, stored)]
+    calib = [p["ratio"] for c, p in zip(cuts, plain) if c.role == "feed"]
+    sync_ref = float(np.median(calib)) if calib else 0.0
+    asynchronous = sync_ref > 0.5 * LABEL_THRESHOLD
+    labels = []
+    for c, x, p in zip(cuts, stored, plain):
+        if not asynchronous:
+            labels.append(p)
+            continue
+        a = ratio_label(x, fs, c.spindle_speed_rpm, flutes, asynchronous=True)
+        if a["basis"] == "asynchronous" and p["ratio"] > 3.0 * sync_ref and p["ratio"] > a["ratio"]:
+            a = {**p, "basis": "asynchronous+synchronous"}
+        labels.append(a)
+
+    # ---- FRFs at the tool point, from the truth machine
+    machine = spec.system_to_si(spec.System.model_validate(drawn.truth_systems[BLOCK]),
+                                spec.Operation.model_validate(drawn.operation)).machine
+    f_top = float(np.ceil(1.5 * machine.omega_n.max() / (2 * np.pi) / 500.0) * 500.0)
+    freq = np.arange(0.0, f_top + 0.5, 2.0)
+    frf_entries, frfs = [], {}
+    frng = np.random.default_rng([drawn.seed, 98])
+    for axis in ("x", "y"):
+        g = synthesize_frf(machine, freq, axis, axis)
+        sigma = meas["frf_noise_rel"] * float(np.abs(g).max()) / np.sqrt(2)
+        g = g + sigma * (frng.standard_normal(freq.size) + 1j * frng.standard_normal(freq.size))
+        fid = f"tcp_{axis}{axis}"
+        frf_entries.append(FrfEntry(id=fid, excitation=axis, response=axis, file=f"frf/{fid}.csv"))
+        frfs[fid] = Frf(excitation=axis, response=axis, freq=freq, receptance=g)
+
+    # ---- campaign
+    entries, recordings = [], {}
+    for c, x, lab in zip(cuts, stored, labels):
+        chatter = lab["ratio"] > LABEL_THRESHOLD
+        entries.append(CutEntry(
+            id=c.id, spindle_speed_rpm=c.spindle_speed_rpm, axial_depth_mm=c.axial_depth_mm,
+            radial_depth_mm=drawn.operation["radial_depth_mm"], feed_per_tooth_mm=c.feed_per_tooth_mm,
+            milling=drawn.operation["milling"], workpiece=c.workpiece, workpiece_temperature_degc=c.temperature_degc,
+            signals=SignalsEntry(file=f"cuts/{c.id}.csv", sample_rate_hz=fs),
+            label="chatter" if chatter else "stable",
+            chatter_frequency_hz=round(lab["frequency_hz"], 1) if chatter and np.isfinite(lab["frequency_hz"]) else None,
+        ))
+        recordings[c.id] = Recording(sample_rate=fs, channels={"Fx_N": x[:, 0], "Fy_N": x[:, 1]})
+    workpieces = {
+        BLOCK: {"description": "150 x 100 x 50 mm aluminium block bolted on the dynamometer"},
+        BAR: {"description": "vertical aluminium bar clamped on the dynamometer, 120 mm high, 12 mm wide "
+                             "(cut near the top)", "bar_height_mm": 120, "bar_width_mm": 12},
+    }
+    camp = Campaign(title=drawn.title, model=nominal_model(drawn.nominal_system, drawn.operation),
+                    workpieces=workpieces, frfs=frf_entries, cuts=entries)
+    data = CampaignData(campaign=camp, frfs=frfs, recordings=recordings)
+
+    # ---- truth document
+    nominal_limit = dict(zip(
+        sorted({c.spindle_speed_rpm for c in cuts}),
+        _zoa_limits(drawn.nominal_system, drawn.operation, np.array(sorted({c.spindle_speed_rpm for c in cuts})))))
+    truth_cuts = []
+    for c, s, x, lab in zip(cuts, sims, stored, labels):
+        clean = ratio_label(s["force"], fs, c.spindle_speed_rpm, flutes)
+        lim = nominal_limit[c.spindle_speed_rpm]
+        truth_cuts.append({
+            "id": c.id, "role": c.role, "truth_stable": s["stable"],
+            "stability": {"stable": s["stable"], "growth_per_period": s["multiplier"], "growth": s["growth"],
+                          "sims_ratio_clean": s["sims_ratio"], "period_s": s["period"],
+                          "chatter_frequency_hz": None if not np.isfinite(s["chatter_freq"]) else s["chatter_freq"]},
+            "label": "chatter" if lab["ratio"] > LABEL_THRESHOLD else "stable", "label_basis": lab["basis"],
+            "sims_measured": lab, "sims_clean": clean,
+            "mean_force_N": [float(v) for v in s["force"].mean(axis=0)],
+            "max_abs_force_N": float(np.abs(s["force"]).max()),
+            "nominal": {"zoa_limit_mm": None if not np.isfinite(lim) else float(lim),
+                        "zoa_stable": bool(not np.isfinite(lim) or c.axial_depth_mm < lim)},
+            "elapsed_s": s["elapsed"],
+        })
+    truth = {
+        "format": TRUTH_FORMAT, "generator": GENERATOR, "seed": drawn.seed, "campaign_id": drawn.campaign_id,
+        "effect": drawn.effect, "parameters": drawn.parameters, "effect_details": {},
+        "truth_model": {"systems": drawn.truth_systems, "operation": drawn.operation,
+                        "sensor_dynamics": drawn.sensor,
+                        "measured_force": "cutting force on the workpiece (dynamometer frame)"},
+        "nominal_model": {"system": drawn.nominal_system, "operation": drawn.operation},
+        "plan": drawn.plan,
+        "measurement": {**meas, "dynamometer_range_N": full_scale, "quantisation_lsb_N": 2 * full_scale / 2**16,
+                        "label_rule": "asynchronous" if asynchronous else "tooth",
+                        "calibration_ratio": sync_ref},
+        "visibility": {
+            "labels_differing_from_nominal_prediction": sum(
+                (t["label"] == "stable") != t["nominal"]["zoa_stable"] for t in truth_cuts),
+            "truth_stability_differing_from_nominal": sum(
+                t["truth_stable"] != t["nominal"]["zoa_stable"] for t in truth_cuts),
+            "labels_differing_from_truth": sum((t["label"] == "stable") != t["truth_stable"] for t in truth_cuts),
+            "cuts": len(truth_cuts)},
+        "cuts": truth_cuts,
+        "elapsed_s": time.perf_counter() - t0,
+    }
+    log.info("generated campaign", extra={"campaign_id": drawn.campaign_id, "effect": drawn.effect,
+                                          "cuts": len(cuts), "elapsed_s": round(truth["elapsed_s"], 2)})
+    return GeneratedCampaign(data=data, truth=truth, elapsed=truth["elapsed_s"])
+
+
+def generate_campaign(effect: str, seed: int, index: int = 0, workers: int = 1, cut_ids=None) -> GeneratedCampaign:
+    """Draw (:func:`draw_campaign`) and record (:func:`simulate_shop_campaign`) a campaign."""
+    return simulate_shop_campaign(draw_campaign(effect, seed, index), workers=workers, cut_ids=cut_ids)
+
+
+def benchmark_set(n: int = len(EFFECTS), seed: int = 0) -> list[tuple[str, int, int]]:
+    """(effect, seed, index) of the ``n`` campaigns of a benchmark: the effects in turn, one seed each."""
+    if n < 1:
+        raise InvalidInputError("n", n, ">= 1")
+    return [(EFFECTS[i % len(EFFECTS)], int(seed) * 1000 + i, i) for i in range(n)]
+
+
+def write_generated(gen: GeneratedCampaign, folder, as_zip: bool = False):
+    """Write a generated campaign as ``folder/<id>`` (or ``<id>.zip``) and its truth beside it.
+
+    Returns
+    -------
+    (Path, Path)
+        The campaign and the ``<id>.truth.json`` file.
+    """
+    import json
+    from pathlib import Path
+
+    from ..io.campaign import write_campaign
+
+    folder = Path(folder)
+    cid = gen.truth["campaign_id"]
+    target = write_campaign(gen.data, folder / (cid + (".zip" if as_zip else "")))
+    truth_path = folder / f"{cid}.truth.json"
+    truth_path.write_text(json.dumps(gen.truth, indent=1) + "\n")
+    return target, truth_path

@@ -10,10 +10,11 @@ from .core import (
     simulate_cut,
 )
 from .indicators import GrowthIndicator, SpectrumPeak, find_peaks, growth_indicator
-from .sensor import SensorModel, apply_sensor
+from .sensor import DynamometerChain, SensorModel, apply_sensor, record_chain
 
 __all__ = [
     "DexelSurface",
+    "DynamometerChain",
     "GrowthIndicator",
     "SensorModel",
     "SimulationResult",
@@ -24,5 +25,6 @@ __all__ = [
     "find_peaks",
     "growth_indicator",
     "modal_step",
+    "record_chain",
     "simulate_cut",
 ]

@@ -98,3 +98,91 @@ def apply_sensor(forces: np.ndarray, sample_rate: float, sensor: SensorModel) ->
         lsb = 2.0 * sensor.full_scale / 2**sensor.bits
         x = np.clip(np.round(x / lsb) * lsb, -sensor.full_scale, sensor.full_scale - lsb)
     return x
+
+
+@dataclass(frozen=True)
+class DynamometerChain:
+    """The acquisition chain behind a dynamometer: anti-alias filter, amplifier, converter.
+
+    Parameters
+    ----------
+    full_scale : float
+        Range of the dynamometer and converter, [-full_scale, +full_scale] [N].
+    lowpass : float or None
+        Corner frequency of the anti-alias low-pass [Hz]; None for none. Applied forwards and
+        backwards (zero phase), as acquisition software filters a stored record.
+    lowpass_order : int
+        Order of the Butterworth low-pass (doubled by the forward-backward pass) [-].
+    noise : float
+        Standard deviation of the white amplifier noise, as a fraction of each channel's
+        peak-to-peak range over the record [-].
+    offset : float
+        Largest DC offset of the charge amplifier, as a fraction of ``full_scale``; each channel
+        draws one uniformly in [-offset, offset] [-].
+    drift : float
+        Largest linear drift of the charge amplifier over the record, as a fraction of
+        ``full_scale``; each channel draws one uniformly in [-drift, drift] [-].
+    bits : int
+        Converter resolution [bit].
+    seed : int
+        Seed of the noise, offsets and drifts.
+    """
+
+    full_scale: float
+    lowpass: float | None = 20_000.0
+    lowpass_order: int = 4
+    noise: float = 0.015
+    offset: float = 0.002
+    drift: float = 0.002
+    bits: int = 16
+    seed: int = 0
+
+    @property
+    def lsb(self) -> float:
+        """Quantisation step [N]."""
+        return 2.0 * self.full_scale / 2**self.bits
+
+
+def record_chain(forces: np.ndarray, sample_rate: float, chain: DynamometerChain) -> np.ndarray:
+    """What the acquisition chain stores for the forces a dynamometer measures.
+
+    Parameters
+    ----------
+    forces : ndarray, shape (n, channels)
+        Force the dynamometer measures (after its own dynamics, see :func:`apply_sensor`) [N].
+    sample_rate : float
+        Sampling rate [Hz].
+    chain : DynamometerChain
+
+    Returns
+    -------
+    ndarray, shape (n, channels)
+        Stored forces [N]: low-passed, plus noise, offset and drift, quantised to
+        ``chain.lsb`` and clipped to the range.
+    """
+    x = np.array(forces, dtype=float, copy=True)
+    if x.ndim == 1:
+        x = x[:, None]
+    if not sample_rate > 0:
+        raise InvalidInputError("sample_rate", sample_rate, "> 0")
+    if not chain.full_scale > 0:
+        raise InvalidInputError("chain.full_scale", chain.full_scale, "> 0 N")
+    if not 2 <= chain.bits <= 32:
+        raise InvalidInputError("chain.bits", chain.bits, "an integer in [2, 32]")
+    for name in ("noise", "offset", "drift"):
+        if not getattr(chain, name) >= 0:
+            raise InvalidInputError(f"chain.{name}", getattr(chain, name), ">= 0")
+    if chain.lowpass is not None:
+        if not 0 < chain.lowpass < 0.5 * sample_rate:
+            raise InvalidInputError("chain.lowpass", chain.lowpass, f"in (0, {0.5 * sample_rate:g}) Hz (Nyquist)")
+        sos = sps.butter(chain.lowpass_order, chain.lowpass, fs=sample_rate, output="sos")
+        x = sps.sosfiltfilt(sos, x, axis=0)
+    rng = np.random.default_rng(chain.seed)
+    n, m = x.shape
+    ramp = np.linspace(0.0, 1.0, n)[:, None]
+    span = x.max(axis=0) - x.min(axis=0)
+    x = (x + chain.noise * span[None, :] * rng.standard_normal((n, m))
+         + chain.full_scale * (chain.offset * rng.uniform(-1, 1, m)[None, :]
+                               + chain.drift * rng.uniform(-1, 1, m)[None, :] * ramp))
+    lsb = chain.lsb
+    return np.clip(np.round(x / lsb) * lsb, -chain.full_scale, chain.full_scale - lsb)
