@@ -29,7 +29,10 @@ def diagnose_command(
     if not (0 < margin <= 2):
         fail(f"--margin: got {margin}, expected a relative depth in (0, 2]", EXIT_INVALID)
     data = _load(campaign)
-    report = run_solver(partial(diagnose, margin=margin), data, label="diagnose")
+    import os
+
+    workers = max(1, min(os.cpu_count() or 1, 4))
+    report = run_solver(partial(diagnose, margin=margin, workers=workers), data, label="diagnose")
     write_json(report, out)
     if html is not None:
         from ..charts.diagnose import diagnosis_page

@@ -158,6 +158,7 @@ def diagnose(
     progress: Callable[[float], None] | None = None,
     margin: float = LABEL_MARGIN,
     method: str = "zoa",
+    workers: int = 1,
 ) -> DiagnosisReport:
     """Diagnose a campaign: where the nominal model misses, which effect explains it, fitted.
 
@@ -170,7 +171,10 @@ def diagnose(
     margin : float
         Label margin s (relative depth) [-].
     method : str
-        Stability method of the predictions inside the fits (``zoa``: milliseconds per boundary).
+        Stability method of the predictions of a campaign without force signals (``zoa``:
+        milliseconds per boundary).
+    workers : int
+        Processes that simulate cuts in parallel (campaigns with force signals).
 
     Returns
     -------
@@ -182,7 +186,15 @@ def diagnose(
     tick(0.0)
     data = campaign if isinstance(campaign, CampaignData) else read_campaign(campaign)
     c = data.campaign
-    notes: list[str] = []
+    if c.model is None:
+        raise InvalidInputError("model", None, "a nominal model (system + operation) to diagnose against")
+    if any(cut.id in data.recordings for cut in c.cuts):
+        # recordings: every cut is simulated in the time domain and compared feature by feature
+        from .discover import diagnose_recorded
+
+        return diagnose_recorded(data, progress, workers)
+    notes: list[str] = ["no force signals: labels and chatter frequencies are compared with the "
+                        f"{method} stability limits of the model (a label margin s = {margin:g})"]
     obs = observe(data, notes)
     arrays = Data.of(obs, c.model.system.tool.flutes)
     informative = (arrays.y >= 0) | np.all(np.isfinite(arrays.force[:, :2]), axis=1)

@@ -1,0 +1,187 @@
+"""Mismatch discovery on recorded campaigns: calibrate, simulate every cut, fit each effect,
+select by the BIC over cuts and the held-out gain (:mod:`.simulated`, :mod:`.hypotheses`)."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Callable
+
+import numpy as np
+
+from .. import spec
+from ..io.campaign import CampaignData
+from . import hypotheses as H
+from .simulated import (
+    BIC_EVIDENCE,
+    INCONCLUSIVE_BIC,
+    Scatter,
+    Simulator,
+    State,
+    calibrate,
+    cut_loglik,
+    harmonic_chi2,
+    observe_cases,
+    stable_force_cuts,
+)
+
+log = logging.getLogger(__name__)
+
+
+def _band(rpm: float, split: float) -> str:
+    return "low" if rpm < split else "high"
+
+
+def _span(ids: list[str]) -> str:
+    return ", ".join(ids) if len(ids) <= 4 else f"{ids[0]}-{ids[-1]} ({len(ids)} cuts)"
+
+
+def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | None = None,
+                      workers: int = 1):
+    """Diagnosis report of a campaign whose cuts carry force signals (``millstab.diagnosis/1``)."""
+    from .report import CutDiagnosis, DiagnosisReport, FitSection, Hypothesis, Metrics, ModelSection, \
+        VariantModel, WhereEntry
+
+    tick = progress or (lambda f: None)
+    c = data.campaign
+    notes: list[str] = []
+    cases, spindle_forced = observe_cases(data, notes)
+    t_nom = c.model.operation.workpiece_temperature_degc
+    temps = sorted({k.temperature for k in cases})
+    t_ref = t_nom if t_nom in temps or not temps else min(temps, key=lambda t: abs(t - t_nom))
+    base, ff = calibrate(data, cases, t_ref, notes)
+    tick(0.05)
+    flutes = c.model.system.tool.flutes
+    K = np.array([base.system["cutting"]["kt_n_per_mm2"] * 1e6, base.system["cutting"]["kr_n_per_mm2"] * 1e6,
+                  base.system["cutting"]["kte_n_per_mm"] * 1e3, base.system["cutting"]["kre_n_per_mm"] * 1e3])
+    with Simulator(cases, flutes, spindle_forced, workers) as sim:
+        all_idx = list(range(len(cases)))
+        sims0 = sim.run(base, all_idx)
+        tick(0.2)
+        # the scatter of mean forces between recording and calibrated simulation (offsets,
+        # drift, calibration error): a robust scale over the stable reference cuts
+        ref = [i for i in stable_force_cuts(cases, t_ref) if sims0.get(i) is not None and not sims0[i].chatter]
+        res = np.array([cases[i].features.mean_force - sims0[i].mean_force for i in ref]).ravel()
+        scale = 1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0
+        scatter = Scatter(force=max(scale, 0.05), force_rel=0.02)
+        notes.append(f"mean-force scatter of a channel between recordings and the calibrated simulation: "
+                     f"{scatter.force:.2f} N + 2 % (robust, over {len(ref)} stable reference cuts)")
+        ll0 = np.array([cut_loglik(cases[i], sims0[i], scatter, flutes) for i in all_idx])
+        ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K)
+        n = len(cases)
+
+        outcomes: list[H.Outcome] = []
+        analytic = [H.temperature_softening, H.edge_forces, H.runout, H.sensor_dynamics]
+        fits = {}
+        for j, fn in enumerate(analytic):
+            o, fit, pool, affected = fn(ctx, notes)
+            if o is not None:
+                outcomes.append(o)
+                fits[o.effect] = (fit, pool, affected)
+            tick(0.2 + 0.1 * (j + 1))
+        for o in H.workpiece_modes(ctx, notes):
+            outcomes.append(o)
+        tick(0.6)
+        for fn in (H.process_damping, H.cross_coupling):
+            o = fn(ctx, notes)
+            if o is not None:
+                outcomes.append(o)
+        tick(0.8)
+        for o in outcomes:
+            o.delta_bic = float(-2.0 * np.sum(o.ll - ll0) + o.n_params * math.log(max(n, 2)))
+            if o.delta_bic < -BIC_EVIDENCE and o.cv_ll is None and o.effect in fits:
+                fit, pool, affected = fits[o.effect]
+                o.cv_ll = H.analytic_cv(ctx, fit, pool, affected)
+            if o.cv_ll is not None:
+                o.cv_gain = float(np.mean(o.cv_ll - ll0))
+        tick(0.9)
+        # one hypothesis per effect: the best workpiece variant
+        best: dict[str, H.Outcome] = {}
+        for o in outcomes:
+            if o.effect not in best or o.delta_bic < best[o.effect].delta_bic:
+                best[o.effect] = o
+        ranked = sorted(best.values(), key=lambda o: o.delta_bic)
+        ok = [o for o in ranked if o.delta_bic < -BIC_EVIDENCE and o.cv_gain is not None and o.cv_gain > 0]
+        choice = ok[0] if ok else None
+        if choice is not None and len(ok) > 1 and ok[1].delta_bic - choice.delta_bic < INCONCLUSIVE_BIC:
+            other = ok[1]
+            diff = np.abs(choice.ll - other.ll)
+            k = int(np.argmax(diff))
+            notes.append(f"inconclusive between {choice.effect} and {other.effect} (BIC {choice.delta_bic:.1f} "
+                         f"against {other.delta_bic:.1f}); cut {cases[k].id} "
+                         f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) tells them "
+                         "apart most, a repeat or a deeper cut there would decide")
+        final = choice.state if choice is not None else base
+        sims1 = sim.run(final, all_idx)
+    ll1 = np.array([cut_loglik(cases[i], sims1[i], scatter, flutes) for i in all_idx])
+
+    def metrics(sims, ll):
+        lab = [(cases[i].label, sims[i].label) for i in all_idx if cases[i].label and sims[i] is not None]
+        acc = float(np.mean([a == b for a, b in lab])) if lab else None
+        rs, fs = [], []
+        for i in all_idx:
+            s, cf = sims[i], cases[i].features
+            if s is None or cf is None or cf.chatter or s.chatter:
+                continue
+            rs.append(cf.mean_force - s.mean_force)
+            fs.append(cf.mean_force)
+        nrmse = float(np.sqrt(np.mean(np.square(rs))) / np.sqrt(np.mean(np.square(fs)))) if rs else None
+        return Metrics(label_accuracy=acc, force_nrmse=nrmse, negative_log_likelihood=float(-np.sum(ll)))
+
+    hyps = []
+    for o in ranked:
+        hyps.append(Hypothesis(effect=o.effect, parameters=o.parameters, delta_bic=o.delta_bic,
+                               cross_validated_gain=o.cv_gain, step=1, selected=o is choice, seed=o.seed))
+    where = _where(cases, sims0, scatter, flutes)
+    main = spec.System.model_validate(final.system)
+    models = [VariantModel(workpiece=v, system=spec.System.model_validate(final.system_doc(v)))
+              for v in sorted(final.variant_modes)]
+    rows = []
+    for i in all_idx:
+        k = cases[i]
+        rows.append(CutDiagnosis(
+            id=k.id, spindle_speed_rpm=k.rpm, axial_depth_mm=k.depth * 1e3, workpiece=k.variant,
+            workpiece_temperature_degc=k.temperature, label=k.label,
+            chatter_frequency_hz=float(k.chatter_freq) if np.isfinite(k.chatter_freq) else None,
+            limit_before_mm=None, limit_after_mm=None,
+            predicted_before=sims0[i].label if sims0[i] is not None else "chatter",
+            predicted_after=sims1[i].label if sims1[i] is not None else "chatter"))
+    notes.append(f"{sim.simulations} time-domain cut simulations")
+    return DiagnosisReport(
+        mismatch_found=choice is not None,
+        where=where, hypotheses=hyps, selected=[choice.effect] if choice is not None else ["none"],
+        fit=FitSection(before=metrics(sims0, ll0), after=metrics(sims1, ll1)),
+        model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
+        boundaries=[], method="time-domain", notes=notes)
+
+
+def _where(cases, sims0, scatter, flutes):
+    from .report import WhereEntry
+
+    rpms = sorted({k.rpm for k in cases})
+    split = math.sqrt(rpms[0] * rpms[-1]) if rpms else 0.0
+    groups: dict[tuple, list[str]] = {}
+    for i, k in enumerate(cases):
+        s = sims0[i]
+        if s is None:
+            continue
+        key = (k.variant, k.temperature, _band(k.rpm, split))
+        if k.label is not None and s.label != k.label:
+            groups.setdefault(("label",) + key, []).append(k.id)
+        elif k.label == "chatter" and s.chatter and abs(s.chatter_freq - k.chatter_freq) > 0.06 * k.chatter_freq:
+            groups.setdefault(("frequency",) + key, []).append(k.id)
+        elif k.features is not None and not k.features.chatter and not s.chatter:
+            sig = np.sqrt(scatter.force**2 + (scatter.force_rel * np.abs(s.mean_force)) ** 2)
+            if np.mean(((k.features.mean_force - s.mean_force) / sig) ** 2) > 9:
+                groups.setdefault(("force",) + key, []).append(k.id)
+            if harmonic_chi2(k, s, flutes) > 9:
+                groups.setdefault(("spectrum",) + key, []).append(k.id)
+    text = {"label": "labels differ from the calibrated simulation",
+            "frequency": "chatter frequencies differ from the calibrated simulation",
+            "force": "mean forces differ from the calibrated simulation beyond their scatter",
+            "spectrum": "force harmonics differ from the calibrated simulation beyond noise"}
+    out = []
+    for (kind, v, t, band), ids in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+        out.append(WhereEntry(what=f"{text[kind]} on {_span(ids)} ({v}, {t:g} degC, {band} speed band)",
+                              cuts=ids, kind=kind, significant=len(ids) >= 2))
+    return out

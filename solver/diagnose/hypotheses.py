@@ -1,0 +1,457 @@
+"""The effects of the vocabulary as models the time-domain simulator runs, each fitted by a search
+steered by what the effect can change, and judged by the per-cut likelihood of its simulation.
+
+What each effect can and cannot do decides where its search looks and which cuts it may change:
+
+- ``temperature_softening`` scales the force law by (c T)^-b: mean forces fall with temperature,
+  limits rise; it leaves the reference-temperature cuts as they are.
+- ``edge_forces`` adds rubbing forces independent of the chip: mean forces with an intercept in
+  the feed; limits unchanged.
+- ``runout`` gives the flutes unequal chips: once-per-revolution harmonics in the forces.
+- ``sensor_dynamics`` shapes every recorded harmonic by one transfer, on every fixture; the cut
+  itself (stability, chatter frequency) is untouched.
+- ``workpiece_mode`` adds a mode on one fixture's cuts only.
+- ``process_damping`` damps vibration in proportion to 1/V: limits rise at low cutting speed.
+- ``cross_coupling`` turns the machine modes' directions: limits and chatter frequencies move,
+  mean forces do not.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy import optimize
+
+from .. import spec
+from .features import CHATTER_THRESHOLD
+from .simulated import (
+    FOLDS,
+    Case,
+    Scatter,
+    Simulator,
+    State,
+    _set_cutting,
+    cut_loglik,
+    fit_forces,
+    stable_force_cuts,
+)
+from .spectrum import runout_harmonics
+
+#: at most this many cuts steer a search that simulates (the most informative ones)
+STEER_CUTS = 6
+
+
+@dataclass
+class Outcome:
+    """A fitted effect and its per-cut evidence."""
+
+    effect: str
+    parameters: dict
+    state: State
+    n_params: int
+    ll: np.ndarray
+    seed: str = ""
+    cv_ll: np.ndarray | None = None
+    delta_bic: float = float("nan")
+    cv_gain: float | None = None
+
+
+@dataclass
+class Context:
+    cases: list[Case]
+    sim: Simulator
+    base: State
+    ll0: np.ndarray
+    sims0: dict
+    scatter: Scatter
+    flutes: int
+    t_ref: float
+    tool: spec.Tool
+    K: np.ndarray  # calibrated Kt, Kr, Kte, Kre (SI)
+
+    def evaluate(self, state: State, idx) -> np.ndarray:
+        """Per-cut log-likelihood of every cut; those outside ``idx`` keep the baseline's."""
+        ll = self.ll0.copy()
+        sims = self.sim.run(state, list(idx))
+        for i, s in sims.items():
+            ll[i] = cut_loglik(self.cases[i], s, self.scatter, self.flutes)
+        return ll
+
+
+def folds(n: int, idx, k: int = FOLDS, seed: int = 0) -> list[list[int]]:
+    perm = list(np.random.default_rng(seed).permutation(list(idx)))
+    k = max(2, min(k, len(perm)))
+    return [sorted(int(v) for v in perm[j::k]) for j in range(k)]
+
+
+def analytic_cv(ctx: Context, fit: Callable[[list[int]], tuple[State, dict] | None], pool: list[int],
+                affected: list[int]) -> np.ndarray:
+    """Held-out per-cut log-likelihood: every affected cut simulated with the effect fitted
+    without its fold."""
+    cv = ctx.ll0.copy()
+    for test in folds(len(ctx.cases), affected):
+        train = [i for i in pool if i not in test]
+        res = fit(train)
+        if res is None:
+            continue
+        ll = ctx.evaluate(res[0], test)
+        cv[test] = ll[test]
+    return cv
+
+
+# ---------------------------------------------------------------------------------------------
+
+def temperature_softening(ctx: Context, notes: list[str]) -> tuple[Outcome | None, Callable | None, list, list]:
+    stable = stable_force_cuts(ctx.cases)
+    temps = sorted({ctx.cases[i].temperature for i in stable})
+    if len(temps) < 2:
+        notes.append("temperature_softening: not tested (stable cuts with signals at one temperature only)")
+        return None, None, [], []
+
+    def fit(train):
+        x, y = [], []
+        for i in train:
+            s = ctx.sims0.get(i)
+            c = ctx.cases[i]
+            if s is None or s.chatter or c.temperature <= 0:
+                continue
+            ratio = float(c.features.mean_force @ s.mean_force / max(s.mean_force @ s.mean_force, 1e-12))
+            if ratio <= 0:
+                continue
+            x.append(math.log(c.temperature / ctx.t_ref))
+            y.append(math.log(ratio))
+        x, y = np.array(x), np.array(y)
+        if np.sum(x**2) <= 0:
+            return None
+        b = float(np.clip(-np.sum(x * y) / np.sum(x**2), 0.0, 2.0))
+        st = ctx.base.copy()
+        st.system["cutting"]["temperature_law"] = {"scale_c_per_degc": 1.0 / ctx.t_ref, "exponent_b": b}
+        return st, {"exponent_b": b, "scale_c_per_degc": 1.0 / ctx.t_ref, "reference_temperature_degc": ctx.t_ref}
+
+    affected = [i for i, c in enumerate(ctx.cases) if abs(c.temperature - ctx.t_ref) > 1e-9]
+    res = fit(stable)
+    if res is None:
+        return None, None, [], []
+    ll = ctx.evaluate(res[0], affected)
+    return Outcome("temperature_softening", res[1], res[0], 1, ll, "mean forces against temperature"), fit, stable, affected
+
+
+def edge_forces(ctx: Context, notes: list[str]):
+    ref = stable_force_cuts(ctx.cases, ctx.t_ref)
+    feeds = {ctx.cases[i].operation.feed_per_tooth_mm for i in ref}
+    if len(feeds) < 2:
+        notes.append("edge_forces: not tested (the stable cuts share one feed: edge and cutting terms "
+                     "cannot be told apart)")
+        return None, None, [], []
+
+    def fit(train):
+        ff = fit_forces(ctx.cases, [i for i in train if i in ref], ctx.tool, edges=True)
+        if ff is None:
+            return None
+        st = ctx.base.copy()
+        _set_cutting(st.system, ff.K)
+        c = st.system["cutting"]
+        return st, {"kte_n_per_mm": c["kte_n_per_mm"], "kre_n_per_mm": c["kre_n_per_mm"],
+                    "kt_n_per_mm2": c["kt_n_per_mm2"], "kr_n_per_mm2": c["kr_n_per_mm2"]}
+
+    res = fit(ref)
+    if res is None:
+        return None, None, [], []
+    affected = list(range(len(ctx.cases)))
+    ll = ctx.evaluate(res[0], affected)
+    return Outcome("edge_forces", res[1], res[0], 2, ll, f"mean forces at {len(feeds)} feeds"), fit, ref, affected
+
+
+def runout(ctx: Context, notes: list[str]):
+    if ctx.flutes < 2:
+        notes.append("runout: not tested (a single-flute cutter has no flute-to-flute runout signature)")
+        return None, None, [], []
+    stable = [i for i in stable_force_cuts(ctx.cases) if ctx.sims0.get(i) is not None]
+    tool = ctx.base.system["tool"]
+    angles = np.arange(ctx.flutes) * 2 * np.pi / ctx.flutes
+    K5 = np.array([ctx.K[0], ctx.K[1], 0.0, ctx.K[2], ctx.K[3]])
+    geo = {}
+    for i in stable:
+        c = ctx.cases[i]
+        from .. import model
+        op = c.operation
+        cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
+                        down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+        entry, exit_ = cut.immersion_angles(tool["diameter_mm"] * 1e-3)
+        geo[i] = (c.depth, cut.feed_per_tooth, entry, exit_)
+    if not stable or tool.get("pitch_angles_deg") is not None:
+        notes.append("runout: not tested (no stable cut with signals, or an uneven pitch)")
+        return None, None, [], []
+    m = ctx.flutes - 1
+
+    def cost(rho, train):
+        tot = 0.0
+        for i in train:
+            d, fz, en, ex = geo[i]
+            pred = runout_harmonics(angles, rho, 0.0, d, fz, en, ex, K5, ctx.flutes)[:, :m]
+            meas = ctx.cases[i].features.harmonics[:, :m]
+            tot += float(np.sum((meas - pred) ** 2)) / max(float(np.sum(meas**2)), 1e-12)
+        return tot
+
+    def fit(train):
+        train = [i for i in train if i in geo]
+        if not train:
+            return None
+        grid = np.linspace(0.0, 60e-6, 31)
+        vals = [cost(r, train) for r in grid]
+        k = int(np.argmin(vals))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        r = optimize.minimize_scalar(lambda x: cost(x, train), bounds=(lo, hi), method="bounded").x
+        st = ctx.base.copy()
+        st.system["tool"]["runout_um"] = float(r * 1e6)
+        st.system["tool"]["runout_angle_deg"] = 0.0
+        return st, {"runout_um": float(r * 1e6), "runout_angle_deg": 0.0}
+
+    res = fit(stable)
+    affected = list(range(len(ctx.cases)))
+    ll = ctx.evaluate(res[0], affected)
+    return Outcome("runout", res[1], res[0], 1, ll, "once-per-revolution harmonics"), fit, stable, affected
+
+
+def _transfer_fit(ctx: Context, cuts: list[int]) -> tuple[float, float, float] | None:
+    """Resonance (fn [Hz], zeta, cost) whose gain best explains recorded over simulated tooth harmonics."""
+    fs, qs, ws = [], [], []
+    for i in cuts:
+        s = ctx.sims0.get(i)
+        c = ctx.cases[i]
+        if s is None or s.chatter or c.features is None or c.features.chatter:
+            continue
+        K = min(c.features.harmonics.shape[1], s.harmonics.shape[1])
+        k = np.arange(ctx.flutes, K + 1, ctx.flutes)
+        ar = c.features.harmonics[:, k - 1]
+        as_ = s.harmonics[:, k - 1]
+        nb = 2.0 * np.maximum(c.features.noise, s.noise)[:, None] / math.sqrt(c.samples)
+        ok = (ar > 5 * nb) & (as_ > 5 * nb)
+        if not ok.any():
+            continue
+        f = np.broadcast_to(k * c.spindle_freq, ar.shape)[ok]
+        q = np.log(ar[ok] / as_[ok])
+        fs.append(f)
+        qs.append(q)
+        ws.append(np.full(f.size, 1.0 / f.size))  # one vote per cut
+    if not fs:
+        return None
+    f, q, w = np.concatenate(fs), np.concatenate(qs), np.concatenate(ws)
+    top = min(12000.0, 0.45 * ctx.cases[cuts[0]].sample_rate)
+    best = (float("nan"), float("nan"), float(np.sum(w * np.minimum(q**2, 1.0))))
+    for fn in np.geomspace(150.0, top, 140):
+        r = f / fn
+        for z in np.geomspace(0.01, 0.6, 16):
+            g = -np.log(np.abs(1 - r**2 + 2j * z * r))
+            c = float(np.sum(w * np.minimum((q - g) ** 2, 1.0)))
+            if c < best[2]:
+                best = (float(fn), float(z), c)
+    return best if np.isfinite(best[0]) else None
+
+
+def sensor_dynamics(ctx: Context, notes: list[str]):
+    pool = [i for i in stable_force_cuts(ctx.cases)]
+    if not pool:
+        notes.append("sensor_dynamics: not tested (no stable cut with signals)")
+        return None, None, [], []
+
+    def fit(train):
+        r = _transfer_fit(ctx, train)
+        if r is None:
+            return None
+        st = ctx.base.copy()
+        st.sensor = {"frequency_hz": r[0], "damping_ratio": r[1]}
+        return st, {"frequency_hz": r[0], "damping_ratio": r[1]}
+
+    res = fit(pool)
+    if res is None:
+        return None, None, [], []
+    affected = [i for i, c in enumerate(ctx.cases) if c.features is not None]
+    ll = ctx.evaluate(res[0], affected)
+    return Outcome("sensor_dynamics", res[1], res[0], 2, ll, "tooth harmonics of every fixture"), fit, pool, affected
+
+
+# ---------------------------------------------------------------------------------------------
+# effects on stability: steered by simulating the most informative cuts
+
+def informative(ctx: Context, pool: list[int], limit: int = STEER_CUTS) -> list[int]:
+    """The cuts of ``pool`` that say most about a limit: those the baseline mislabels, and those
+    either side of a recorded label change along a depth ladder."""
+    score = {}
+    ladders: dict[tuple, list[int]] = {}
+    for i in pool:
+        c = ctx.cases[i]
+        op = c.operation
+        ladders.setdefault((c.variant, c.rpm, c.temperature, op.feed_per_tooth_mm, op.radial_depth_mm, op.milling),
+                           []).append(i)
+        s = ctx.sims0.get(i)
+        score[i] = 0.0
+        if s is not None and c.label is not None and s.label != c.label:
+            score[i] += 3.0
+        if s is not None and c.label == "chatter" and s.chatter and np.isfinite(c.chatter_freq) and \
+                abs(s.chatter_freq - c.chatter_freq) > 3 * 0.02 * c.chatter_freq:
+            score[i] += 2.0
+    for lad in ladders.values():
+        lad.sort(key=lambda i: ctx.cases[i].depth)
+        for a, b in zip(lad, lad[1:]):
+            if ctx.cases[a].label != ctx.cases[b].label:
+                score[a] += 1.5
+                score[b] += 1.5
+
+    def closeness(i):
+        s = ctx.sims0.get(i)
+        return 0.0 if s is None else -abs(math.log(max(s.ratio, 1e-6) / CHATTER_THRESHOLD))
+
+    ranked = sorted(pool, key=lambda i: (score[i], closeness(i)), reverse=True)
+    return [i for i in ranked if score[i] > 0][:limit] or ranked[:min(limit, 2)]
+
+
+def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], steer: list[int],
+                affected: list[int], n_params: int, seed: str,
+                refine: Callable[[dict], list[tuple[State, dict]]] | None = None) -> Outcome | None:
+    """Fit by simulating the steering cuts for every candidate; the best is then simulated on every
+    cut it may change; the held-out log-likelihood picks, per fold, the best candidate without
+    the fold's steering cuts."""
+    if not states or not steer:
+        return None
+    mats = [ctx.evaluate(st, steer)[steer] for st, _ in states]
+    if refine is not None:
+        best = int(np.argmax([m.sum() for m in mats]))
+        more = refine(states[best][1])
+        states = list(states) + more
+        mats += [ctx.evaluate(st, steer)[steer] for st, _ in more]
+    M = np.array(mats)
+    best = int(np.argmax(M.sum(axis=1)))
+    st, params = states[best]
+    ll = ctx.evaluate(st, affected)
+    cv = ll.copy()
+    pos = {i: j for j, i in enumerate(steer)}
+    for test in folds(len(ctx.cases), steer):
+        train = [pos[i] for i in steer if i not in test]
+        b = int(np.argmax(M[:, train].sum(axis=1))) if train else best
+        for i in test:
+            cv[i] = M[b, pos[i]]
+    out = Outcome(effect, params, st, n_params, ll, seed)
+    out.cv_ll = cv
+    return out
+
+
+def _modes(state: State) -> list[dict]:
+    return state.system["machine"]["modes"]
+
+
+def _vector(direction) -> np.ndarray:
+    if isinstance(direction, str):
+        v = np.zeros(3)
+        v["xyz".index(direction)] = 1.0
+        return v
+    return np.asarray(direction, dtype=float)
+
+
+def cross_coupling(ctx: Context, notes: list[str]):
+    modes = _modes(ctx.base)
+    if not modes:
+        notes.append("cross_coupling: not tested (no machine modes)")
+        return None
+    labelled = [i for i, c in enumerate(ctx.cases) if c.label is not None]
+
+    def rotated(theta_deg):
+        st = ctx.base.copy()
+        t = math.radians(theta_deg)
+        R = np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
+        for m in _modes(st):
+            v = R @ _vector(m["direction"])
+            m["direction"] = [float(x) for x in v / np.linalg.norm(v)]
+        return st, {"rotation_deg": float(theta_deg)}
+
+    steer = informative(ctx, labelled, STEER_CUTS + 2)
+    states = [rotated(t) for t in (-40, -30, -20, -10, 10, 20, 30, 40)]
+    refine = lambda p: [rotated(p["rotation_deg"] + d) for d in (-5.0, 5.0)]  # noqa: E731
+    return grid_search(ctx, "cross_coupling", states, steer, labelled, 1, "limits and chatter frequencies "
+                       "of every fixture", refine)
+
+
+def process_damping(ctx: Context, notes: list[str]):
+    labelled = [i for i, c in enumerate(ctx.cases) if c.label is not None]
+    rpms = sorted({ctx.cases[i].rpm for i in labelled})
+    if len(rpms) < 2:
+        notes.append("process_damping: not tested (one spindle speed: no speed dependence to see)")
+        return None
+    split = math.sqrt(rpms[0] * rpms[-1])
+    low = [i for i in labelled if ctx.cases[i].rpm < split]
+    if not low:
+        return None
+
+    def damped(C):
+        st = ctx.base.copy()
+        st.system["cutting"]["process_damping"] = {"coefficient_n_per_m": float(C)}
+        return st, {"coefficient_n_per_m": float(C)}
+
+    steer = informative(ctx, low, STEER_CUTS)
+    states = [damped(C) for C in np.geomspace(2e3, 5e5, 6)]
+    refine = lambda p: [damped(p["coefficient_n_per_m"] * f) for f in (0.6, 1.6)]  # noqa: E731
+    return grid_search(ctx, "process_damping", states, steer, labelled, 1,
+                       f"limits of the low speed band (below {split:.0f} rpm)", refine)
+
+
+def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
+    variants = sorted({c.variant for c in ctx.cases})
+    out = []
+    if len(variants) < 2:
+        notes.append("workpiece_mode: not tested against a second fixture (one workpiece only); "
+                     "a mode on it is judged against the machine alone")
+    kref = float(np.median([m["stiffness_n_per_m"] for m in _modes(ctx.base)])) if _modes(ctx.base) else 1e7
+    for v in variants:
+        idx = [i for i, c in enumerate(ctx.cases) if c.variant == v]
+        if len(idx) < 3:
+            continue
+        seeds = []
+        for i in idx:  # recorded chatter the baseline does not reproduce
+            c, s = ctx.cases[i], ctx.sims0.get(i)
+            if c.label == "chatter" and np.isfinite(c.chatter_freq) and (
+                    s is None or not s.chatter or abs(s.chatter_freq - c.chatter_freq) > 0.05 * c.chatter_freq):
+                seeds.append(("chatter", float(c.chatter_freq)))
+        tr = _transfer_fit(ctx, [i for i in idx if ctx.cases[i].features is not None])
+        if tr is not None:
+            seeds.append(("harmonics", tr[0]))
+        if not seeds:
+            continue
+        kind, fn = seeds[0]
+        if kind == "chatter":
+            fn = float(np.median([f for k, f in seeds if k == "chatter"]))
+
+        def mode(f, k, z, d, v=v):
+            st = ctx.base.copy()
+            st.variant_modes[v] = [{"frequency_hz": float(f), "stiffness_n_per_m": float(k),
+                                    "damping_ratio": float(z), "direction": d}]
+            return st, {"frequency_hz": float(f), "stiffness_n_per_m": float(k), "damping_ratio": float(z),
+                        "direction": d, "workpiece": v}
+
+        steer = informative(ctx, idx, STEER_CUTS)
+        # add the stable cuts whose harmonics the baseline misses most
+        chi = []
+        for i in idx:
+            s = ctx.sims0.get(i)
+            c = ctx.cases[i]
+            if s is not None and c.features is not None and not c.features.chatter and not s.chatter:
+                from .simulated import harmonic_chi2
+                chi.append((harmonic_chi2(c, s, ctx.flutes), i))
+        for _, i in sorted(chi, reverse=True)[:2]:
+            if i not in steer:
+                steer.append(i)
+        states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
+
+        def refine(p):
+            return [mode(p["frequency_hz"], p["stiffness_n_per_m"] * f, z, p["direction"])
+                    for f, z in ((0.6, p["damping_ratio"]), (1.6, p["damping_ratio"]),
+                                 (1.0, 0.01), (1.0, 0.04))]
+
+        o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
+                        f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine)
+        if o is not None:
+            out.append(o)
+    return out

@@ -1,0 +1,472 @@
+"""Mismatch discovery by time-domain simulation of every recorded cut.
+
+The campaign is first calibrated on what it measures: machine modes refitted from its tool-point
+FRFs, K_t and K_r from the mean forces of its stable cuts at the reference temperature (edge
+terms zero: adding them is the ``edge_forces`` hypothesis, a nested model that must earn its
+place like any other). Every recorded cut is then simulated in the time domain with that model
+(:func:`~solver.simulate.simulate_cut`) at its recorded sample rate and duration after a warm-up,
+through a sensor chain (zero-phase anti-alias low-pass, white noise at the level estimated from
+the recording itself), and the same features are taken from the recording and the simulation by
+the same code (:mod:`.features`).
+
+Each cut gives one vote, a robust log-likelihood of its recording under a model: its label
+(soft, on the log of the simulated ratio criterion), its chatter frequency, its mean forces and
+its harmonics (each term capped, the harmonics averaged within the cut, so that the samples of
+one cut cannot outweigh the others). Each effect of the vocabulary has a model the simulator
+runs, and a search steered by what the effect can change (mean forces against temperature or
+feed; spindle harmonics; a transfer shaping every tooth harmonic; the limits and chatter
+frequencies of one fixture, of the low speed band or of the whole campaign). An effect is
+accepted only when the time-domain simulation with it lowers the BIC counted over cuts and the
+cuts held out of its fit are predicted better.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy import optimize
+from scipy import signal as sps
+
+from .. import model, spec
+from ..dynamics.modal_fit import fit_modes
+from ..errors import InvalidInputError
+from ..identify.coefficients import mean_force_design
+from ..io.campaign import CampaignData
+from ..simulate import SensorModel, apply_sensor, simulate_cut
+from .features import CHATTER_THRESHOLD, CutFeatures, cut_features
+from .spectrum import runout_harmonics
+
+log = logging.getLogger(__name__)
+
+#: simulated time before the recorded window: the cut's entry ramp and the decay of its transient [s]
+WARMUP_S = 0.15
+#: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
+ANTI_ALIAS = 0.4
+#: soft label: P(chatter) = logistic(ln(ratio_sim / threshold) / LABEL_SCALE); the ratio of a cut
+#: near its limit scatters by tens of per cent between recordings of the same cut
+LABEL_SCALE = 0.3
+#: smallest probability a label is given (a recording mislabelled by noise)
+LABEL_FLOOR = 0.03
+#: relative standard deviation of a chatter frequency between recording and simulation [-]
+FREQ_SIGMA = 0.02
+#: relative model error of a harmonic amplitude [-]
+HARMONIC_FLOOR = 0.1
+#: cap of each term, in standard deviations (a robust likelihood: one cut's outlier costs at most this)
+CAP = 3.0
+#: harmonics compared: up to this frequency and fraction of the sample rate
+HARMONIC_MAX_HZ = 8000.0
+#: BIC decrease required to select an effect (strong evidence, Kass & Raftery 1995)
+BIC_EVIDENCE = 6.0
+#: folds of the cross-validation
+FOLDS = 5
+#: effects whose BIC lies within this of the best cannot be told apart by the campaign
+INCONCLUSIVE_BIC = 2.0
+
+
+# ---------------------------------------------------------------------------------------------
+# cuts and their simulation
+
+@dataclass(frozen=True)
+class Case:
+    """A recorded cut: its plan, its recording's features, and what the simulation needs."""
+
+    id: str
+    index: int
+    rpm: float
+    depth: float
+    operation: spec.Operation
+    variant: str
+    temperature: float
+    sample_rate: float
+    samples: int
+    features: CutFeatures | None
+    recorded_label: str | None
+    recorded_freq: float
+
+    @property
+    def label(self) -> str | None:
+        return self.features.label if self.features is not None else self.recorded_label
+
+    @property
+    def chatter_freq(self) -> float:
+        return self.features.chatter_freq if self.features is not None else self.recorded_freq
+
+    @property
+    def spindle_freq(self) -> float:
+        return self.rpm / 60.0
+
+
+@dataclass
+class State:
+    """A candidate model: a wire system per workpiece variant and a force-sensor transfer.
+
+    Parameters
+    ----------
+    system : dict
+        ``spec.System`` document of the campaign.
+    variant_modes : dict
+        Workpiece modes (``spec.Mode`` documents) added to the cuts of each variant.
+    sensor : dict or None
+        ``{"frequency_hz", "damping_ratio"}`` of a dynamometer resonance, None for an ideal sensor.
+    """
+
+    system: dict
+    variant_modes: dict[str, list[dict]] = field(default_factory=dict)
+    sensor: dict | None = None
+
+    def copy(self) -> "State":
+        return State(copy.deepcopy(self.system), copy.deepcopy(self.variant_modes), copy.deepcopy(self.sensor))
+
+    def system_doc(self, variant: str) -> dict:
+        extra = self.variant_modes.get(variant) or []
+        if not extra:
+            return self.system
+        doc = copy.deepcopy(self.system)
+        wp = doc.get("workpiece") or {"modes": []}
+        wp["modes"] = list(wp.get("modes") or []) + list(extra)
+        doc["workpiece"] = wp
+        return doc
+
+
+@dataclass(frozen=True)
+class Task:
+    system: dict
+    operation: dict
+    sensor: dict | None
+    rpm: float
+    depth: float
+    sample_rate: float
+    samples: int
+    noise: tuple
+    seed: int
+    flutes: int
+    orders: int
+    spindle_forced: bool
+
+
+def simulate_task(task: Task) -> CutFeatures | None:
+    """Simulate one cut through the sensor chain and take its features (None if the model is
+    outside the simulator's domain)."""
+    try:
+        system = spec.System.model_validate(task.system)
+        op = spec.Operation.model_validate(task.operation)
+        si = spec.system_to_si(system, op)
+        record = task.samples / task.sample_rate
+        revs = max(2, math.ceil((record + WARMUP_S) * task.rpm / 60.0))
+        res = simulate_cut(si, task.rpm * 2 * math.pi / 60.0, task.depth, revolutions=revs,
+                           sample_rate=task.sample_rate, surface="angular")
+    except (InvalidInputError, ValueError) as exc:
+        log.warning("simulation failed", extra={"error": str(exc), "rpm": task.rpm, "depth_m": task.depth})
+        return None
+    f = np.asarray(res.force_true[:, :2], dtype=float)
+    if task.sensor is not None:
+        f = apply_sensor(f, task.sample_rate, SensorModel(resonance=task.sensor["frequency_hz"],
+                                                          damping_ratio=task.sensor["damping_ratio"]))
+    if f.shape[0] > 64:
+        sos = sps.butter(4, ANTI_ALIAS * 2, output="sos")
+        f = sps.sosfiltfilt(sos, f, axis=0)
+    f = f[-task.samples:]
+    rng = np.random.default_rng(task.seed)
+    f = f + rng.normal(0.0, 1.0, f.shape) * np.asarray(task.noise)[None, :]
+    return cut_features(f, task.sample_rate, task.rpm / 60.0, task.flutes, task.orders, task.spindle_forced)
+
+
+def _init_worker() -> None:
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+class Simulator:
+    """Simulates cuts of a campaign for model states, serially or in a process pool, caching."""
+
+    def __init__(self, cases: list[Case], flutes: int, spindle_forced: bool, workers: int = 1):
+        self.cases = cases
+        self.flutes = flutes
+        self.spindle_forced = spindle_forced
+        self.workers = max(1, int(workers))
+        self._pool: Executor | None = None
+        self._cache: dict[str, CutFeatures | None] = {}
+        self.simulations = 0
+
+    def __enter__(self) -> "Simulator":
+        if self.workers > 1:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def task(self, state: State, i: int) -> Task:
+        c = self.cases[i]
+        noise = (0.0, 0.0) if c.features is None else tuple(float(v) if np.isfinite(v) else 0.0
+                                                           for v in c.features.noise)
+        return Task(state.system_doc(c.variant), c.operation.model_dump(mode="json"), state.sensor, c.rpm,
+                    c.depth, c.sample_rate, c.samples, noise, 1000 + c.index, self.flutes, orders(self, c),
+                    self.spindle_forced)
+
+    def run(self, state: State, idx) -> dict[int, CutFeatures | None]:
+        """Features of the simulated cuts ``idx`` under ``state``."""
+        tasks = {i: self.task(state, i) for i in idx}
+        keys = {i: repr(t) for i, t in tasks.items()}
+        todo = [i for i in tasks if keys[i] not in self._cache]
+        if todo:
+            if self._pool is not None:
+                results = list(self._pool.map(simulate_task, [tasks[i] for i in todo]))
+            else:
+                results = [simulate_task(tasks[i]) for i in todo]
+            self.simulations += len(todo)
+            for i, r in zip(todo, results):
+                self._cache[keys[i]] = r
+        return {i: self._cache[keys[i]] for i in idx}
+
+
+def orders(sim: Simulator, c: Case) -> int:
+    """Spindle orders compared on a cut: up to HARMONIC_MAX_HZ and 30 % of its sample rate."""
+    top = min(HARMONIC_MAX_HZ, 0.3 * c.sample_rate)
+    return max(2 * sim.flutes, int(top // c.spindle_freq))
+
+
+# ---------------------------------------------------------------------------------------------
+# the per-cut likelihood
+
+@dataclass(frozen=True)
+class Scatter:
+    """Scatter of the observations between recording and simulation, estimated from the data."""
+
+    force: float  # absolute mean-force scatter of a channel (offset, drift, calibration) [N]
+    force_rel: float  # relative mean-force scatter [-]
+
+
+def cut_loglik(case: Case, sim: CutFeatures | None, scatter: Scatter, flutes: int) -> float:
+    """Robust log-likelihood of the recording of ``case`` given its simulation ``sim`` [nats]."""
+    if sim is None:
+        return math.log(LABEL_FLOOR) - 0.5 * CAP**2
+    ll = 0.0
+    label = case.label
+    if label is not None:
+        z = math.log(max(sim.ratio, 1e-6) / CHATTER_THRESHOLD) / LABEL_SCALE
+        p = 1.0 / (1.0 + math.exp(-max(min(z, 50.0), -50.0)))
+        p = min(max(p, LABEL_FLOOR), 1 - LABEL_FLOOR)
+        ll += math.log(p if label == "chatter" else 1 - p)
+    rec = case.features
+    if label == "chatter" and sim.chatter and np.isfinite(case.chatter_freq):
+        z = (case.chatter_freq - sim.chatter_freq) / (FREQ_SIGMA * case.chatter_freq)
+        ll -= 0.5 * min(z * z, CAP**2)
+    if rec is None or rec.chatter or sim.chatter:
+        return ll
+    sig = np.sqrt(scatter.force**2 + (scatter.force_rel * np.abs(sim.mean_force)) ** 2)
+    z2 = float(np.mean(((rec.mean_force - sim.mean_force) / sig) ** 2))
+    ll -= 0.5 * min(z2, CAP**2)
+    ll -= 0.5 * min(harmonic_chi2(case, sim, flutes), CAP**2)
+    return ll
+
+
+def harmonic_chi2(case: Case, sim: CutFeatures, flutes: int) -> float:
+    """Mean squared standardised residual of the harmonics of a stable cut (one number per cut)."""
+    rec = case.features
+    K = min(rec.harmonics.shape[1], sim.harmonics.shape[1])
+    n = case.samples
+    nb_r = 2.0 * rec.noise[:, None] / math.sqrt(n)
+    nb_s = 2.0 * sim.noise[:, None] / math.sqrt(n)
+    ar, as_ = rec.harmonics[:, :K], sim.harmonics[:, :K]
+    k = np.arange(1, K + 1)
+    keep = (k % flutes == 0) | (k < 2 * flutes)
+    big = (np.maximum(ar, as_) > 3 * np.maximum(nb_r, nb_s)) & keep[None, :]
+    if not big.any():
+        return 0.0
+    sig = np.sqrt(nb_r**2 + nb_s**2 + (HARMONIC_FLOOR * np.maximum(ar, as_)) ** 2)
+    z = (ar - as_) / sig
+    return float(np.mean(z[big] ** 2))
+
+
+def loglik_vector(cases: list[Case], sims: dict[int, CutFeatures | None], scatter: Scatter,
+                  flutes: int) -> np.ndarray:
+    return np.array([cut_loglik(cases[i], sims[i], scatter, flutes) for i in sorted(sims)])
+
+
+# ---------------------------------------------------------------------------------------------
+# observing and calibrating
+
+def observe_cases(data: CampaignData, notes: list[str]) -> tuple[list[Case], bool]:
+    """The cuts of ``data`` with their recorded features; and whether the experimenter's rule
+    counts spindle harmonics as forced (the shallow calibration cuts already show them)."""
+    c = data.campaign
+    flutes = c.model.system.tool.flutes
+    raw = []
+    for i, cut in enumerate(c.cuts):
+        op = c.operation_of(cut)
+        if op is None:
+            notes.append(f"cut {cut.id}: no complete operation, left out")
+            continue
+        rec = data.recordings.get(cut.id)
+        forces = None
+        if rec is not None:
+            if "Fx_N" in rec.channels and "Fy_N" in rec.channels:
+                forces = np.column_stack([np.asarray(rec.channels["Fx_N"], float),
+                                          np.asarray(rec.channels["Fy_N"], float)])
+                if forces.shape[0] < 64 or not np.all(np.isfinite(forces)):
+                    notes.append(f"cut {cut.id}: signals not used (too short or not finite)")
+                    forces = None
+            else:
+                notes.append(f"cut {cut.id}: signals without Fx_N and Fy_N, not used")
+        raw.append((i, cut, op, rec, forces))
+    spindle_forced = _spindle_forced(raw, flutes)
+    if spindle_forced:
+        notes.append("the shallowest cuts show once-per-revolution harmonics: spindle harmonics count as forced "
+                     "in the ratio criterion (recordings and simulations alike)")
+    cases = []
+    for i, cut, op, rec, forces in raw:
+        feats, sr, n = None, 50_000.0, 10_000
+        if forces is not None:
+            sr, n = float(rec.sample_rate), forces.shape[0]
+            probe = Case(cut.id, i, float(cut.spindle_speed_rpm), 0.0, op, "", 0.0, sr, n, None, None, float("nan"))
+            top = max(2 * flutes, int(min(HARMONIC_MAX_HZ, 0.3 * sr) // probe.spindle_freq))
+            feats = cut_features(forces, sr, probe.spindle_freq, flutes, top, spindle_forced)
+        cases.append(Case(
+            id=cut.id, index=i, rpm=float(cut.spindle_speed_rpm), depth=cut.axial_depth_mm * 1e-3, operation=op,
+            variant=cut.workpiece or "(default)", temperature=op.workpiece_temperature_degc, sample_rate=sr,
+            samples=n, features=feats, recorded_label=cut.label,
+            recorded_freq=float(cut.chatter_frequency_hz) if cut.chatter_frequency_hz else float("nan")))
+    return cases, spindle_forced
+
+
+def _spindle_forced(raw, flutes: int) -> bool:
+    """Whether the shallowest cut of each speed shows once-per-revolution content above the ratio
+    threshold (runout: the experimenter then counts only asynchronous content as chatter)."""
+    if flutes < 2:
+        return False
+    shallow: dict[float, tuple] = {}
+    for i, cut, op, rec, forces in raw:
+        if forces is None:
+            continue
+        key = cut.spindle_speed_rpm
+        if key not in shallow or cut.axial_depth_mm < shallow[key][0]:
+            shallow[key] = (cut.axial_depth_mm, forces, float(rec.sample_rate))
+    ratios = []
+    for rpm, (_, forces, sr) in shallow.items():
+        tooth_only = cut_features(forces, sr, rpm / 60.0, flutes, 2 * flutes, False)
+        spindle = cut_features(forces, sr, rpm / 60.0, flutes, 2 * flutes, True)
+        if not spindle.chatter:
+            ratios.append(tooth_only.ratio)
+    return bool(ratios) and float(np.median(ratios)) > 0.5 * CHATTER_THRESHOLD
+
+
+def _design(case: Case, tool: spec.Tool) -> np.ndarray:
+    op = case.operation
+    geo = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
+                    down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+    entry, exit_ = geo.immersion_angles(tool.diameter_mm * 1e-3)
+    return mean_force_design(tool.flutes, case.depth, geo.feed_per_tooth, entry, exit_)[:2]
+
+
+@dataclass(frozen=True)
+class ForceFit:
+    """Least-squares fit of mean forces against the rigid force law."""
+
+    K: np.ndarray  # Kt, Kr [N/m^2], Kte, Kre [N/m]
+    cov: np.ndarray
+    rss: float
+    residual_scale: float  # robust scale of a channel's residual [N]
+    cuts: list[int]
+
+
+def fit_forces(cases: list[Case], idx: list[int], tool: spec.Tool, edges: bool,
+               factors: np.ndarray | None = None) -> ForceFit | None:
+    """Fit Kt, Kr (and Kte, Kre with ``edges``) to the mean forces of the stable cuts ``idx``,
+    each cut's design scaled by ``factors`` (temperature softening) [-]."""
+    rows, ys = [], []
+    for j, i in enumerate(idx):
+        D = _design(cases[i], tool)
+        f = 1.0 if factors is None else float(factors[j])
+        rows.append(D[:, [0, 1, 3, 4]] * f)
+        ys.append(cases[i].features.mean_force)
+    if not rows:
+        return None
+    X = np.vstack(rows)
+    y = np.concatenate(ys)
+    cols = [0, 1, 2, 3] if edges else [0, 1]
+    if X.shape[0] <= len(cols) + 1:
+        return None
+    Xc = X[:, cols]
+    w = np.ones(y.size)
+    for _ in range(5):  # Huber reweighting: an offset-ridden channel weighs less
+        sol, *_ = np.linalg.lstsq(Xc * w[:, None], y * w, rcond=None)
+        r = y - Xc @ sol
+        s = 1.4826 * float(np.median(np.abs(r))) + 1e-9
+        w = np.sqrt(np.minimum(1.0, 1.5 * s / np.maximum(np.abs(r), 1e-12)))
+    K = np.zeros(4)
+    K[cols] = sol
+    dof = max(y.size - len(cols), 1)
+    s2 = float(np.sum((w * r) ** 2) / dof)
+    cov = np.zeros((4, 4))
+    cov[np.ix_(cols, cols)] = s2 * np.linalg.pinv((Xc * w[:, None]).T @ (Xc * w[:, None]))
+    return ForceFit(K=K, cov=cov, rss=float(np.sum(r**2)), residual_scale=s, cuts=list(idx))
+
+
+def stable_force_cuts(cases: list[Case], t_ref: float | None = None) -> list[int]:
+    return [i for i, c in enumerate(cases)
+            if c.features is not None and not c.features.chatter and c.features.ratio < 0.5 * CHATTER_THRESHOLD
+            and (t_ref is None or abs(c.temperature - t_ref) < 1e-9)]
+
+
+def _softening(law: dict, temperature: float) -> float:
+    """Force factor (c T)^(-b) of a temperature law at ``temperature`` [degC]."""
+    return float((law["scale_c_per_degc"] * temperature) ** (-law["exponent_b"])) if temperature > 0 else 1.0
+
+
+def _set_cutting(system: dict, K: np.ndarray) -> None:
+    cut = system["cutting"]
+    cut["kt_n_per_mm2"] = float(max(K[0], 1.0) * 1e-6)
+    cut["kr_n_per_mm2"] = float(max(K[1], 0.0) * 1e-6)
+    cut["kte_n_per_mm"] = float(max(K[2], 0.0) * 1e-3)
+    cut["kre_n_per_mm"] = float(max(K[3], 0.0) * 1e-3)
+
+
+def calibrate(data: CampaignData, cases: list[Case], t_ref: float, notes: list[str]) -> tuple[State, ForceFit | None]:
+    """The campaign's own model: modes from its FRFs, Kt and Kr from its stable reference cuts."""
+    c = data.campaign
+    system = c.model.system.model_dump(mode="json")
+    tool_frfs = [f for f in c.frfs if f.location == "tool" and f.id in data.frfs]
+    if tool_frfs:
+        try:
+            fit = fit_modes([data.frfs[f.id] for f in tool_frfs])
+        except InvalidInputError as exc:
+            notes.append(f"calibration: modal fit of the FRFs failed ({exc}); nominal machine modes kept")
+        else:
+            m = fit.modes
+            modes = []
+            for j in range(m.count):
+                d = np.asarray(m.direction[j], dtype=float)
+                axis = next((k for k in range(3) if abs(d[k]) > 1 - 1e-9), None)
+                modes.append({"frequency_hz": float(m.omega_n[j] / (2 * np.pi)), "damping_ratio": float(m.zeta[j]),
+                              "stiffness_n_per_m": float(m.stiffness[j]),
+                              "direction": "xyz"[axis] if axis is not None else [float(v) for v in d]})
+            system["machine"] = {"modes": modes, "frf": None}
+            notes.append("calibration: machine modes refitted from the tool-point FRFs "
+                         + ", ".join(f"{md['frequency_hz']:.1f} Hz" for md in modes))
+    else:
+        notes.append("calibration: no tool-point FRF; the nominal machine modes are the baseline "
+                     "(workpiece_mode and cross_coupling are judged against them)")
+    ref = stable_force_cuts(cases, t_ref)
+    law = system["cutting"].get("temperature_law")
+    factors = None if law is None else np.array([_softening(law, cases[i].temperature) for i in ref])
+    ff = fit_forces(cases, ref, c.model.system.tool, edges=False, factors=factors)
+    if ff is not None:
+        _set_cutting(system, ff.K)
+        lo = np.sqrt(np.diag(ff.cov)[:2]) * 1.96e-6
+        notes.append(f"calibration: Kt {ff.K[0] * 1e-6:.1f} +- {lo[0]:.1f}, Kr {ff.K[1] * 1e-6:.1f} +- {lo[1]:.1f} "
+                     f"N/mm2 (95 %) from the mean forces of {len(ref)} stable cuts at {t_ref:g} degC; "
+                     "edge terms zero (the edge_forces hypothesis tests them)")
+    else:
+        notes.append("calibration: too few stable cuts with signals at the reference temperature; "
+                     "nominal cutting coefficients kept")
+    return State(system), ff
