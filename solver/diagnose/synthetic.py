@@ -497,68 +497,38 @@ def _simulate_shop_cut(job: tuple) -> dict:
 
 
 def ratio_label(forces: np.ndarray, sample_rate: float, spindle_speed_rpm: float, flutes: int,
-                asynchronous: bool = False) -> dict:
-    """The spectrum-ratio criterion on a whole number of revolutions at the end of a record.
+                sync_reference: float | None = None) -> dict:
+    """The spectrum-ratio criterion on a record, as the truth file holds it.
 
-    On ``r`` whole revolutions the spindle harmonic ``h`` falls on bin ``h r`` of the spectrum
-    (:func:`~solver.identify.chatter.amplitude_spectrum`, Hann window), so a forced component
-    occupies that bin and its two neighbours (the window's main lobe) at every speed, 600 rpm in
-    0.2 s included. The ratio is the largest amplitude off the forced bins (and above half the
-    spindle frequency and off the main lobe of DC, where drift lies) over the largest tooth-harmonic amplitude.
+    A thin wrapper of :func:`~solver.identify.chatter.spectrum_ratio` (whole revolutions at the
+    end of the record, force-vector amplitudes).
 
     Parameters
     ----------
-    forces : ndarray, shape (n,) or (n, channels)
-        Recorded forces [N].
+    forces : ndarray, shape (n, 2)
+        Recorded Fx, Fy [N].
     sample_rate : float
         [Hz].
     spindle_speed_rpm : float
     flutes : int
-    asynchronous : bool
-        Count only content off the spindle harmonics (a tool with runout forces every spindle
-        harmonic). Needs at least four revolutions, so that bins remain between the harmonics'
-        main lobes; with fewer, the tooth harmonics alone count as forced.
+    sync_reference : float, optional
+        Once-per-revolution ratio of the campaign's shallow calibration cuts
+        (:func:`~solver.identify.chatter.sync_reference`); None: every non-tooth bin counts.
 
     Returns
     -------
     dict
-        ``ratio`` (the larger over the channels), ``frequency_hz`` of that channel's largest
-        free peak, ``revolutions`` analysed, ``tooth_amplitude_N`` and ``basis``
-        (``"tooth"`` or ``"asynchronous"``).
+        ``ratio``, ``frequency_hz`` (of the counted peak; None when none), ``ratio_async``,
+        ``ratio_sync``, ``revolutions``, ``tooth_amplitude_N``, ``rule``.
     """
-    from ..identify.chatter import amplitude_spectrum
+    from ..identify.chatter import spectrum_ratio
 
-    spindle = spindle_speed_rpm / 60.0
     x = np.asarray(forces, dtype=float)
-    x = x[:, None] if x.ndim == 1 else x
-    revs = int(np.floor(x.shape[0] / sample_rate * spindle + 1e-9))
-    if revs < 1 or flutes < 1:
-        raise InvalidInputError("forces", f"{x.shape[0]} samples", "a record of at least one revolution")
-    n = min(x.shape[0], int(round(revs * sample_rate / spindle)))
-    use_async = asynchronous and revs >= 4
-    period = revs if use_async else revs * flutes  # bins between forced harmonics
-    best = None
-    for col in x[-n:].T:
-        freq, amp = amplitude_spectrum(col, sample_rate)
-        idx = np.arange(amp.size)
-        d_tooth = np.abs(idx - revs * flutes * np.maximum(np.rint(idx / (revs * flutes)), 1))
-        d_forced = np.abs(idx - period * np.maximum(np.rint(idx / period), 1))
-        tooth_amp = float(amp[d_tooth <= 1].max())
-        free = (d_forced > 1) & (idx >= max(2.0, revs / 2))  # bin 1 is in the main lobe of DC
-        if free.any() and tooth_amp > 0:
-            k = int(np.argmax(np.where(free, amp, -1.0)))
-            chat, shift = float(amp[k]), 0.0
-            if 0 < k < amp.size - 1 and min(amp[k - 1], amp[k], amp[k + 1]) > 0:
-                la, lb, lc = np.log(amp[k - 1: k + 2])  # Gaussian interpolation of the peak
-                den = la - 2 * lb + lc
-                shift = 0.5 * (la - lc) / den if den < 0 else 0.0
-            ratio, f_peak = chat / tooth_amp, float(freq[k] + shift * (freq[1] - freq[0]))
-        else:
-            ratio, f_peak = 0.0, float("nan")
-        if best is None or ratio > best["ratio"]:
-            best = {"ratio": float(ratio), "frequency_hz": f_peak, "revolutions": revs,
-                    "tooth_amplitude_N": tooth_amp, "basis": "asynchronous" if use_async else "tooth"}
-    return best
+    f = spectrum_ratio({"Fx_N": x[:, 0], "Fy_N": x[:, 1]}, sample_rate, spindle_speed_rpm / 60.0, flutes,
+                       sync_reference=sync_reference, threshold=LABEL_THRESHOLD)
+    return {"ratio": f.ratio, "frequency_hz": f.chatter_freq if np.isfinite(f.chatter_freq) else None,
+            "ratio_async": f.ratio_async, "ratio_sync": f.ratio_sync, "revolutions": f.revolutions,
+            "tooth_amplitude_N": f.tooth_amplitude, "rule": f.rule}
 
 
 def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) -> GeneratedCampaign:
@@ -630,19 +600,13 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
         stored.append(record_chain(m, fs, chain))
 
     # ---- labels: the ratio criterion; asynchronous content only if the feed cuts show runout
-    plain = [ratio_label(x, fs, c.spindle_speed_rpm, flutes) for c, x in zip(cuts, stored)]
-    calib = [p["ratio"] for c, p in zip(cuts, plain) if c.role == "feed"]
-    sync_ref = float(np.median(calib)) if calib else 0.0
-    asynchronous = sync_ref > 0.5 * LABEL_THRESHOLD
-    labels = []
-    for c, x, p in zip(cuts, stored, plain):
-        if not asynchronous:
-            labels.append(p)
-            continue
-        a = ratio_label(x, fs, c.spindle_speed_rpm, flutes, asynchronous=True)
-        if a["basis"] == "asynchronous" and p["ratio"] > 3.0 * sync_ref and p["ratio"] > a["ratio"]:
-            a = {**p, "basis": "asynchronous+synchronous"}
-        labels.append(a)
+    from ..identify.chatter import spectrum_ratio
+    from ..identify.chatter import sync_reference as once_per_rev_reference
+
+    calib = [spectrum_ratio({"Fx_N": x[:, 0], "Fy_N": x[:, 1]}, fs, c.spindle_speed_rpm / 60.0, flutes)
+             for c, x in zip(cuts, stored) if c.role == "feed"]
+    sync_ref = once_per_rev_reference(calib) if calib else None
+    labels = [ratio_label(x, fs, c.spindle_speed_rpm, flutes, sync_ref) for c, x in zip(cuts, stored)]
 
     # ---- FRFs at the tool point, from the truth machine
     machine = spec.system_to_si(spec.System.model_validate(drawn.truth_systems[BLOCK]),
@@ -669,7 +633,7 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
             milling=drawn.operation["milling"], workpiece=c.workpiece, workpiece_temperature_degc=c.temperature_degc,
             signals=SignalsEntry(file=f"cuts/{c.id}.csv", sample_rate_hz=fs),
             label="chatter" if chatter else "stable",
-            chatter_frequency_hz=round(lab["frequency_hz"], 1) if chatter and np.isfinite(lab["frequency_hz"]) else None,
+            chatter_frequency_hz=round(lab["frequency_hz"], 1) if chatter and lab["frequency_hz"] else None,
         ))
         recordings[c.id] = Recording(sample_rate=fs, channels={"Fx_N": x[:, 0], "Fy_N": x[:, 1]})
     workpieces = {
@@ -687,14 +651,14 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
         _zoa_limits(drawn.nominal_system, drawn.operation, np.array(sorted({c.spindle_speed_rpm for c in cuts})))))
     truth_cuts = []
     for c, s, x, lab in zip(cuts, sims, stored, labels):
-        clean = ratio_label(s["force"], fs, c.spindle_speed_rpm, flutes)
+        clean = ratio_label(s["force"], fs, c.spindle_speed_rpm, flutes, sync_ref)
         lim = nominal_limit[c.spindle_speed_rpm]
         truth_cuts.append({
             "id": c.id, "role": c.role, "truth_stable": s["stable"],
             "stability": {"stable": s["stable"], "growth_per_period": s["multiplier"], "growth": s["growth"],
                           "sims_ratio_clean": s["sims_ratio"], "period_s": s["period"],
                           "chatter_frequency_hz": None if not np.isfinite(s["chatter_freq"]) else s["chatter_freq"]},
-            "label": "chatter" if lab["ratio"] > LABEL_THRESHOLD else "stable", "label_basis": lab["basis"],
+            "label": "chatter" if lab["ratio"] > LABEL_THRESHOLD else "stable", "label_basis": lab["rule"],
             "sims_measured": lab, "sims_clean": clean,
             "mean_force_N": [float(v) for v in s["force"].mean(axis=0)],
             "max_abs_force_N": float(np.abs(s["force"]).max()),
@@ -711,8 +675,8 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
         "nominal_model": {"system": drawn.nominal_system, "operation": drawn.operation},
         "plan": drawn.plan,
         "measurement": {**meas, "dynamometer_range_N": full_scale, "quantisation_lsb_N": 2 * full_scale / 2**16,
-                        "label_rule": "asynchronous" if asynchronous else "tooth",
-                        "calibration_ratio": sync_ref},
+                        "label_rule": "non-tooth" if sync_ref is None else "asynchronous",
+                        "sync_reference": sync_ref},
         "visibility": {
             "labels_differing_from_nominal_prediction": sum(
                 (t["label"] == "stable") != t["nominal"]["zoa_stable"] for t in truth_cuts),

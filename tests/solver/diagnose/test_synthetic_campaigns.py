@@ -170,7 +170,7 @@ def test_generated_campaign_reads_back_with_its_truth(none_campaign, tmp_path):
     for c, t in zip(data.campaign.cuts, truth["cuts"]):
         rec = np.column_stack([data.recordings[c.id].channels[k] for k in ("Fx_N", "Fy_N")])
         lab = ratio_label(rec, FS, c.spindle_speed_rpm, d.nominal_system["tool"]["flutes"],
-                          asynchronous=truth["measurement"]["label_rule"] == "asynchronous")
+                          truth["measurement"]["sync_reference"])
         assert (lab["ratio"] > 0.1) == (c.label == "chatter") == (t["label"] == "chatter")
 
 
