@@ -17,7 +17,8 @@ its truth file:
 ``--out DIR`` keeps the campaigns (``DIR/<id>/`` beside ``DIR/<id>.truth.json``) and the
 reports; the set can be re-scored there with the same truth format as the development set.
 ``--dev`` also scores the development set ``../shared/data/concealed-dev`` (relative to the
-repository) with ``../shared/tools/score_diagnosis.py`` when both are present.
+repository; ``--dev-dir`` elsewhere, e.g. from a worktree) with its ``../../tools/score_diagnosis.py``
+when both are present.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/diagnose.py [--n 8] [--seed 0] [--out DIR]
         [--workers 2] [--in-process] [--dev] [--generate-only]
@@ -51,8 +52,8 @@ from solver.diagnose.synthetic import EFFECTS, benchmark_set, draw_campaign, sim
     write_generated  # noqa: E402
 from solver.simulate import simulate_cut  # noqa: E402
 
+#: the development set, relative to the repository (its scorer is ../../tools/score_diagnosis.py from it)
 DEV_DIR = ROOT / ".." / "shared" / "data" / "concealed-dev"
-SCORER = ROOT / ".." / "shared" / "tools" / "score_diagnosis.py"
 CLI = f"{shlex.quote(sys.executable)} -m app.cli.main diagnose {{campaign}} --out {{report}}"
 
 #: parameters compared per effect: name -> kind of error ("rel", "abs", "log10", "angle")
@@ -182,6 +183,7 @@ def main(argv=None) -> int:
     ap.add_argument("--generate-only", action="store_true", help="generate and time the campaigns only")
     ap.add_argument("--timeout", type=float, default=900.0, help="per diagnosis [s]")
     ap.add_argument("--dev", action="store_true", help="also score the development set (score_diagnosis.py)")
+    ap.add_argument("--dev-dir", type=Path, default=DEV_DIR, help="the development set (default ../shared/...)")
     a = ap.parse_args(argv)
     out = a.out or Path(tempfile.mkdtemp(prefix="millstab_diag_bench_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -224,12 +226,13 @@ def main(argv=None) -> int:
         print(f"\ndiagnosis: median {np.median(diag):.1f} s, max {max(diag):.1f} s per campaign "
               f"({np.median(diag) / t_sim:.0f} x one plain simulation)")
     if a.dev:
-        if DEV_DIR.is_dir() and SCORER.is_file():
-            print(f"\ndevelopment set {DEV_DIR.resolve()}:", flush=True)
-            subprocess.run([sys.executable, str(SCORER), str(DEV_DIR), "--cmd", CLI,
+        scorer = a.dev_dir / ".." / ".." / "tools" / "score_diagnosis.py"
+        if a.dev_dir.is_dir() and scorer.is_file():
+            print(f"\ndevelopment set {a.dev_dir.resolve()}:", flush=True)
+            subprocess.run([sys.executable, str(scorer), str(a.dev_dir), "--cmd", CLI,
                             "--reports", str(out / "dev_reports"), "--timeout", str(a.timeout)], cwd=ROOT, check=False)
         else:
-            print(f"\n--dev: {DEV_DIR} or {SCORER} not found; development set not scored")
+            print(f"\n--dev: {a.dev_dir} or {scorer} not found; development set not scored")
     return 0
 
 

@@ -1,12 +1,20 @@
 """Synthetic campaigns with a concealed effect, to prove that a diagnosis finds it.
 
-The truth is a :class:`~.likelihood.ModelState` (the nominal model with an effect the campaign's
-nominal model lacks: a workpiece mode on one variant, a temperature law, ...). Each cut's label is
-drawn from the truth's zero-order limit with a logistic margin (labels near the limit are noisy,
-as they are in a shop); a chatter cut records the truth's chatter frequency at its speed with a
-relative scatter; stable cuts may carry force recordings of the truth's force law, framed by idle
-time with amplifier offset, drift and noise, so that they go through the same steady-window and
-baseline steps as a measured one.
+Two kinds:
+
+- Shop-floor-like campaigns recorded from the time-domain simulator (:func:`draw_campaign`,
+  :func:`simulate_shop_campaign`, :func:`generate_campaign`, :func:`write_generated`): a 2-4
+  flute end mill in aluminium at 25-50 % radial immersion, a block and a tall bar on the
+  dynamometer, 49 cuts at 25, 50 and 100 degC in a low and a high speed band, each simulated
+  with :func:`~solver.simulate.simulate_cut` from a truth model (the nominal model's machine and
+  coefficients without their calibration errors, plus one effect of :data:`EFFECTS` or none) and
+  recorded through a dynamometer chain; labels by the spectrum-ratio criterion on the stored
+  forces; tool-point FRFs; a truth file (``<id>.truth.json``) beside each campaign.
+- Fast label campaigns on a :class:`~.likelihood.ModelState` (:func:`make_campaign`): each cut's
+  label is drawn from the truth's zero-order limit with a logistic margin; a chatter cut records
+  the truth's chatter frequency with a relative scatter; stable cuts may carry force recordings of
+  the truth's rigid force law, framed by idle time with amplifier offset, drift and noise.
+  :func:`simulated_campaign` records a list of planned cuts with the simulator instead.
 """
 
 from __future__ import annotations
@@ -195,6 +203,8 @@ RANGES_N = (250.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0)
 LOW_BAND_RPM = (600.0, 2500.0)
 #: least warm-up before a record, in tooth periods (regenerative transients die out) [-]
 WARMUP_TEETH = 20
+#: warm-up the dynamometer's resonance sees before the record (its transient dies out) [s]
+SENSOR_LEAD_S = 0.02
 HIGH_BAND_RPM = (9000.0, 24000.0)
 
 
@@ -490,7 +500,8 @@ def _simulate_shop_cut(job: tuple) -> dict:
     revs = int(np.ceil((record_s + warmup_s) * rpm / 60.0)) + 1
     res = simulate_cut(si, rpm * 2 * np.pi / 60, depth_mm * 1e-3, revolutions=revs, sample_rate=fs,
                        surface="angular", ramp_revolutions=0.3 * warmup_s * rpm / 60.0)
-    n = int(round(record_s * fs))
+    # the record and, before it, the part of the warm-up the dynamometer's own transient needs
+    n = int(round((record_s + SENSOR_LEAD_S) * fs))
     return {"force": np.ascontiguousarray(res.force_true[-n:, :2]), "stable": bool(res.stable),
             "growth": float(res.growth), "multiplier": float(res.multiplier), "sims_ratio": float(res.sims_ratio),
             "chatter_freq": float(res.chatter_freq), "period": float(res.period), "elapsed": float(res.elapsed)}
@@ -587,7 +598,10 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
     # ---- measurement chain
     sensor = None if drawn.sensor is None else SensorModel(resonance=drawn.sensor["frequency_hz"],
                                                            damping_ratio=drawn.sensor["damping_ratio"])
-    measured = [s["force"] if sensor is None else apply_sensor(s["force"], fs, sensor) for s in sims]
+    n_rec = int(round(record_s * fs))
+    measured = [(s["force"] if sensor is None else apply_sensor(s["force"], fs, sensor))[-n_rec:] for s in sims]
+    for s in sims:
+        s["force"] = s["force"][-n_rec:]
     peak = max(float(np.abs(m).max()) for m in measured)
     full_scale = next((r for r in RANGES_N if r >= 1.25 * peak), RANGES_N[-1])
     rng = np.random.default_rng([drawn.seed, 99])
