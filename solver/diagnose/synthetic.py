@@ -298,7 +298,7 @@ class GeneratedCampaign:
 
 
 def _round_to(x: float, step: float) -> float:
-    return float(step * round(x / step))
+    return float(round(step * round(x / step), 9))
 
 
 def _mode(f: float, zeta: float, k: float, direction) -> dict:
