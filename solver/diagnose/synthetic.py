@@ -546,9 +546,10 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
     """Record every cut of a drawn campaign with the time-domain simulator and the dynamometer chain.
 
     Each cut is simulated with :func:`~solver.simulate.simulate_cut` from the truth model of its
-    fixture, for the warm-up and the record; the last ``record_s`` of the force on the workpiece
-    go through the dynamometer's resonance (``sensor_dynamics`` only,
-    :func:`~solver.simulate.apply_sensor`) and the acquisition chain
+    fixture, for the warm-up and the record. The force on the workpiece goes through the
+    dynamometer's resonance (``sensor_dynamics`` only, :func:`~solver.simulate.apply_sensor`,
+    from :data:`SENSOR_LEAD_S` before the record), and its last ``record_s`` through the
+    acquisition chain
     (:func:`~solver.simulate.record_chain`: zero-phase anti-alias low-pass, noise, offset,
     drift, 16-bit quantisation over a range chosen for the campaign's largest force). Labels and
     chatter frequencies are the ratio criterion on the stored forces (:func:`ratio_label`);

@@ -8,7 +8,6 @@ import json
 
 import numpy as np
 import pytest
-from scipy import signal as sps
 
 from solver.diagnose.synthetic import (
     BAR,
