@@ -31,6 +31,7 @@ from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..model import ModalSet
 from .chatter import CHATTER_THRESHOLD, SpectrumFeatures, spectrum_ratio, sync_reference
+from .windows import engaged_channels
 from .coefficients import EDGE_TEST_ALPHA, CuttingCoefficients, MeanForceSample, fit_cutting_coefficients_tested
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,9 @@ class Calibration:
         Workpiece temperature of the cuts the coefficients come from [degC] (the campaign's most
         frequent one); the coefficients hold at it.
     noise : dict of str to float
-        Median over the cuts of each channel's white-noise standard deviation [N].
+        Median over the cuts of each channel's white-noise standard deviation [N]. A shop's chain
+        scales its noise with each channel's range, so a cut's own level is in
+        ``cuts[id].noise``.
     cuts : dict of str to CutCalibration
         Every cut with signals, in campaign order.
     sync_reference : float or None
@@ -139,7 +142,8 @@ class Calibration:
 
     def features_of(self, channels: dict[str, np.ndarray], sample_rate: float, spindle_freq: float,
                     flutes: int) -> SpectrumFeatures:
-        """The criterion on other signals (e.g. a simulated cut) under this campaign's rule.
+        """The criterion on other signals (e.g. a simulated cut) under this campaign's rule, prepared
+        as the recordings were (:func:`~.windows.engaged_channels`).
 
         Parameters
         ----------
@@ -155,21 +159,19 @@ class Calibration:
         -------
         SpectrumFeatures
         """
-        return spectrum_ratio(channels, sample_rate, spindle_freq, flutes,
-                              sync_reference=self.sync_reference, threshold=self.threshold)
+        return spectrum_ratio(engaged_channels(channels, sample_rate, spindle_freq), sample_rate, spindle_freq,
+                              flutes, sync_reference=self.sync_reference, threshold=self.threshold)
 
 
-def channel_noise(channels: dict[str, np.ndarray], sample_rate: float, features: SpectrumFeatures) -> dict[str, float]:
+def channel_noise(sample_rate: float, features: SpectrumFeatures) -> dict[str, float]:
     """White-noise standard deviation of each channel, read off the spectrum between harmonics.
 
     Parameters
     ----------
-    channels : dict of str to ndarray
-        The recorded channels [N].
     sample_rate : float
         [Hz].
     features : SpectrumFeatures
-        The criterion's result on the same channels (its spectra are reused).
+        The criterion's result on the channels (its spectra are used).
 
     Returns
     -------
@@ -202,6 +204,7 @@ def calibrate_campaign(
     data: CampaignData,
     alpha: float = EDGE_TEST_ALPHA,
     threshold: float = CHATTER_THRESHOLD,
+    edges: bool | None = None,
 ) -> Calibration:
     """Refit what a campaign measures: modes, cutting coefficients, noise and labels.
 
@@ -213,6 +216,9 @@ def calibrate_campaign(
         Level of the nested-model test of edge terms.
     threshold : float
         The criterion's threshold.
+    edges : bool, optional
+        Force the edge-term decision (True: fit them, False: hold them at zero); None: the
+        nested-model test decides.
 
     Returns
     -------
@@ -241,10 +247,12 @@ def calibrate_campaign(
     if with_signals and nominal is not None:
         flutes = nominal.tool.flutes
         first: dict[str, SpectrumFeatures] = {}
+        engaged: dict[str, dict[str, np.ndarray]] = {}
         for cut in with_signals:
             rec = data.recordings[cut.id]
             try:
-                first[cut.id] = spectrum_ratio(rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes,
+                engaged[cut.id] = engaged_channels(rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0)
+                first[cut.id] = spectrum_ratio(engaged[cut.id], rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes,
                                                threshold=threshold)
             except InvalidInputError as exc:
                 notes.append(f"cuts: {cut.id} not analysed ({exc})")
@@ -263,12 +271,12 @@ def calibrate_campaign(
                 continue
             rec = data.recordings[cut.id]
             f = first[cut.id] if sref is None else spectrum_ratio(
-                rec.channels, rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes, sync_reference=sref,
+                engaged[cut.id], rec.sample_rate, cut.spindle_speed_rpm / 60.0, flutes, sync_reference=sref,
                 threshold=threshold)
             cuts[cut.id] = CutCalibration(
                 cut_id=cut.id, label=f.label, recorded_label=cut.label, ratio=f.ratio,
                 chatter_frequency=f.chatter_freq if f.chatter else float("nan"), features=f,
-                noise=channel_noise(rec.channels, rec.sample_rate, f),
+                noise=channel_noise(rec.sample_rate, f),
             )
 
     noise = {}
@@ -277,7 +285,7 @@ def calibrate_campaign(
         if v:
             noise[ch] = float(np.median(v))
 
-    coef, t_ref = _calibrate_coefficients(c, cuts, nominal, alpha, notes)
+    coef, t_ref = _calibrate_coefficients(c, cuts, nominal, alpha, edges, notes)
     system = _system(nominal, modes, coef, notes) if nominal is not None else None
     if nominal is None:
         notes.append("system: the campaign has no nominal model")
@@ -364,7 +372,10 @@ def _mode_std(frfs, modes: ModalSet) -> np.ndarray:
 
     Each mode is refitted on the driving-point FRF of the axis it points along most, together with
     the other modes of that FRF and a complex constant (upper residual); the noise is the robust
-    scale of the complex residual; the covariance is the Gauss-Newton one at the optimum.
+    scale of the complex residual; the covariance is the larger of the Gauss-Newton one and the
+    heteroscedasticity-consistent sandwich at the optimum (inflated by the lag-1 autocorrelation
+    of the residual, AR(1) factor (1 + ρ) / (1 - ρ)), and the
+    difference between the local optimum and the joint fit is added in quadrature.
     """
     out = np.full((modes.count, 3), np.nan)
     for frf in frfs:
@@ -402,20 +413,37 @@ def _mode_std(frfs, modes: ModalSet) -> np.ndarray:
             continue
         r = sol.fun
         sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        # noise correlated between neighbouring lines (smoothing, leakage) holds less information
+        # than as many independent lines: inflate by the lag-1 autocorrelation's AR(1) factor
+        half = r.size // 2
+        rho = np.mean([np.corrcoef(p[:-1], p[1:])[0, 1] for p in (r[:half], r[half:])])
+        rho = float(np.clip(np.nan_to_num(rho), 0.0, 0.95))
         J = sol.jac
-        cov = np.linalg.pinv(J.T @ J) * sigma**2
+        bread = np.linalg.pinv(J.T @ J)
+        # noise that grows with the response (largest at the peaks, where the modes are read) is
+        # caught by the heteroscedasticity-consistent sandwich (White 1980); the homoscedastic
+        # form is the floor
+        sandwich = bread @ (J.T * r**2) @ J @ bread * r.size / max(r.size - J.shape[1], 1)
+        cov = np.maximum(sandwich, bread * sigma**2) * (1 + rho) / (1 - rho)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0)) * scale
         q = sol.x * scale
         for n_i, j in enumerate(mine):
             if not np.isnan(out[j, 0]) and proj[j] < 0.5:
                 continue
             rel_g = sd[2 * nm + n_i] / abs(q[2 * nm + n_i])
-            out[j] = (2 * np.pi * sd[n_i], sd[nm + n_i], rel_g * modes.stiffness[j])
+            # the local optimum and the joint fit differ by what the model leaves out (other
+            # FRFs, residual terms): that difference is part of the uncertainty
+            k_local = proj[j] / q[2 * nm + n_i]
+            out[j] = (
+                2 * np.pi * np.hypot(sd[n_i], q[n_i] - modes.omega_n[j] / (2 * np.pi)),
+                np.hypot(sd[nm + n_i], q[nm + n_i] - modes.zeta[j]),
+                np.hypot(rel_g * modes.stiffness[j], k_local - modes.stiffness[j]),
+            )
     return out
 
 
 # ----------------------------------------------------------------------------- coefficients
-def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, notes):
+def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, edges, notes):
     if nominal is None or not cuts:
         return None, None
     entries = {cut.id: cut for cut in c.cuts}
@@ -452,7 +480,7 @@ def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, 
             feed_per_tooth=geo.feed_per_tooth, entry=entry, exit=exit_, temperature=t_ref, force=force,
         ))
     try:
-        coef = fit_cutting_coefficients_tested(samples, alpha=alpha)
+        coef = fit_cutting_coefficients_tested(samples, alpha=alpha, edges=edges)
     except InvalidInputError as exc:
         notes.append(f"cutting: not fitted ({exc})")
         return None, None
@@ -492,12 +520,4 @@ def _direction(d: np.ndarray):
     return [float(x) for x in d / np.linalg.norm(d)]
 
 
-def coefficient_interval_halfwidth(coef: CuttingCoefficients, name: str) -> float:
-    """Half-width of a coefficient's 95 % interval relative to its value [-]."""
-    from .coefficients import COEFFICIENTS
-
-    k = COEFFICIENTS.index(name)
-    return float((coef.intervals[k, 1] - coef.intervals[k, 0]) / 2 / abs(coef.values[k]))
-
-
-__all__ = ["Calibration", "CutCalibration", "calibrate_campaign", "channel_noise", "coefficient_interval_halfwidth"]
+__all__ = ["Calibration", "CutCalibration", "calibrate_campaign", "channel_noise"]

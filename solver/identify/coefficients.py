@@ -276,11 +276,11 @@ def _assemble(samples: list[MeanForceSample], factor: np.ndarray | None = None):
     return np.array(rows).reshape(-1, 6), np.array(ys)
 
 
-def _check(samples: list[MeanForceSample]) -> np.ndarray:
+def _check(samples: list[MeanForceSample], edges: bool = True) -> np.ndarray:
     if len(samples) < 2:
         raise InvalidInputError("cuts", f"{len(samples)} stable cuts with forces", "at least 2")
     feeds = {round(s.feed_per_tooth, 12) for s in samples}
-    if len(feeds) < 2:
+    if edges and len(feeds) < 2:
         raise InvalidInputError(
             "cuts.feed_per_tooth_mm", f"one feed ({next(iter(feeds)) * 1e3:g} mm)",
             "stable cuts at two or more feeds (cutting and edge forces separate only over the feed)",
@@ -288,7 +288,8 @@ def _check(samples: list[MeanForceSample]) -> np.ndarray:
     has = np.array([np.any([np.isfinite(s.force[q]) for s in samples]) for q in range(3)])
     if not (has[0] or has[1]):
         raise InvalidInputError("signals", "no Fx_N or Fy_N", "mean Fx and/or Fy of the cuts")
-    return np.array([has[0] or has[1]] * 2 + [has[2]] + [has[0] or has[1]] * 2 + [has[2]])
+    plane = bool(has[0] or has[1])
+    return np.array([plane, plane, has[2]] + ([plane, plane, has[2]] if edges else [False] * 3))
 
 
 def _solve(X: np.ndarray, y: np.ndarray, ident: np.ndarray, cuts: int) -> CuttingCoefficients:
@@ -346,7 +347,7 @@ def _channels(samples: list[MeanForceSample]) -> np.ndarray:
 
 def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray, floor: np.ndarray,
                 iterations: int = 8):
-    """Huber-weighted least squares with a robust scale per channel.
+    """Huber-weighted least squares with a robust scale per channel (Huber's proposal 2).
 
     Returns the coefficients on ``cols``, the per-row weights (1 / variance, Huber-downweighted)
     and the per-channel scale [N].
@@ -358,19 +359,29 @@ def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray
     w = np.ones(y.size)
     scale = np.full(3, np.nan)
     theta = np.zeros(cols.size)
-    for _ in range(iterations):
+    c = HUBER_C
+    # E[min(Z^2, c^2)] for a standard normal Z: makes Huber's proposal-2 scale consistent
+    beta = 2 * stats.norm.cdf(c) - 1 - 2 * c * stats.norm.pdf(c) + 2 * c**2 * stats.norm.sf(c)
+    tiny = 1e-9 * max(float(np.max(np.abs(y))), 1.0)  # exact data: keep the weights finite
+    for it in range(iterations):
         sw = np.sqrt(w)
         ts, *_ = np.linalg.lstsq(As * sw[:, None], y * sw, rcond=None)
         theta = ts / sc
         r = y - A @ theta
         for q in range(3):
             rq = r[chan == q]
-            if rq.size:
-                mad = 1.4826 * float(np.median(np.abs(rq - np.median(rq))))
-                # a MAD of zero (exact data) would give infinite weights
-                scale[q] = max(mad, floor[q], 1e-9 * max(float(np.max(np.abs(y))), 1.0))
+            if not rq.size:
+                continue
+            if it == 0 or not np.isfinite(scale[q]):
+                s_q = 1.4826 * float(np.median(np.abs(rq - np.median(rq))))
+            else:
+                s_q = scale[q]
+            s_q = max(s_q, tiny)
+            for _ in range(20):  # Huber's proposal 2, started from the MAD
+                s_q = max(float(np.sqrt(np.mean(np.minimum(rq**2, (c * s_q) ** 2)) / beta)), tiny)
+            scale[q] = max(s_q, floor[q])
         s_row = scale[chan]
-        u = np.abs(r) / (HUBER_C * s_row)
+        u = np.abs(r) / (c * s_row)
         w = np.where(u <= 1, 1.0, 1.0 / np.maximum(u, 1e-300)) / s_row**2
     return theta, w, scale
 
@@ -510,21 +521,25 @@ def fit_cutting_coefficients_tested(
     )
 
 
-def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None) -> TemperatureLawFit:
+def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None,
+                        edges: bool = True) -> TemperatureLawFit:
     """Coefficients and the exponent b of K(T) = K_std (T / T_ref)^(-b) (seed paper eq. 9, c = 1/T_ref).
 
     Parameters
     ----------
     samples : list of MeanForceSample
-        Stable cuts at two or more feeds and two or more temperatures (> 0 degC).
+        Stable cuts at two or more temperatures (> 0 degC), at two or more feeds when ``edges``.
     reference_temperature : float, optional
         T_ref [degC]; default the lowest temperature of the cuts.
+    edges : bool
+        Fit edge terms (else they are held at zero, e.g. where
+        :func:`fit_cutting_coefficients_tested` finds that the cuts do not identify them).
 
     Returns
     -------
     TemperatureLawFit
     """
-    ident = _check(samples)
+    ident = _check(samples, edges)
     temps = np.array([s.temperature for s in samples])
     if np.unique(np.round(temps, 9)).size < 2:
         raise InvalidInputError("cuts.workpiece_temperature_degc", "one temperature", "cuts at two or more temperatures")
