@@ -39,8 +39,8 @@ def _span(ids: list[str]) -> str:
 def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | None = None,
                       workers: int = 1):
     """Diagnosis report of a campaign whose cuts carry force signals (``millstab.diagnosis/1``)."""
-    from .report import CutDiagnosis, DiagnosisReport, FitSection, Hypothesis, Metrics, ModelSection, \
-        VariantModel, WhereEntry
+    from .report import EFFECTS, CutDiagnosis, DiagnosisReport, FitSection, Hypothesis, Metrics, ModelSection, \
+        UntestedEffect, VariantModel
 
     tick = progress or (lambda f: None)
     c = data.campaign
@@ -147,12 +147,17 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
             predicted_before=sims0[i].label if sims0[i] is not None else "chatter",
             predicted_after=sims1[i].label if sims1[i] is not None else "chatter"))
     notes.append(f"{sim.simulations} time-domain cut simulations")
+    untested = []
+    for note in notes:
+        head, _, rest = note.partition(": not tested (")
+        if rest and head in EFFECTS:
+            untested.append(UntestedEffect(effect=head, reason=rest.rstrip(")")))
     return DiagnosisReport(
         mismatch_found=choice is not None,
         where=where, hypotheses=hyps, selected=[choice.effect] if choice is not None else ["none"],
         fit=FitSection(before=metrics(sims0, ll0), after=metrics(sims1, ll1)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
-        boundaries=[], method="time-domain", notes=notes)
+        boundaries=[], method="time-domain", untested=untested, notes=notes)
 
 
 def _where(cases, sims0, scatter, flutes):

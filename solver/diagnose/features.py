@@ -102,11 +102,7 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
     n, revs = window_length(x.shape[0], sample_rate, spindle_freq)
     seg = x[-n:]
     mean = seg.mean(axis=0)
-    t = np.arange(n)
-    # a linear trend (amplifier drift) leaks into every bin of a rectangular window
-    detr = np.empty_like(seg)
-    for q in range(seg.shape[1]):
-        detr[:, q] = seg[:, q] - np.polyval(np.polyfit(t, seg[:, q], 1), t)
+    detr = seg - _drift(seg, revs)
     spec = np.fft.rfft(detr, axis=0)
     amp = 2.0 * np.abs(spec) / n
     freq = np.fft.rfftfreq(n, 1.0 / sample_rate)
@@ -138,3 +134,19 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
     chatter = ratio > threshold
     return CutFeatures(ratio=ratio, chatter=bool(chatter), chatter_freq=chatter_f if chatter else float("nan"),
                        mean_force=mean, harmonics=harm, noise=noise, revolutions=revs)
+
+
+def _drift(seg: np.ndarray, revs: int) -> np.ndarray:
+    """Linear drift of each channel, from the means of its revolutions (a periodic part averages
+    out over a revolution; a line fitted to the samples would take part of it) [N]."""
+    n = seg.shape[0]
+    t = np.arange(n) - 0.5 * (n - 1)
+    if revs < 2:
+        return np.zeros_like(seg)
+    edges = np.linspace(0, n, revs + 1).round().astype(int)
+    centres = np.array([0.5 * (edges[j] + edges[j + 1] - 1) for j in range(revs)]) - 0.5 * (n - 1)
+    means = np.array([seg[edges[j]: edges[j + 1]].mean(axis=0) for j in range(revs)])
+    slope = ((centres - centres.mean())[:, None] * (means - means.mean(axis=0))).sum(axis=0) / np.sum(
+        (centres - centres.mean()) ** 2)
+    # a linear trend leaks into every bin of a rectangular window: it is removed about the middle
+    return t[:, None] * slope[None, :]

@@ -205,7 +205,8 @@ def runout(ctx: Context, notes: list[str]):
         vals = [cost(r, train) for r in grid]
         k = int(np.argmin(vals))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-        r = optimize.minimize_scalar(lambda x: cost(x, train), bounds=(lo, hi), method="bounded").x
+        opt = optimize.minimize_scalar(lambda x: cost(x, train), bounds=(lo, hi), method="bounded")
+        r = float(opt.x) if opt.fun < vals[k] else float(grid[k])  # the bounded search never tries its ends
         st = ctx.base.copy()
         st.system["tool"]["runout_um"] = float(r * 1e6)
         st.system["tool"]["runout_angle_deg"] = 0.0
@@ -312,17 +313,18 @@ def informative(ctx: Context, pool: list[int], limit: int = STEER_CUTS) -> list[
 
 def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], steer: list[int],
                 affected: list[int], n_params: int, seed: str,
-                refine: Callable[[dict], list[tuple[State, dict]]] | None = None) -> Outcome | None:
+                refine: Callable[[dict, int], list[tuple[State, dict]]] | None = None) -> Outcome | None:
     """Fit by simulating the steering cuts for every candidate; the best is then simulated on every
     cut it may change; the held-out log-likelihood picks, per fold, the best candidate without
     the fold's steering cuts."""
     if not states or not steer:
         return None
     mats = [ctx.evaluate(st, steer)[steer] for st, _ in states]
-    if refine is not None:
+    states = list(states)
+    for level in range(2 if refine is not None else 0):  # two rounds, each half the step of the last
         best = int(np.argmax([m.sum() for m in mats]))
-        more = refine(states[best][1])
-        states = list(states) + more
+        more = refine(states[best][1], level)
+        states += more
         mats += [ctx.evaluate(st, steer)[steer] for st, _ in more]
     M = np.array(mats)
     best = int(np.argmax(M.sum(axis=1)))
@@ -370,7 +372,7 @@ def cross_coupling(ctx: Context, notes: list[str]):
 
     steer = informative(ctx, labelled, STEER_CUTS + 2)
     states = [rotated(t) for t in (-40, -30, -20, -10, 10, 20, 30, 40)]
-    refine = lambda p: [rotated(p["rotation_deg"] + d) for d in (-5.0, 5.0)]  # noqa: E731
+    refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-5.0, 5.0)]  # noqa: E731
     return grid_search(ctx, "cross_coupling", states, steer, labelled, 1, "limits and chatter frequencies "
                        "of every fixture", refine)
 
@@ -393,7 +395,7 @@ def process_damping(ctx: Context, notes: list[str]):
 
     steer = informative(ctx, low, STEER_CUTS)
     states = [damped(C) for C in np.geomspace(2e3, 5e5, 6)]
-    refine = lambda p: [damped(p["coefficient_n_per_m"] * f) for f in (0.6, 1.6)]  # noqa: E731
+    refine = lambda p, lev: [damped(p["coefficient_n_per_m"] * f ** (1 / 2**lev)) for f in (0.5, 2.0)]  # noqa: E731
     return grid_search(ctx, "process_damping", states, steer, labelled, 1,
                        f"limits of the low speed band (below {split:.0f} rpm)", refine)
 
@@ -445,10 +447,11 @@ def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
                 steer.append(i)
         states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
 
-        def refine(p):
-            return [mode(p["frequency_hz"], p["stiffness_n_per_m"] * f, z, p["direction"])
-                    for f, z in ((0.6, p["damping_ratio"]), (1.6, p["damping_ratio"]),
-                                 (1.0, 0.01), (1.0, 0.04))]
+        def refine(p, level):
+            if level == 0:
+                return [mode(p["frequency_hz"], p["stiffness_n_per_m"] * f, p["damping_ratio"], p["direction"])
+                        for f in (0.55, 1.8)]
+            return [mode(p["frequency_hz"], p["stiffness_n_per_m"], z, p["direction"]) for z in (0.01, 0.04)]
 
         o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
                         f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine)

@@ -135,6 +135,11 @@ class BoundarySection(_Model):
     after: spec.LobeResult
 
 
+class UntestedEffect(_Model):
+    effect: str = Field(description="Effect name (cli.md vocabulary).")
+    reason: str = Field(description="Why the campaign cannot test it.")
+
+
 class DiagnosisReport(_Model):
     """A diagnosis report (``millstab.diagnosis/1``)."""
 
@@ -150,6 +155,8 @@ class DiagnosisReport(_Model):
     boundaries: list[BoundarySection] = Field(default_factory=list)
     method: str = Field("zoa", description="Stability method of the predictions.")
     label_margin: float = Field(LABEL_MARGIN, description="Label margin s of P(chatter) = logistic(ln(a/a_lim)/s) [-].")
+    untested: list[UntestedEffect] = Field(
+        default_factory=list, description="Effects the campaign holds no data to test, and why.")
     notes: list[str] = Field(default_factory=list)
 
 

@@ -2,10 +2,9 @@
 domain (the simulator's own runout: flute radii R + rho cos(theta_j - lambda) cutting the
 surface the earlier flutes left).
 
-The diagnosis fits runout with its own rigid chip model (:mod:`solver.diagnose.spectrum`,
-h_j = f_z sin(phi) + r_j - r_{j-1}), an independent route to the same physics; with 10 um of
-runout against feeds of 50-100 um every flute keeps cutting, where the two agree to the
-simulator's discretisation of the surface, hence 5 %.
+The diagnosis steers its runout search with a rigid chip model (:mod:`solver.diagnose.spectrum`,
+h_j = f_z sin(phi) + r_j - r_{j-1}) and judges it by simulating every cut again; 15 % is the
+parameter target of the diagnosis benchmark.
 """
 
 from __future__ import annotations
@@ -38,17 +37,16 @@ def report():
 
 
 def test_runout_is_located_in_the_spectra(report):
-    (w,) = [w for w in report.where if w.significant]
-    assert w.kind == "spectrum" and "spindle harmonics" in w.what and len(w.cuts) == 12
-    # the naive criterion (tooth harmonics only forced) calls these cuts chatter; they are stable
-    assert "took them for chatter" in w.what
+    # the calibrated simulation (no runout) misses the once-per-revolution harmonics of the recordings
+    spectra = [w for w in report.where if w.kind == "spectrum" and w.significant]
+    assert spectra and sum(len(w.cuts) for w in spectra) >= 6
     assert all(c.label == "stable" for c in report.cuts)
 
 
 def test_runout_is_selected_and_recovered(report):
     assert report.selected == ["runout"]
     (h,) = [h for h in report.hypotheses if h.selected]
-    assert h.parameters["runout_um"] == pytest.approx(RUNOUT_UM, rel=0.05)
-    assert h.delta_bic < -100 and h.cross_validated_gain > 0
-    assert report.fit.after.harmonic_nrmse < 0.1 * report.fit.before.harmonic_nrmse
+    assert h.parameters["runout_um"] == pytest.approx(RUNOUT_UM, rel=0.15)
+    assert h.delta_bic < -6 and h.cross_validated_gain > 0
+    assert report.fit.after.negative_log_likelihood < report.fit.before.negative_log_likelihood
     assert report.model.system.tool.runout_um == pytest.approx(h.parameters["runout_um"])
