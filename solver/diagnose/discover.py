@@ -49,7 +49,8 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
     t_nom = c.model.operation.workpiece_temperature_degc
     temps = sorted({k.temperature for k in cases})
     t_ref = t_nom if t_nom in temps or not temps else min(temps, key=lambda t: abs(t - t_nom))
-    base, ff = calibrate(data, cases, t_ref, notes)
+    base, ff, frf_angles = calibrate(data, cases, t_ref, notes)
+    have_frfs = any(f.location == "tool" and f.id in data.frfs for f in c.frfs)
     tick(0.05)
     flutes = c.model.system.tool.flutes
     K = np.array([base.system["cutting"]["kt_n_per_mm2"] * 1e6, base.system["cutting"]["kr_n_per_mm2"] * 1e6,
@@ -82,7 +83,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         for o in H.workpiece_modes(ctx, notes):
             outcomes.append(o)
         tick(0.6)
-        for fn in (H.process_damping, H.cross_coupling):
+        for fn in (H.process_damping, lambda ctx, notes: H.cross_coupling(ctx, notes, frf_angles, have_frfs)):
             o = fn(ctx, notes)
             if o is not None:
                 outcomes.append(o)

@@ -41,6 +41,8 @@ class CutFeatures:
         ``ratio > threshold``.
     chatter_freq : float
         Frequency of the largest non-forced component [Hz] (NaN if stable).
+    peak_freq : float
+        Frequency of the largest non-forced component, stable or not [Hz] (NaN if none).
     mean_force : ndarray, shape (2,)
         Mean of Fx, Fy over the window [N].
     harmonics : ndarray, shape (2, K)
@@ -54,6 +56,7 @@ class CutFeatures:
     ratio: float
     chatter: bool
     chatter_freq: float
+    peak_freq: float
     mean_force: np.ndarray
     harmonics: np.ndarray
     noise: np.ndarray
@@ -99,6 +102,8 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
     CutFeatures
     """
     x = np.asarray(forces, dtype=float)
+    start, stop = _engaged(x, sample_rate, spindle_freq)
+    x = x[start:stop]
     n, revs = window_length(x.shape[0], sample_rate, spindle_freq)
     seg = x[-n:]
     mean = seg.mean(axis=0)
@@ -133,7 +138,37 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
         noise = np.full(seg.shape[1], np.nan)
     chatter = ratio > threshold
     return CutFeatures(ratio=ratio, chatter=bool(chatter), chatter_freq=chatter_f if chatter else float("nan"),
+                       peak_freq=chatter_f,
                        mean_force=mean, harmonics=harm, noise=noise, revolutions=revs)
+
+
+#: an end revolution whose force swing is below half the typical one is idle or the cut's entry/exit
+ENTRY_FRACTION = 0.5
+#: ... and the engaged part starts (ends) where the swing reaches this fraction of the typical one
+RAMPED = 0.95
+
+
+def _engaged(x: np.ndarray, sample_rate: float, spindle_freq: float) -> tuple[int, int]:
+    """Samples [start, stop) of the engaged cut: a record taken after a warm-up is engaged
+    throughout; one with idle time or the cut's entry and exit at its ends loses those
+    revolutions (judged by the force swing of each revolution, which an amplifier's offset and
+    drift do not change)."""
+    per_rev = sample_rate / spindle_freq
+    revs = int(x.shape[0] // per_rev)
+    if revs < 3:
+        return 0, x.shape[0]
+    edges = np.round(np.arange(revs + 1) * per_rev).astype(int)
+    level = np.array([np.linalg.norm(x[edges[j]: edges[j + 1]].std(axis=0)) for j in range(revs)])
+    typical = float(np.median(level))
+    a, b = 0, revs
+    if level[0] < ENTRY_FRACTION * typical:
+        while a < revs // 2 and level[a] < RAMPED * typical:
+            a += 1
+    if level[-1] < ENTRY_FRACTION * typical:
+        while b > a + revs // 2 and level[b - 1] < RAMPED * typical:
+            b -= 1
+    stop = x.shape[0] if b == revs else int(edges[b])
+    return int(edges[a]), stop
 
 
 def _drift(seg: np.ndarray, revs: int) -> np.ndarray:

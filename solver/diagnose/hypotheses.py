@@ -30,6 +30,7 @@ from .. import spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
     FOLDS,
+    harmonic_chi2,
     Case,
     Scatter,
     Simulator,
@@ -43,6 +44,8 @@ from .spectrum import runout_harmonics
 
 #: at most this many cuts steer a search that simulates (the most informative ones)
 STEER_CUTS = 6
+#: a workpiece mode is sought only at frequencies at least this far from every machine mode [-]
+WORKPIECE_AWAY = 0.1
 
 
 @dataclass
@@ -313,7 +316,8 @@ def informative(ctx: Context, pool: list[int], limit: int = STEER_CUTS) -> list[
 
 def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], steer: list[int],
                 affected: list[int], n_params: int, seed: str,
-                refine: Callable[[dict, int], list[tuple[State, dict]]] | None = None) -> Outcome | None:
+                refine: Callable[[dict, int], list[tuple[State, dict]]] | None = None,
+                rounds: int = 2) -> Outcome | None:
     """Fit by simulating the steering cuts for every candidate; the best is then simulated on every
     cut it may change; the held-out log-likelihood picks, per fold, the best candidate without
     the fold's steering cuts."""
@@ -321,7 +325,7 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
         return None
     mats = [ctx.evaluate(st, steer)[steer] for st, _ in states]
     states = list(states)
-    for level in range(2 if refine is not None else 0):  # two rounds, each half the step of the last
+    for level in range(rounds if refine is not None else 0):
         best = int(np.argmax([m.sum() for m in mats]))
         more = refine(states[best][1], level)
         states += more
@@ -354,7 +358,12 @@ def _vector(direction) -> np.ndarray:
     return np.asarray(direction, dtype=float)
 
 
-def cross_coupling(ctx: Context, notes: list[str]):
+#: a mode turned by less than this shows in the other direct FRF below the modal fit's noise
+#: floor (tan^2 = 3 % of its peak), so FRFs that show every mode on one axis allow this much [deg]
+FRF_HIDDEN_TURN = math.degrees(math.atan(math.sqrt(0.03)))
+
+
+def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (), have_frfs: bool = False):
     modes = _modes(ctx.base)
     if not modes:
         notes.append("cross_coupling: not tested (no machine modes)")
@@ -368,11 +377,26 @@ def cross_coupling(ctx: Context, notes: list[str]):
         for m in _modes(st):
             v = R @ _vector(m["direction"])
             m["direction"] = [float(x) for x in v / np.linalg.norm(v)]
+            # the turned mode keeps the direct FRF it was fitted to: k / cos^2(theta) along its axis
+            m["stiffness_n_per_m"] = float(m["stiffness_n_per_m"] * math.cos(t) ** 2)
         return st, {"rotation_deg": float(theta_deg)}
 
     steer = informative(ctx, labelled, STEER_CUTS + 2)
-    states = [rotated(t) for t in (-40, -30, -20, -10, 10, 20, 30, 40)]
-    refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-5.0, 5.0)]  # noqa: E731
+    if frf_angles:  # the FRFs give the angle's size, the cuts its sign
+        grid = sorted({round(s * a, 3) for a in frf_angles for s in (-1.0, 1.0)})
+        refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-2.5, 2.5)]  # noqa: E731
+    elif have_frfs:
+        # a turn shows in both direct FRFs; where they show every mode on one axis, only a turn
+        # they cannot see is left
+        h = FRF_HIDDEN_TURN
+        grid = [-h, -h / 2, h / 2, h]
+        refine = None
+        notes.append(f"cross_coupling: the FRFs show every mode on one axis, so only turns below {h:.0f} deg "
+                     "(invisible in them) are tried")
+    else:
+        grid = [-40.0, -30.0, -20.0, -10.0, 10.0, 20.0, 30.0, 40.0]
+        refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-5.0, 5.0)]  # noqa: E731
+    states = [rotated(t) for t in grid]
     return grid_search(ctx, "cross_coupling", states, steer, labelled, 1, "limits and chatter frequencies "
                        "of every fixture", refine)
 
@@ -411,50 +435,67 @@ def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
         idx = [i for i, c in enumerate(ctx.cases) if c.variant == v]
         if len(idx) < 3:
             continue
+        machine_f = np.array([m["frequency_hz"] for m in _modes(ctx.base)] or [np.inf])
+
+        def away(f):  # relative distance to the nearest machine mode
+            return float(np.min(np.abs(f - machine_f) / machine_f))
+
         seeds = []
         for i in idx:  # recorded chatter the baseline does not reproduce
             c, s = ctx.cases[i], ctx.sims0.get(i)
             if c.label == "chatter" and np.isfinite(c.chatter_freq) and (
                     s is None or not s.chatter or abs(s.chatter_freq - c.chatter_freq) > 0.05 * c.chatter_freq):
                 seeds.append(("chatter", float(c.chatter_freq)))
+        # a workpiece mode chatters near its own frequency: the unexplained chatter farthest from
+        # every machine mode first
+        # (near a machine mode, chatter is the machine's: a mode there is not told from it)
+        seeds = sorted((kf for kf in seeds if away(kf[1]) > WORKPIECE_AWAY), key=lambda kf: -away(kf[1]))
         tr = _transfer_fit(ctx, [i for i in idx if ctx.cases[i].features is not None])
-        if tr is not None:
+        if tr is not None and away(tr[0]) > WORKPIECE_AWAY:
             seeds.append(("harmonics", tr[0]))
-        if not seeds:
-            continue
-        kind, fn = seeds[0]
-        if kind == "chatter":
-            fn = float(np.median([f for k, f in seeds if k == "chatter"]))
-
-        def mode(f, k, z, d, v=v):
-            st = ctx.base.copy()
-            st.variant_modes[v] = [{"frequency_hz": float(f), "stiffness_n_per_m": float(k),
-                                    "damping_ratio": float(z), "direction": d}]
-            return st, {"frequency_hz": float(f), "stiffness_n_per_m": float(k), "damping_ratio": float(z),
-                        "direction": d, "workpiece": v}
-
-        steer = informative(ctx, idx, STEER_CUTS)
-        # add the stable cuts whose harmonics the baseline misses most
-        chi = []
-        for i in idx:
-            s = ctx.sims0.get(i)
-            c = ctx.cases[i]
-            if s is not None and c.features is not None and not c.features.chatter and not s.chatter:
-                from .simulated import harmonic_chi2
-                chi.append((harmonic_chi2(c, s, ctx.flutes), i))
-        for _, i in sorted(chi, reverse=True)[:2]:
-            if i not in steer:
-                steer.append(i)
-        states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
-
-        def refine(p, level):
-            if level == 0:
-                return [mode(p["frequency_hz"], p["stiffness_n_per_m"] * f, p["damping_ratio"], p["direction"])
-                        for f in (0.55, 1.8)]
-            return [mode(p["frequency_hz"], p["stiffness_n_per_m"], z, p["direction"]) for z in (0.01, 0.04)]
-
-        o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
-                        f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine)
-        if o is not None:
-            out.append(o)
+        unique = []
+        for kind, f in seeds:
+            if all(abs(f - g) > 0.05 * g for _, g in unique):
+                unique.append((kind, f))
+        for kind, fn in unique[:2]:
+            o = _workpiece_search(ctx, v, idx, kind, fn, kref)
+            if o is not None:
+                out.append(o)
     return out
+
+
+def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float, kref: float) -> Outcome | None:
+    """Fit a mode on the cuts of workpiece ``v`` from a frequency seed ``fn`` [Hz]."""
+    def mode(f, k, z, d, v=v):
+        st = ctx.base.copy()
+        st.variant_modes[v] = [{"frequency_hz": float(f), "stiffness_n_per_m": float(k),
+                                "damping_ratio": float(z), "direction": d}]
+        return st, {"frequency_hz": float(f), "stiffness_n_per_m": float(k), "damping_ratio": float(z),
+                    "direction": d, "workpiece": v}
+
+    steer = informative(ctx, idx, STEER_CUTS)
+    # add the stable cuts whose harmonics the baseline misses most
+    chi = []
+    for i in idx:
+        s = ctx.sims0.get(i)
+        c = ctx.cases[i]
+        if s is not None and c.features is not None and not c.features.chatter and not s.chatter:
+            chi.append((harmonic_chi2(c, s, ctx.flutes), i))
+    for _, i in sorted(chi, reverse=True)[:2]:
+        if i not in steer:
+            steer.append(i)
+    states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
+
+    def refine(p, level):
+        f, k, z, d = p["frequency_hz"], p["stiffness_n_per_m"], p["damping_ratio"], p["direction"]
+        if level == 0:
+            return [mode(f, k * g, z, d) for g in (0.55, 1.8)]
+        if level == 1 and kind == "chatter":  # a mode chatters a little above its natural frequency
+            return [mode(f * g, k, z, d) for g in (0.97, 0.94)]
+        if level == 2 and kind == "chatter":
+            return [mode(f * g, k, z, d) for g in (0.985, 1.015)]
+        return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
+
+    return grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
+                       f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine,
+                       rounds=4 if kind == "chatter" else 2)

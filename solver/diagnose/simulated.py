@@ -163,9 +163,12 @@ def simulate_task(task: Task) -> CutFeatures | None:
         res = simulate_cut(si, task.rpm * 2 * math.pi / 60.0, task.depth, revolutions=revs,
                            sample_rate=task.sample_rate, surface="angular")
     except (InvalidInputError, ValueError) as exc:
-        log.warning("simulation failed", extra={"error": str(exc), "rpm": task.rpm, "depth_m": task.depth})
+        log.warning("simulation failed: %s", exc, extra={"rpm": task.rpm, "depth_m": task.depth})
         return None
     f = np.asarray(res.force_true[:, :2], dtype=float)
+    if not np.all(np.isfinite(f)) or np.max(np.abs(f)) > 1e9:
+        log.warning("simulation diverged", extra={"rpm": task.rpm, "depth_m": task.depth})
+        return None
     if task.sensor is not None:
         f = apply_sensor(f, task.sample_rate, SensorModel(resonance=task.sensor["frequency_hz"],
                                                           damping_ratio=task.sensor["damping_ratio"]))
@@ -258,8 +261,11 @@ def cut_loglik(case: Case, sim: CutFeatures | None, scatter: Scatter, flutes: in
         p = min(max(p, LABEL_FLOOR), 1 - LABEL_FLOOR)
         ll += math.log(p if label == "chatter" else 1 - p)
     rec = case.features
-    if label == "chatter" and sim.chatter and np.isfinite(case.chatter_freq):
-        z = (case.chatter_freq - sim.chatter_freq) / (FREQ_SIGMA * case.chatter_freq)
+    if label == "chatter" and np.isfinite(case.chatter_freq):
+        # the recorded chatter frequency names the mode it grows on, whether or not the simulation
+        # crosses the threshold: compared with the simulation's largest non-forced peak
+        z = (case.chatter_freq - sim.peak_freq) / (FREQ_SIGMA * case.chatter_freq) if np.isfinite(
+            sim.peak_freq) else CAP
         ll -= 0.5 * min(z * z, CAP**2)
     if rec is None or rec.chatter or sim.chatter:
         return ll
@@ -431,8 +437,10 @@ def _set_cutting(system: dict, K: np.ndarray) -> None:
     cut["kre_n_per_mm"] = float(max(K[3], 0.0) * 1e-3)
 
 
-def calibrate(data: CampaignData, cases: list[Case], t_ref: float, notes: list[str]) -> tuple[State, ForceFit | None]:
-    """The campaign's own model: modes from its FRFs, Kt and Kr from its stable reference cuts."""
+def calibrate(data: CampaignData, cases: list[Case], t_ref: float,
+              notes: list[str]) -> tuple[State, ForceFit | None, list[float]]:
+    """The campaign's own model: modes from its FRFs, Kt and Kr from its stable reference cuts;
+    and the |angles| [deg] of the modes the FRFs show turned from the axes."""
     c = data.campaign
     system = c.model.system.model_dump(mode="json")
     tool_frfs = [f for f in c.frfs if f.location == "tool" and f.id in data.frfs]
@@ -441,6 +449,7 @@ def calibrate(data: CampaignData, cases: list[Case], t_ref: float, notes: list[s
             fit = fit_modes([data.frfs[f.id] for f in tool_frfs])
         except InvalidInputError as exc:
             notes.append(f"calibration: modal fit of the FRFs failed ({exc}); nominal machine modes kept")
+            angles = []
         else:
             m = fit.modes
             modes = []
@@ -450,12 +459,18 @@ def calibrate(data: CampaignData, cases: list[Case], t_ref: float, notes: list[s
                 modes.append({"frequency_hz": float(m.omega_n[j] / (2 * np.pi)), "damping_ratio": float(m.zeta[j]),
                               "stiffness_n_per_m": float(m.stiffness[j]),
                               "direction": "xyz"[axis] if axis is not None else [float(v) for v in d]})
+            modes, angles = _merge_pairs(modes)
             system["machine"] = {"modes": modes, "frf": None}
             notes.append("calibration: machine modes refitted from the tool-point FRFs "
                          + ", ".join(f"{md['frequency_hz']:.1f} Hz" for md in modes))
+            for f, a in angles:
+                notes.append(f"calibration: the {f:.1f} Hz mode shows in both direct FRFs, as a mode turned "
+                             f"{a:.1f} deg from the axes would (sign not observable from xx and yy); kept "
+                             "along its dominant axis, the turn is the cross_coupling hypothesis")
     else:
         notes.append("calibration: no tool-point FRF; the nominal machine modes are the baseline "
                      "(workpiece_mode and cross_coupling are judged against them)")
+        angles = []
     ref = stable_force_cuts(cases, t_ref)
     law = system["cutting"].get("temperature_law")
     factors = None if law is None else np.array([_softening(law, cases[i].temperature) for i in ref])
@@ -469,4 +484,38 @@ def calibrate(data: CampaignData, cases: list[Case], t_ref: float, notes: list[s
     else:
         notes.append("calibration: too few stable cuts with signals at the reference temperature; "
                      "nominal cutting coefficients kept")
-    return State(system), ff
+    return State(system), ff, [a for _, a in angles]
+
+
+#: modes of the two direct FRFs closer than this in frequency are one mode seen in both [-]
+PAIR_TOLERANCE = 0.01
+#: ... and one of them at least this much stiffer (a turn below 39 deg) [-]
+PAIR_RATIO = 1.5
+
+
+def _merge_pairs(modes: list[dict]) -> tuple[list[dict], list[tuple[float, float]]]:
+    """Merge an x and a y mode at one frequency into the dominant one; return the modes and, per
+    pair, (frequency [Hz], |angle| [deg]) of the direction that would show in both FRFs that way:
+    a mode of stiffness k along (cos a, sin a) gives k / cos^2 a in xx and k / sin^2 a in yy."""
+    used, out, angles = set(), [], []
+    for i, a in enumerate(modes):
+        if i in used:
+            continue
+        for j in range(i + 1, len(modes)):
+            b = modes[j]
+            if j in used or {a["direction"], b["direction"]} != {"x", "y"}:
+                continue
+            dom, weak = (a, b) if a["stiffness_n_per_m"] <= b["stiffness_n_per_m"] else (b, a)
+            # two copies of equal strength are as well two orthogonal modes (a symmetric spindle):
+            # only an xy FRF could tell, so those stay as they are
+            if abs(a["frequency_hz"] - b["frequency_hz"]) <= PAIR_TOLERANCE * a["frequency_hz"] and \
+                    weak["stiffness_n_per_m"] > PAIR_RATIO * dom["stiffness_n_per_m"]:
+                ang = math.degrees(math.atan(math.sqrt(dom["stiffness_n_per_m"] / weak["stiffness_n_per_m"])))
+                used |= {i, j}
+                out.append(dom)
+                angles.append((dom["frequency_hz"], ang))
+                break
+        else:
+            out.append(a)
+            used.add(i)
+    return out, angles

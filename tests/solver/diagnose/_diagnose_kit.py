@@ -54,15 +54,17 @@ def temperature_campaign(seed: int = 2, forces: bool = True):
     return make_campaign(nominal, ModelState(system), cuts, {"block": {"description": "block"}}, seed=seed)
 
 
-def null_campaign(seed: int = 3):
+def null_campaign(seed: int = 3, forces: bool = True):
     """Nominal = truth, with an anisotropic machine, two temperatures and three feeds, so that
-    temperature_softening, cross_coupling and edge_forces are all candidates."""
+    temperature_softening, cross_coupling and edge_forces are all candidates (edge forces with
+    ``forces`` only)."""
     m = seed_model()
     system = copy.deepcopy(m["system"])
     system["machine"]["modes"][1].update(frequency_hz=3100.0, stiffness_n_per_m=1.2e7)
     nominal = nominal_model(system, m["operation"])
     depths = np.arange(0.5, 3.01, 0.5)
     cuts = grid_cuts(SPEEDS, depths, "block", 25.0, "a") + grid_cuts(SPEEDS, depths, "block", 100.0, "h")
-    cuts += force_cuts()
+    if forces:
+        cuts += force_cuts()
     return make_campaign(nominal, ModelState(copy.deepcopy(system)), cuts, {"block": {"description": "block"}},
                          seed=seed)

@@ -60,3 +60,22 @@ def test_mean_force_harmonics_and_noise_are_recovered():
     assert f.harmonics[1, 2 * FLUTES - 1] == pytest.approx(3.0, rel=0.05)
     assert f.harmonics[0, 0] < 0.1  # no runout
     np.testing.assert_allclose(f.noise, sigma, rtol=0.1)
+
+
+def test_a_record_that_starts_with_the_entry_ramp_is_judged_after_it():
+    rpm = 17040.0
+    sig = _signal(rpm)
+    ramp = np.clip(np.arange(sig.shape[0]) / (0.03 * FS), 0.0, 1.0)[:, None]
+    f = cut_features(sig * ramp, FS, rpm / 60.0, FLUTES, 2 * FLUTES)
+    assert not f.chatter and f.ratio < 0.01
+    full = cut_features(sig, FS, rpm / 60.0, FLUTES, 2 * FLUTES)
+    assert f.harmonics[0, FLUTES - 1] == pytest.approx(full.harmonics[0, FLUTES - 1], rel=0.02)
+
+
+def test_idle_time_after_the_cut_is_left_out():
+    rpm = 17040.0
+    sig = _signal(rpm, noise=0.05)
+    sig[int(0.15 * FS):] = sig[int(0.15 * FS):] * 0.0 + 3.0  # the tool has left: offset only
+    f = cut_features(sig, FS, rpm / 60.0, FLUTES, 2 * FLUTES)
+    assert not f.chatter
+    assert f.harmonics[0, FLUTES - 1] == pytest.approx(10.0, rel=0.03)

@@ -1,0 +1,67 @@
+"""The per-cut likelihood of the time-domain diagnosis: one bounded vote per cut."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver import spec
+from solver.diagnose.features import CutFeatures
+from solver.diagnose.simulated import CAP, LABEL_FLOOR, Case, Scatter, cut_loglik
+
+FLUTES = 4
+SCATTER = Scatter(force=1.0, force_rel=0.02)
+
+
+def _features(ratio, mean=(-10.0, -20.0), harmonics=None, peak=float("nan"), noise=0.1):
+    h = np.zeros((2, 40)) if harmonics is None else harmonics
+    return CutFeatures(ratio=ratio, chatter=ratio > 0.1, chatter_freq=peak if ratio > 0.1 else float("nan"),
+                       peak_freq=peak, mean_force=np.array(mean), harmonics=h, noise=np.array([noise, noise]),
+                       revolutions=10, )
+
+
+def _case(features):
+    op = spec.Operation(radial_depth_mm=3.0, feed_per_tooth_mm=0.1, milling="down", workpiece_temperature_degc=25.0)
+    return Case("c1", 0, 3000.0, 1e-3, op, "block", 25.0, 50_000.0, 10_000, features, None, float("nan"))
+
+
+def test_a_matching_stable_cut_costs_little_and_a_mislabelled_one_at_most_the_floor():
+    rec = _features(0.01)
+    assert cut_loglik(_case(rec), _features(0.01), SCATTER, FLUTES) > -0.1
+    # the simulation chatters hard where the recording is stable: the label costs ln(floor)
+    worst = cut_loglik(_case(rec), _features(5.0, peak=1500.0), SCATTER, FLUTES)
+    assert worst == pytest.approx(math.log(LABEL_FLOOR))
+
+
+def test_the_label_is_soft_near_the_threshold():
+    rec = _features(0.01)
+    near = cut_loglik(_case(rec), _features(0.09), SCATTER, FLUTES)
+    far = cut_loglik(_case(rec), _features(0.3, peak=1500.0), SCATTER, FLUTES)
+    assert math.log(LABEL_FLOOR) < far < near < -0.1
+
+
+def test_harmonics_give_one_capped_vote_however_many_there_are():
+    h_rec = np.zeros((2, 40))
+    h_rec[:, FLUTES - 1:: FLUTES] = 10.0
+    rec = _features(0.01, harmonics=h_rec)
+    ll_one = cut_loglik(_case(rec), _features(0.01, harmonics=h_rec * np.where(np.arange(40) == 3, 2.0, 1.0)),
+                        SCATTER, FLUTES)
+    ll_all = cut_loglik(_case(rec), _features(0.01, harmonics=h_rec * 3.0), SCATTER, FLUTES)
+    # every harmonic off by a factor 3 costs no more than the cap (plus nothing else)
+    assert ll_all == pytest.approx(-0.5 * CAP**2 + math.log(1 - LABEL_FLOOR), abs=1e-6)
+    assert ll_all <= ll_one < 0
+
+
+def test_mean_force_residual_is_capped():
+    rec = _features(0.01, mean=(-10.0, -20.0))
+    small = cut_loglik(_case(rec), _features(0.01, mean=(-10.5, -20.5)), SCATTER, FLUTES)
+    huge = cut_loglik(_case(rec), _features(0.01, mean=(-1000.0, -2000.0)), SCATTER, FLUTES)
+    assert huge == pytest.approx(-0.5 * CAP**2 + math.log(1 - LABEL_FLOOR))
+    assert huge < small
+
+
+def test_a_recorded_chatter_frequency_is_compared_with_the_simulated_peak_even_below_threshold():
+    rec = _features(0.4, peak=672.0)
+    same = cut_loglik(_case(rec), _features(0.08, peak=675.0), SCATTER, FLUTES)
+    other = cut_loglik(_case(rec), _features(0.08, peak=4700.0), SCATTER, FLUTES)
+    assert other == pytest.approx(same - 0.5 * CAP**2 + 0.5 * ((672.0 - 675.0) / (0.02 * 672.0)) ** 2)
