@@ -13,6 +13,13 @@ from .common import EXIT_INVALID, emit, fail, run_solver, write_text_atomic
 from .remote import run_remote_on_campaign, server_option
 
 
+def _cli_workers() -> int:
+    """Processes for the cut simulations: one per core, at most four."""
+    import os
+
+    return max(1, min(os.cpu_count() or 1, 4))
+
+
 def diagnose_command(
     campaign: Path = typer.Argument(..., help="A campaign folder or .zip (millstab.campaign/1)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the report JSON here (default stdout)."),
@@ -42,7 +49,7 @@ def diagnose_command(
         report = DiagnosisReport.model_validate(run_remote_on_campaign(server, "diagnose", campaign, "diagnose"))
     else:
         t0 = time.perf_counter()
-        report = run_solver(partial(diagnose, margin=margin), data, label="diagnose")
+        report = run_solver(partial(diagnose, margin=margin, workers=_cli_workers()), data, label="diagnose")
         report = local_provenance("diagnose", report, campaign, time.perf_counter() - t0)
     emit("diagnose", report, out)
     if html is not None:

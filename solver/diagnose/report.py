@@ -135,6 +135,11 @@ class BoundarySection(_Model):
     after: spec.LobeResult
 
 
+class UntestedEffect(_Model):
+    effect: str = Field(description="Effect name (cli.md vocabulary).")
+    reason: str = Field(description="Why the campaign cannot test it.")
+
+
 class DiagnosisReport(_Model):
     """A diagnosis report (``millstab.diagnosis/1``)."""
 
@@ -150,6 +155,8 @@ class DiagnosisReport(_Model):
     boundaries: list[BoundarySection] = Field(default_factory=list)
     method: str = Field("zoa", description="Stability method of the predictions.")
     label_margin: float = Field(LABEL_MARGIN, description="Label margin s of P(chatter) = logistic(ln(a/a_lim)/s) [-].")
+    untested: list[UntestedEffect] = Field(
+        default_factory=list, description="Effects the campaign holds no data to test, and why.")
     notes: list[str] = Field(default_factory=list)
     provenance: spec.Provenance | None = Field(None, description="Set by the web service and the CLI.")
 
@@ -159,6 +166,7 @@ def diagnose(
     progress: Callable[[float], None] | None = None,
     margin: float = LABEL_MARGIN,
     method: str = "zoa",
+    workers: int = 1,
 ) -> DiagnosisReport:
     """Diagnose a campaign: where the nominal model misses, which effect explains it, fitted.
 
@@ -171,7 +179,10 @@ def diagnose(
     margin : float
         Label margin s (relative depth) [-].
     method : str
-        Stability method of the predictions inside the fits (``zoa``: milliseconds per boundary).
+        Stability method of the predictions of a campaign without force signals (``zoa``:
+        milliseconds per boundary).
+    workers : int
+        Processes that simulate cuts in parallel (campaigns with force signals).
 
     Returns
     -------
@@ -183,7 +194,15 @@ def diagnose(
     tick(0.0)
     data = campaign if isinstance(campaign, CampaignData) else read_campaign(campaign)
     c = data.campaign
-    notes: list[str] = []
+    if c.model is None:
+        raise InvalidInputError("model", None, "a nominal model (system + operation) to diagnose against")
+    if any(cut.id in data.recordings for cut in c.cuts):
+        # recordings: every cut is simulated in the time domain and compared feature by feature
+        from .discover import diagnose_recorded
+
+        return diagnose_recorded(data, progress, workers)
+    notes: list[str] = ["no force signals: labels and chatter frequencies are compared with the "
+                        f"{method} stability limits of the model (a label margin s = {margin:g})"]
     obs = observe(data, notes)
     arrays = Data.of(obs, c.model.system.tool.flutes)
     informative = (arrays.y >= 0) | np.all(np.isfinite(arrays.force[:, :2]), axis=1)
