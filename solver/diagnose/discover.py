@@ -17,7 +17,6 @@ from .simulated import (
     INCONCLUSIVE_BIC,
     Scatter,
     Simulator,
-    State,
     calibrate,
     cut_loglik,
     harmonic_chi2,

@@ -18,7 +18,6 @@ What each effect can and cannot do decides where its search looks and which cuts
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -26,7 +25,7 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
-from .. import spec
+from .. import model, spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
     FOLDS,
@@ -180,7 +179,6 @@ def runout(ctx: Context, notes: list[str]):
     geo = {}
     for i in stable:
         c = ctx.cases[i]
-        from .. import model
         op = c.operation
         cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
                         down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)

@@ -28,10 +28,8 @@ import math
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
-from scipy import optimize
 from scipy import signal as sps
 
 from .. import model, spec
@@ -41,7 +39,6 @@ from ..identify.coefficients import mean_force_design
 from ..io.campaign import CampaignData
 from ..simulate import SensorModel, apply_sensor, simulate_cut
 from .features import CHATTER_THRESHOLD, CutFeatures, cut_features
-from .spectrum import runout_harmonics
 
 log = logging.getLogger(__name__)
 
