@@ -3,10 +3,8 @@
 Reference: data/ beside this file (copies of the published results; README.md there): boundaries computed by the published MATLAB
 codes of the updated semi-discretization (Insperger & Stepan 2004) and of the first-order
 full-discretization (Ding et al. 2010), run unchanged in GNU Octave, with discretization m = 40.
-The same m is used here. Beyond the published boundaries, the two-mode version of the benchmark
-(the same mode in x and in y) and other immersions are checked the same way against this
-project's own converged boundaries (m = 160: the m = 40 error falls 16-fold, see the convergence
-tests in tests/solver/stability).
+The same m is used here. (The two-mode benchmark and other immersions, which have no published
+boundary, are checked against converged boundaries in tests/solver/stability/test_against_converged.py.)
 
 Which speeds are compared (the reference grid steps 100 rpm and 0.05 mm):
 - ``n_transitions == 1``: no stability island above the first loss of stability (with islands
@@ -17,7 +15,6 @@ Which speeds are compared (the reference grid steps 100 rpm and 0.05 mm):
 - the reference's stable-to-10-mm speeds must be stable here too and vice versa, except on flanks.
 """
 
-import functools
 from pathlib import Path
 
 import numpy as np
@@ -48,15 +45,22 @@ def load(name):
     return np.genfromtxt(REF / name, delimiter=",", names=True)
 
 
+# Tolerances at the agreement achieved (median, 90th percentile of |ours / published - 1|), with
+# a margin of about 1.5x for the floating-point and platform differences of the published runs:
+# - FDM, a/D = 0.05: the same point sampling as the published code, observed 3e-6 / 5e-5
+#   (largest 3e-4, the reference interpolating |mu| = 1 between its 0.05 mm depth steps);
+# - FDM, a/D = 1: observed 0.8 % / 1.5 %, the published code's coarser entry-angle placement;
+# - SDM, a/D = 0.05: observed 0.8 % / 1.8 %, a different discretization (the zeroth-order SDM
+#   with 20-point step sums), reproduced exactly by test_published_sdm_discretization.
 @pytest.mark.parametrize(
-    "name, method, aD",
+    "name, method, aD, median_tol, p90_tol",
     [
-        ("ref_sdm_1dof_aD0.05.csv", "sdm", 0.05),
-        ("ref_fdm_1dof_aD0.05.csv", "fdm", 0.05),
-        ("ref_fdm_1dof_aD1.csv", "fdm", 1.0),
+        ("ref_sdm_1dof_aD0.05.csv", "sdm", 0.05, 0.012, 0.025),
+        ("ref_fdm_1dof_aD0.05.csv", "fdm", 0.05, 1e-5, 2e-4),
+        ("ref_fdm_1dof_aD1.csv", "fdm", 1.0, 0.012, 0.025),
     ],
 )
-def test_published_boundary(name, method, aD):
+def test_published_boundary(name, method, aD, median_tol, p90_tol):
     ref = load(name)
     omega = ref["rpm"] * 2 * np.pi / 60
     r = compute_lobes(system(aD), omega, 0.010, method, LobeOptions(discretization=40))
@@ -67,12 +71,8 @@ def test_published_boundary(name, method, aD):
     keep = (ref["n_transitions"] == 1) & ~flank & np.isfinite(theirs)
     assert keep.sum() > 120  # most of the 201 speeds take part
     rel = np.abs(mine[keep] / theirs[keep] - 1)
-    # the acceptance tolerance: 2 % median, 5 % at the 90th percentile. Observed: FDM agrees to
-    # 1e-5 at a/D = 0.05 (same point sampling) and 0.8 % at a/D = 1; SDM to 0.8 % median, ours
-    # lower at most speeds: the published code is a different discretization (the zeroth-order
-    # SDM with 20-point step sums), reproduced exactly by test_published_sdm_discretization
-    assert np.median(rel) < 0.02
-    assert np.percentile(rel, 90) < 0.05
+    assert np.median(rel) < median_tol
+    assert np.percentile(rel, 90) < p90_tol
 
 
 class _PublishedSdm(SdmEngine):
@@ -138,46 +138,3 @@ def test_published_sdm_discretization():
                          LobeOptions(discretization=40)).depth_limit
     published = r.depth_limit[keep][::8]
     assert np.median(np.abs(ours / fine - 1)) < np.median(np.abs(published / fine - 1))
-
-
-@functools.lru_cache(maxsize=None)
-def _converged(aD, directions, milling):
-    rpm = np.linspace(5000, 25000, 101)
-    fine = compute_lobes(system(aD, directions, milling), rpm * 2 * np.pi / 60, 0.010, "sdm",
-                         LobeOptions(discretization=160)).depth_limit
-    return rpm, fine
-
-
-CASES = [
-    (0.05, ("x", "y"), "down"),  # the two-mode benchmark
-    (1.0, ("x", "y"), "down"),
-    (0.25, ("x",), "up"),
-    (0.5, ("x", "y"), "down"),
-    (0.1, ("x", "y"), "up"),
-]
-
-
-@pytest.mark.parametrize("method, order, cases", [
-    ("sdm", 1, CASES),
-    # FDM samples h(t) at the grid points (as published). Where h(t) jumps inside a step (the
-    # entry of a down cut or the exit of an up cut at low immersion: a/D = 0.05 two-mode and
-    # a/D = 0.1 up) this costs an O(dt) error that oscillates with the position of the jump in
-    # its step, 3-12 % at m = 40: a property of the method, shown converging in
-    # test_fdm.py::test_point_sampling_error_at_an_in_step_jump_falls_with_m
-    ("fdm", 1, CASES[1:4]),
-    ("fdm", 2, CASES[1:4]),
-])
-def test_two_mode_and_other_immersions_against_converged(method, order, cases):
-    for aD, directions, milling in cases:
-        rpm, fine = _converged(aD, directions, milling)
-        r = compute_lobes(system(aD, directions, milling), rpm * 2 * np.pi / 60, 0.010, method,
-                          LobeOptions(discretization=40, order=order))
-        # flanks from the converged boundary itself, with the same 5 mm/krpm criterion as above;
-        # islands do not arise in the smallest-depth boundary of a converged tracer
-        slope = np.abs(np.gradient(fine * 1e3, rpm / 1e3))
-        keep = np.isfinite(fine) & np.isfinite(r.depth_limit) & (slope < 5.0)
-        assert keep.sum() >= 40, (aD, keep.sum())
-        rel = np.abs(r.depth_limit[keep] / fine[keep] - 1)
-        # same tolerance as against the published codes
-        assert np.median(rel) < 0.02, (aD, milling, np.median(rel))
-        assert np.percentile(rel, 90) < 0.05, (aD, milling, np.percentile(rel, 90))

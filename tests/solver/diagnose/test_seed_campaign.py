@@ -1,5 +1,9 @@
-"""The real seed-paper campaign (label-only, 25 and 100 degC, a nominal model without any
-temperature law): the diagnosis must find the temperature softening and estimate b.
+"""The seed-paper campaign (label-only, 25 and 100 degC, a nominal model without any temperature
+law): the diagnosis must find the temperature softening and estimate b.
+
+The campaign is not a recording: its labels were read from the paper's text and its machine model
+is made up (tests/data/seed-paper-stability/README.md), so this checks that the diagnosis explains
+the paper's stated limits, not that it reproduces a measurement.
 
 The paper withholds its measured softening (section 2.5.3); what it states is the limits: 1.5 mm
 (2 mm at 17000 and 19400 rpm) at 25 degC, at least 0.5 mm more at 100 degC except between 17800
