@@ -31,6 +31,7 @@ from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..io.models import Campaign, CutEntry, NominalModel, SignalsEntry
 from ..io.signals import Recording
+from ..identify.chatter import CHATTER_THRESHOLD
 from ..identify.coefficients import rigid_cut_forces
 from .likelihood import ModelState, Predictor
 from .observations import CutObservation, cut_geometry
@@ -196,8 +197,8 @@ TRUTH_FORMAT = "concealed-effect-truth/1"
 GENERATOR = "millstab.solver.diagnose.synthetic/1"
 #: the two fixtures on the dynamometer
 BLOCK, BAR = "block", "bar"
-#: ratio-criterion threshold of the labels (seed paper)
-LABEL_THRESHOLD = 0.10
+#: ratio-criterion threshold of the labels: the project's one threshold
+LABEL_THRESHOLD = CHATTER_THRESHOLD
 #: dynamometer ranges a shop chooses from [N]
 RANGES_N = (250.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0)
 LOW_BAND_RPM = (600.0, 2500.0)

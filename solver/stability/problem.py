@@ -99,3 +99,34 @@ def build_problem(system: MillingSystem) -> StabilityProblem:
         process_damping=float(system.law.process_damping or 0.0),
         frf=system.frf,
     )
+
+
+def check_speeds(omega_spindle, max_depth: float) -> np.ndarray:
+    """Validate the spindle speeds and the depth limit of a lobe computation (every method).
+
+    Parameters
+    ----------
+    omega_spindle : array_like
+        Spindle speeds [rad/s]: a non-empty list of finite values > 0.
+    max_depth : float
+        Largest axial depth searched [m]: finite and > 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        The speeds as contiguous float64 [rad/s].
+
+    Raises
+    ------
+    InvalidInputError
+        Naming ``omega_spindle`` or ``max_depth`` with the SI value received. The wire models
+        check ``spindle_speed_rpm`` and ``max_axial_depth_mm`` before the solver is reached, so
+        this error names the solver's own SI arguments, in their units.
+    """
+    omega = np.ascontiguousarray(np.atleast_1d(np.asarray(omega_spindle, dtype=float)))
+    if omega.ndim != 1 or omega.size == 0 or not np.all(np.isfinite(omega)) or np.any(omega <= 0):
+        raise InvalidInputError("omega_spindle", omega.tolist()[:5], "a non-empty list of finite speeds > 0 [rad/s]")
+    if not (np.isfinite(max_depth) and max_depth > 0):
+        raise InvalidInputError("max_depth", max_depth, "a finite depth > 0 [m]")
+    return omega
+

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ..results import SpectralMap
-from .problem import Progress
+from .problem import Progress, check_speeds
 
 #: relative width of the final bracket on the depth
 RTOL = 1e-4
@@ -85,15 +85,6 @@ class BoundaryPoint:
     slope: float | None = None
     at: float = math.nan
 
-
-def check_speeds(omega_spindle: np.ndarray, max_depth: float) -> np.ndarray:
-    """Validate the speeds [rad/s] and the depth limit [m]; the speeds as contiguous float64."""
-    omega = np.ascontiguousarray(np.atleast_1d(omega_spindle), dtype=float)
-    if omega.ndim != 1 or omega.size == 0 or not np.all(np.isfinite(omega)) or np.any(omega <= 0):
-        raise InvalidInputError("spindle_speed", omega_spindle, "a non-empty list of positive speeds")
-    if not (math.isfinite(max_depth) and max_depth > 0):
-        raise InvalidInputError("max_axial_depth", max_depth, "a positive depth")
-    return omega
 
 
 class _Memo:

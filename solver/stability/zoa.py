@@ -28,11 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidInputError
 from ..kernels import frequency as kern
 from ..results import LobeCurve, StabilityLobes
 from .frf import Receptance, directional_matrix, receptance_of
-from .problem import Progress, StabilityProblem
+from .problem import Progress, StabilityProblem, check_speeds
 
 #: lobes are kept for charts up to this multiple of the depth searched
 _CURVE_DEPTH = 1.5
@@ -59,15 +58,6 @@ class OrientedReceptance:
     omega: np.ndarray
     lam: np.ndarray
 
-
-def check_speeds(omega_spindle: np.ndarray, max_depth: float) -> np.ndarray:
-    """Validate spindle speeds [rad/s] and the depth limit [m]; contiguous float64 speeds."""
-    omega = np.ascontiguousarray(np.atleast_1d(omega_spindle), dtype=float)
-    if omega.ndim != 1 or omega.size == 0 or not np.all(np.isfinite(omega)) or np.any(omega <= 0):
-        raise InvalidInputError("spindle_speed_rpm", omega.tolist()[:5], "finite speeds > 0")
-    if not np.isfinite(max_depth) or max_depth <= 0:
-        raise InvalidInputError("max_axial_depth_mm", max_depth, "a finite depth > 0")
-    return omega
 
 
 def oriented_receptance(problem: StabilityProblem, receptance: Receptance | None = None) -> OrientedReceptance:

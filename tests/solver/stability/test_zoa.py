@@ -200,9 +200,9 @@ def test_cross_terms_matter():
 
 def test_invalid_inputs_name_the_field():
     problem = _problem()
-    with pytest.raises(InvalidInputError, match="spindle_speed_rpm"):
+    with pytest.raises(InvalidInputError, match="omega_spindle"):
         lobes_zoa(problem, np.array([1000.0, -5.0]), 0.01)
-    with pytest.raises(InvalidInputError, match="max_axial_depth_mm"):
+    with pytest.raises(InvalidInputError, match="max_depth"):
         lobes_zoa(problem, _rad([10000.0]), float("nan"))
     f = np.linspace(100, 2000, 50)
     only_cross = Frf("y", "x", f, np.full(50, 1e-7 + 0j))
