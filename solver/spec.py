@@ -16,7 +16,9 @@ import numpy as np
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
+    Tag,
     field_validator,
     model_validator,
 )
@@ -224,6 +226,90 @@ class TBarGeometry(_Model):
         return self
 
 
+class BlockGeometry(_Model):
+    """A rectangular block clamped at its bottom face. Workpiece frame: origin at the centre of
+    the top face, z up, x along the length, y across the width."""
+
+    kind: Literal["block"]
+    length_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        description="Length along x [mm]."
+    )
+    width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        description="Width along y [mm]."
+    )
+    height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+        description="Height along z [mm]; the bottom face is clamped."
+    )
+    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = Field(
+        None, description="Target edge length of the quadratic hexahedra [mm]; null: 10 mm."
+    )
+
+
+class ClampPlane(_Model):
+    """A plane of the mesh frame; the boundary facets lying in it are clamped."""
+
+    axis: Literal["x", "y", "z"] = Field(description="Axis normal to the plane.")
+    coordinate_mm: FiniteFloat = Field(description="Coordinate of the plane along the axis [mm].")
+
+
+class MeshGeometry(_Model):
+    """A volume mesh (tetrahedra or hexahedra) read with meshio from a file, clamped at named
+    facet sets and/or a plane. Its coordinates are the workpiece frame (z up, the tool axis)."""
+
+    kind: Literal["mesh"]
+    path: str = Field(min_length=1, description="Mesh file on the machine that runs the job (any "
+                      "volume format meshio reads, e.g. .msh, .vtu, .xdmf, .med).")
+    file_unit_mm: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
+        1.0, description="Length of one coordinate unit of the file [mm] (1: mm, 1000: m)."
+    )
+    clamped_sets: list[Annotated[str, Field(min_length=1)]] = Field(
+        default_factory=list, description="Names of facet sets of the file (meshio cell sets, gmsh "
+        "physical groups) held fixed."
+    )
+    clamped_plane: ClampPlane | None = Field(
+        None, description="A plane whose boundary facets are held fixed; null: none."
+    )
+
+    @model_validator(mode="after")
+    def _clamp(self) -> "MeshGeometry":
+        if not self.clamped_sets and self.clamped_plane is None:
+            raise ValueError("clamped_sets: expected a clamped face: at least one named facet set, "
+                             "or clamped_plane")
+        from .dynamics import fe_workpiece as fe
+        from .errors import InvalidInputError
+
+        try:  # read the mesh now, so that a file without the clamped face fails the request
+            g = mesh_geometry_to_si(self)
+            fe.clamped_nodes(g, fe.mesh_and_basis(g)[1])
+        except InvalidInputError as exc:
+            raise ValueError(str(exc)) from exc
+        return self
+
+
+def mesh_geometry_to_si(g: MeshGeometry):
+    """The :class:`~solver.dynamics.fe_workpiece.ImportedMesh` of a mesh geometry."""
+    from .dynamics import fe_workpiece as fe
+
+    plane = None if g.clamped_plane is None else (
+        "xyz".index(g.clamped_plane.axis), g.clamped_plane.coordinate_mm * 1e-3)
+    return fe.ImportedMesh(path=g.path, digest=fe.file_digest(g.path), clamped_sets=tuple(g.clamped_sets),
+                           clamped_plane=plane, scale=g.file_unit_mm * 1e-3)
+
+
+def _geometry_kind(value) -> str:
+    """The kind of a workpiece geometry; a geometry without one is a T-bar (the first kind)."""
+    if isinstance(value, dict):
+        return value.get("kind", "t_bar")
+    return getattr(value, "kind", "t_bar")
+
+
+WorkpieceGeometry = Annotated[
+    Union[Annotated[TBarGeometry, Tag("t_bar")], Annotated[BlockGeometry, Tag("block")],
+          Annotated[MeshGeometry, Tag("mesh")]],
+    Discriminator(_geometry_kind),
+]
+
+
 class WorkpieceMaterial(_Model):
     """Isotropic thermo-elastic material of a finite-element workpiece (Rayleigh damping)."""
 
@@ -252,7 +338,8 @@ class Workpiece(_Model):
     geometry and material reduced to modes at the cut point, or both (all modes act)."""
 
     modes: list[Mode] = Field(default_factory=list, max_length=5000)
-    geometry: TBarGeometry | None = Field(None, description="Finite-element geometry; null: none.")
+    geometry: WorkpieceGeometry | None = Field(
+        None, description="Finite-element geometry (t_bar, block or an imported mesh); null: none.")
     material: WorkpieceMaterial | None = Field(None, description="Material of the geometry.")
     cut_point_mm: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] = Field(
         default_factory=lambda: [0.0, 0.0, 0.0],
@@ -385,12 +472,18 @@ def _fe_inputs(wp: Workpiece, tool_diameter: float):
     from .dynamics import fe_workpiece as fe  # scipy.sparse and scikit-fem only when needed
 
     g, m = wp.geometry, wp.material
-    geometry = fe.TBar(
-        bar_height=g.bar_height_mm * 1e-3, bar_width=g.bar_width_mm * 1e-3,
-        bar_depth=g.bar_depth_mm * 1e-3, base_width=g.base_width_mm * 1e-3,
-        base_thickness=g.base_thickness_mm * 1e-3,
-        element_size=None if g.element_size_mm is None else g.element_size_mm * 1e-3,
-    )
+    size = None if getattr(g, "element_size_mm", None) is None else g.element_size_mm * 1e-3
+    if g.kind == "mesh":
+        geometry = mesh_geometry_to_si(g)
+    elif g.kind == "block":
+        geometry = fe.Block(length=g.length_mm * 1e-3, width=g.width_mm * 1e-3, height=g.height_mm * 1e-3,
+                            element_size=size)
+    else:
+        geometry = fe.TBar(
+            bar_height=g.bar_height_mm * 1e-3, bar_width=g.bar_width_mm * 1e-3,
+            bar_depth=g.bar_depth_mm * 1e-3, base_width=g.base_width_mm * 1e-3,
+            base_thickness=g.base_thickness_mm * 1e-3, element_size=size,
+        )
     material = fe.Material(
         youngs_modulus=m.youngs_modulus_gpa * 1e9, poisson_ratio=m.poisson_ratio,
         density=m.density_kg_per_m3, rayleigh_alpha=m.rayleigh_alpha_per_s,

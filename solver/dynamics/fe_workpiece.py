@@ -117,6 +117,72 @@ class Material:
     specific_heat: float = 960.0
 
 
+@dataclass(frozen=True)
+class Block:
+    """Geometry of a rectangular block clamped at its bottom face.
+
+    Workpiece frame: origin at the centre of the top face, z up; the block fills
+    x in [-L/2, L/2], y in [-W/2, W/2], z in [-H, 0].
+
+    Parameters
+    ----------
+    length : float
+        Length L along x [m].
+    width : float
+        Width W along y [m].
+    height : float
+        Height H along z [m]; the face z = -H is clamped.
+    element_size : float or None
+        Target element edge length [m]; None: :data:`DEFAULT_ELEMENT_SIZE`.
+    """
+
+    length: float
+    width: float
+    height: float
+    element_size: float | None = None
+
+
+@dataclass(frozen=True)
+class ImportedMesh:
+    """A volume mesh read from a file with ``meshio``, clamped at named faces or at a plane.
+
+    Parameters
+    ----------
+    path : str
+        The mesh file (any volume format ``meshio`` reads: tetrahedra or hexahedra).
+    digest : str
+        SHA-256 of the file's content: the cache key, so that an edited file is read anew.
+    clamped_sets : tuple of str
+        Names of facet sets (``meshio`` cell sets, gmsh physical groups) held fixed.
+    clamped_plane : tuple (int, float) or None
+        (axis 0/1/2, coordinate [m]): the boundary facets lying in that plane are held fixed.
+    scale : float
+        Length of one file unit [m] (1e-3: coordinates in mm).
+    """
+
+    path: str
+    digest: str
+    clamped_sets: tuple[str, ...] = ()
+    clamped_plane: tuple[int, float] | None = None
+    scale: float = 1e-3
+
+
+#: most free degrees of freedom of a block or an imported mesh (about 2000 quadratic hexahedra
+#: or 14 000 quadratic tetrahedra; a solve of some ten seconds for the lowest modes)
+MAX_DOFS = 60_000
+
+
+def file_digest(path: str) -> str:
+    """SHA-256 of a file's content (hex) [-]; an unreadable file is an input error."""
+    import hashlib
+
+    try:
+        with open(path, "rb") as fh:
+            return hashlib.sha256(fh.read()).hexdigest()
+    except OSError as exc:
+        raise InvalidInputError("workpiece.geometry.path", path, f"a readable mesh file ({exc.strerror})") from exc
+
+
 # ------------------------------------------------------------------------------------ results
 @dataclass(frozen=True)
 class WorkpieceModes:
@@ -263,12 +329,142 @@ def t_bar_mesh(g: TBar):
     return mesh
 
 
+def validate_block(g: Block) -> None:
+    """Raise :class:`InvalidInputError` unless ``g`` describes a meshable block."""
+    for name in ("length", "width", "height"):
+        _finite_positive(f"workpiece.geometry.{name}", getattr(g, name))
+    if g.element_size is not None:
+        _finite_positive("workpiece.geometry.element_size", g.element_size)
+
+
+def _node_count(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> int:
+    """Nodes of a full tensor grid of quadratic hexahedra on the vertex planes x, y, z [-]."""
+    return (2 * x.size - 1) * (2 * y.size - 1) * (2 * z.size - 1)
+
+
+def block_mesh(g: Block):
+    """Structured hexahedral mesh of a block (top face at z = 0, clamped face at z = -H).
+
+    Unlike the T-bar, a block is limited by its degrees of freedom (:data:`MAX_DOFS`), not by
+    :data:`MAX_ELEMENTS`: a 5 mm mesh of a 90 x 60 x 30 mm block has 1296 elements.
+
+    Parameters
+    ----------
+    g : Block
+        Geometry [m].
+
+    Returns
+    -------
+    skfem.MeshHex
+    """
+    from skfem import MeshHex
+
+    validate_block(g)
+    h = DEFAULT_ELEMENT_SIZE if g.element_size is None else g.element_size
+    planes = []
+    for a, b in ((-g.length / 2, g.length / 2), (-g.width / 2, g.width / 2), (-g.height, 0.0)):
+        n = max(1, math.ceil(min((b - a) / h, 1e7) - 1e-9))
+        _check("workpiece.geometry.element_size", h, n <= MAX_DOFS, f"at most {MAX_DOFS} degrees of freedom")
+        planes.append(np.linspace(a, b, n + 1))
+    _check("workpiece.geometry.element_size", h, 3 * _node_count(*planes) <= MAX_DOFS,
+           f"a mesh of at most {MAX_DOFS} degrees of freedom (a larger element size)")
+    return MeshHex.init_tensor(*planes)
+
+
+#: meshio cell types read as volume elements, and the quadratic element used on them
+_VOLUME_CELLS = ("tetra", "hexahedron")
+
+
+def read_mesh(g: ImportedMesh):
+    """Read an imported volume mesh with ``meshio`` and convert it for scikit-fem.
+
+    Parameters
+    ----------
+    g : ImportedMesh
+        The file and its clamp.
+
+    Returns
+    -------
+    mesh : skfem.MeshTet or skfem.MeshHex
+        The linear mesh in metres; its named facet sets are in ``mesh.boundaries``.
+    element : skfem.Element
+        Quadratic element on it (``ElementTetP2`` or ``ElementHex2``).
+    """
+    import meshio
+    from skfem import ElementHex2, ElementTetP2, MeshHex, MeshTet
+    from skfem.io.meshio import from_meshio
+
+    field = "workpiece.geometry.path"
+    try:
+        m = meshio.read(g.path)
+    except Exception as exc:  # meshio raises many types for a file it cannot parse
+        raise InvalidInputError(field, g.path, f"a volume mesh meshio can read ({type(exc).__name__}: {exc})") from exc
+    kinds = [c.type for c in m.cells if c.type in _VOLUME_CELLS]
+    _check(field, g.path, len(set(kinds)) == 1,
+           f"a mesh of one volume cell type out of {list(_VOLUME_CELLS)} (found {sorted({c.type for c in m.cells})})")
+    _check("workpiece.geometry.file_unit_mm", g.scale * 1e3, math.isfinite(g.scale) and g.scale > 0, "> 0 mm")
+    mesh = from_meshio(m)
+    mesh = mesh.scaled(g.scale) if g.scale != 1.0 else mesh
+    element = ElementTetP2() if isinstance(mesh, MeshTet) else ElementHex2()
+    _check(field, g.path, isinstance(mesh, (MeshTet, MeshHex)), "a tetrahedral or hexahedral mesh")
+    # nodes of the quadratic mesh: vertices + edges (+ faces + cells for hexahedra)
+    nodes = mesh.nvertices + mesh.edges.shape[1]
+    if isinstance(mesh, MeshHex):
+        nodes += mesh.facets.shape[1] + mesh.nelements
+    _check(field, g.path, 3 * nodes <= MAX_DOFS,
+           f"a mesh of at most {MAX_DOFS} degrees of freedom with quadratic elements (got {3 * nodes})")
+    return mesh, element
+
+
+def clamped_facets(g: ImportedMesh, mesh) -> np.ndarray:
+    """Boundary facets of an imported mesh held fixed: its named sets and the clamp plane.
+
+    Raises :class:`InvalidInputError` naming the field when a set is missing or the clamp
+    selects no facet.
+    """
+    boundary = mesh.boundary_facets()
+    chosen = []
+    named = dict(mesh.boundaries or {})
+    for i, name in enumerate(g.clamped_sets):
+        _check(f"workpiece.geometry.clamped_sets[{i}]", name, name in named,
+               f"a facet set of the mesh (it has {sorted(named) or 'none'})")
+        f = np.asarray(named[name]).ravel()
+        _check(f"workpiece.geometry.clamped_sets[{i}]", name, f.size > 0, "a set of at least one facet")
+        chosen.append(f)
+    if g.clamped_plane is not None:
+        axis, value = g.clamped_plane
+        fp = mesh.p[axis][mesh.facets[:, boundary]]
+        tol = 1e-6 * float(np.ptp(mesh.p, axis=1).max())
+        on = np.all(np.abs(fp - value) <= tol, axis=0)
+        _check("workpiece.geometry.clamped_plane", {"axis": "xyz"[axis], "coordinate_mm": value * 1e3}, bool(on.any()),
+               "a plane containing boundary facets of the mesh")
+        chosen.append(boundary[on])
+    facets = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, dtype=np.int64)
+    _check("workpiece.geometry.clamped_sets", list(g.clamped_sets), facets.size > 0,
+           "a clamped face: a named facet set of the mesh or clamped_plane")
+    return facets
+
+
 @functools.lru_cache(maxsize=16)
-def mesh_and_basis(geometry: TBar):
-    """The mesh of ``geometry`` and its scalar ``ElementHex2`` basis (cached by geometry)."""
+def mesh_and_basis(geometry):
+    """The mesh of ``geometry`` and its scalar quadratic basis (cached by geometry).
+
+    Parameters
+    ----------
+    geometry : TBar, Block or ImportedMesh
+
+    Returns
+    -------
+    mesh : skfem.Mesh
+    basis : skfem.Basis
+        ``ElementHex2`` (T-bar, block, hexahedral import) or ``ElementTetP2`` basis.
+    """
     from skfem import Basis, ElementHex2
 
-    mesh = t_bar_mesh(geometry)
+    if isinstance(geometry, ImportedMesh):
+        mesh, element = read_mesh(geometry)
+        return mesh, Basis(mesh, element)
+    mesh = block_mesh(geometry) if isinstance(geometry, Block) else t_bar_mesh(geometry)
     return mesh, Basis(mesh, ElementHex2())
 
 
@@ -286,6 +482,23 @@ def _local_matrices(corners: np.ndarray, forms: tuple, vector: bool) -> list[np.
 #: element matrices by (caller's key of the forms, element shape); bounded, oldest dropped first
 _LOCAL_CACHE: dict = {}
 _LOCAL_CACHE_SIZE = 256
+
+
+def _assemble_direct(sb, forms: tuple, vector: bool) -> list[sp.csr_matrix]:
+    """Global matrices integrated element by element by scikit-fem (any mesh), with vector dof
+    ``3 k + c`` = component c of scalar dof k."""
+    from skfem import Basis, ElementVector, asm
+
+    if not vector:
+        return [asm(f, sb).tocsr() for f in forms]
+    vb = Basis(sb.mesh, ElementVector(sb.elem), quadrature=sb.quadrature)
+    # map scikit-fem's numbering of the vector basis onto 3 k + c explicitly
+    perm = np.empty(vb.N, dtype=np.int64)
+    sd = sb.element_dofs  # (nloc, nel)
+    vd = vb.element_dofs.reshape(sd.shape[0], 3, -1)  # ElementVector: dof 3 i + c of the element
+    perm[vd.ravel()] = (3 * sd[:, None, :] + np.arange(3)[None, :, None]).ravel()
+    P = sp.csr_matrix((np.ones(vb.N), (perm, np.arange(vb.N))), shape=(vb.N, vb.N))
+    return [(P @ asm(f, vb) @ P.T).tocsr() for f in forms]
 
 
 def assemble(mesh, sb, forms: tuple, vector: bool, key: tuple | None = None) -> list[sp.csr_matrix]:
@@ -313,12 +526,18 @@ def assemble(mesh, sb, forms: tuple, vector: bool, key: tuple | None = None) -> 
     -------
     list of scipy.sparse.csr_matrix
     """
+    from skfem import MeshHex
+
+    if not isinstance(mesh, MeshHex):
+        return _assemble_direct(sb, forms, vector)
     corners = mesh.p[:, mesh.t]  # (3, 8, nel)
     rel = corners - corners[:, :1, :]
     scale = float(np.abs(rel).max())
     shape_codes = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
     shapes, which = np.unique(shape_codes, axis=0, return_inverse=True)
     which = np.asarray(which).ravel()
+    if shapes.shape[0] > _LOCAL_CACHE_SIZE:  # an unstructured mesh: no shape repeats enough
+        return _assemble_direct(sb, forms, vector)
     local = []
     for s in range(shapes.shape[0]):
         corners_s = rel[:, :, int(np.argmax(which == s))]
@@ -348,11 +567,17 @@ def assemble(mesh, sb, forms: tuple, vector: bool, key: tuple | None = None) -> 
     return out
 
 
-def clamped_nodes(geometry: TBar, sb) -> np.ndarray:
-    """Scalar dofs on the clamped face Gamma_T (bottom of the flange, or root of the bar)."""
-    z_clamp = -geometry.bar_height - geometry.base_thickness
-    tol = 1e-9 * max(geometry.bar_height, geometry.bar_depth)
-    return np.nonzero(np.abs(sb.doflocs[2] - z_clamp) < tol)[0]
+def clamped_nodes(geometry, sb) -> np.ndarray:
+    """Scalar dofs on the clamped face Gamma_T (bottom of the flange or block, root of the bar,
+    or the named faces of an imported mesh)."""
+    if isinstance(geometry, ImportedMesh):
+        return np.unique(sb.get_dofs(facets=clamped_facets(geometry, sb.mesh)).flatten())
+    if isinstance(geometry, Block):
+        z_clamp, size = -geometry.height, max(geometry.height, geometry.length, geometry.width)
+    else:
+        z_clamp = -geometry.bar_height - geometry.base_thickness
+        size = max(geometry.bar_height, geometry.bar_depth)
+    return np.nonzero(np.abs(sb.doflocs[2] - z_clamp) < 1e-9 * size)[0]
 
 
 @functools.lru_cache(maxsize=16)
@@ -419,27 +644,27 @@ class CutRegion:
 
 @functools.lru_cache(maxsize=64)
 def _region_cached(geometry: TBar, cut_point: tuple, cut_radius: float) -> CutRegion:
-    from skfem import ElementHex2, FacetBasis, LinearForm, asm
+    from skfem import FacetBasis, LinearForm, asm
 
     mesh, sb = mesh_and_basis(geometry)
     P = np.asarray(cut_point, dtype=float)
     bf = mesh.boundary_facets()
     fc = mesh.p[:, mesh.facets[:, bf]].mean(axis=1)
     dist = np.linalg.norm(fc - P[:, None], axis=0)
-    # outward normal of a boundary facet of an axis-aligned box mesh: the axis its vertices share,
-    # signed away from the owning element's centre
+    # outward unit normal of each boundary facet (from its first three vertices, a plane facet),
+    # signed away from the owning element's centre; top-facing: within 45 degrees of +z
     fp = mesh.p[:, mesh.facets[:, bf]]
-    axis = np.argmin(np.ptp(fp, axis=1), axis=0)
+    n = np.cross(fp[:, 1] - fp[:, 0], fp[:, -1] - fp[:, 0], axis=0)
     owner = mesh.f2t[0, bf]
     ec = mesh.p[:, mesh.t[:, owner]].mean(axis=1)
-    sign = np.sign(fc[axis, np.arange(bf.size)] - ec[axis, np.arange(bf.size)])
-    top = (axis == 2) & (sign > 0)
+    n *= np.sign(np.einsum("ij,ij->j", n, fc - ec)) / np.linalg.norm(n, axis=0)
+    top = n[2] > math.sqrt(0.5)
     near = dist <= cut_radius
     chosen = near & top if (near & top).any() else near
     if not chosen.any():
         chosen = dist == dist.min()
     facets = bf[chosen]
-    fb = FacetBasis(mesh, ElementHex2(), facets=facets)
+    fb = FacetBasis(mesh, sb.elem, facets=facets)
     w = asm(LinearForm(lambda v, _: v), fb)
     area = float(w.sum())
     centroid = (sb.doflocs @ w) / area

@@ -388,3 +388,112 @@ def test_with_every_mode_kept_the_modal_receptance_is_the_direct_solve_exactly()
     modal = r.modes.receptance(w)
     rel = np.linalg.norm(modal - direct, axis=(1, 2)) / np.linalg.norm(direct, axis=(1, 2))
     assert np.all(rel < 1e-8), rel
+
+
+# ------------------------------------------------------------------ block and imported meshes
+WALL = fw.Wall(length=0.120, height=0.040, thickness=0.003)  # clamped at its bottom face
+
+
+def _wall_frequencies(count: int = 3) -> np.ndarray:
+    _, _, K, M = fw._state_matrices(WALL, ALU, fw.wall_mesh(WALL))
+    return fw.lowest_modes(K, M, count)[0] / (2 * np.pi)
+
+
+def _frequencies(geometry, count: int = 3) -> np.ndarray:
+    m = fw.elastic_model(geometry, ALU)
+    return fw.lowest_modes(m.K, m.M, count)[0] / (2 * np.pi)
+
+
+def test_slender_block_bends_as_euler_bernoulli():
+    a, length = 0.010, 0.100
+    f = _frequencies(fw.Block(length=a, width=a, height=length, element_size=0.005), 2)
+    f_eb = 1.8751**2 / (2 * np.pi * length**2) * math.sqrt(E * a**2 / 12 / RHO)
+    np.testing.assert_allclose(f, f_eb, rtol=5e-3)  # square section: two equal bending modes
+    assert f[1] - f[0] < 1e-6 * f[0]
+
+
+def test_block_modes_converge_with_the_mesh():
+    coarse = _frequencies(fw.Block(length=0.060, width=0.040, height=0.020, element_size=0.010))
+    fine = _frequencies(fw.Block(length=0.060, width=0.040, height=0.020, element_size=0.005))
+    assert np.all(fine <= coarse * (1 + 1e-9))  # a conforming refinement only softens
+    np.testing.assert_allclose(coarse, fine, rtol=1e-2)
+
+
+def test_block_geometry_through_the_request_model():
+    wp = spec.Workpiece.model_validate({
+        "geometry": {"kind": "block", "length_mm": 60, "width_mm": 40, "height_mm": 20},
+        "material": {"youngs_modulus_gpa": 71.7, "poisson_ratio": 0.33, "density_kg_per_m3": 2810},
+        "modes_kept": 4,
+    })
+    modes = spec.workpiece_to_si(wp, 0.012)
+    direct = fw.workpiece_modes(fw.Block(0.060, 0.040, 0.020), fw.Material(E, NU, RHO, 90.0, 1.5e-6),
+                                (0.0, 0.0, 0.0), 4, 0.006)
+    np.testing.assert_allclose(modes.omega_n, direct.modes.omega_n, rtol=1e-12)
+    np.testing.assert_allclose(modes.stiffness, direct.modes.stiffness, rtol=1e-12)
+
+
+def _write_hex_wall(path: Path, clamp_set: str | None = "table") -> None:
+    """The wall's own hexahedral mesh (mm) in gmsh format, its bottom quads a physical group."""
+    import meshio
+    from skfem.io.meshio import to_meshio
+
+    mesh = fw.wall_mesh(WALL)
+    m = to_meshio(mesh)
+    hexes = m.cells_dict["hexahedron"]
+    cells, physical, field_data = [("hexahedron", hexes)], [np.ones(len(hexes), dtype=int)], {}
+    if clamp_set is not None:
+        bottom = mesh.facets[:, mesh.boundary_facets()]
+        bottom = bottom[:, np.all(np.isclose(mesh.p[2][bottom], -WALL.height), axis=0)]
+        # skfem numbers a quad facet's vertices in tensor order; gmsh wants them around the quad
+        cells.append(("quad", bottom[[0, 1, 3, 2]].T))
+        physical.append(np.full(bottom.shape[1], 2))
+        field_data = {clamp_set: np.array([2, 2])}  # physical group 2, of dimension 2
+    out = meshio.Mesh(m.points * 1e3, cells, field_data=field_data,
+                      cell_data={"gmsh:physical": physical, "gmsh:geometrical": physical})
+    meshio.write(path, out, file_format="gmsh22", binary=False)
+
+
+def _write_tet_wall(path: Path) -> None:
+    """A tetrahedral mesh of the wall, 5 mm in the plane, one layer through the thickness (mm)."""
+    import meshio
+    from skfem import MeshTet
+    from skfem.io.meshio import to_meshio
+
+    mesh = MeshTet.init_tensor(np.linspace(-60, 60, 25), np.linspace(-1.5, 1.5, 2), np.linspace(-40, 0, 9))
+    meshio.write(path, to_meshio(mesh))
+
+
+def test_imported_hex_mesh_of_the_wall_gives_the_walls_modes(tmp_path):
+    path = tmp_path / "wall.msh"
+    _write_hex_wall(path)
+    g = spec.mesh_geometry_to_si(spec.MeshGeometry(kind="mesh", path=str(path), clamped_sets=["table"]))
+    # the same elements, read back through meshio: the same frequencies to round-off
+    np.testing.assert_allclose(_frequencies(g), _wall_frequencies(), rtol=1e-9)
+
+
+def test_imported_tet_mesh_of_the_wall_within_half_a_percent(tmp_path):
+    path = tmp_path / "wall_tet.vtu"
+    _write_tet_wall(path)
+    geometry = {"kind": "mesh", "path": str(path), "clamped_plane": {"axis": "z", "coordinate_mm": -40}}
+    g = spec.mesh_geometry_to_si(spec.MeshGeometry.model_validate(geometry))
+    mesh, _ = fw.mesh_and_basis(g)
+    assert mesh.nelements > fw.MAX_ELEMENTS  # quadratic tetrahedra past the hexahedral limit
+    # 1152 quadratic tetrahedra against the 48 quadratic hexahedra of the wall: 0.35 % measured
+    np.testing.assert_allclose(_frequencies(g), _wall_frequencies(), rtol=5e-3)
+    # reduced at the top edge: the first (bending across the wall) mode moves along y there
+    wp = fw.workpiece_modes(g, ALU, (0.0, 0.0, 0.0), 4, 0.006)
+    assert wp.freq[0] == pytest.approx(_wall_frequencies(1)[0], rel=5e-3)
+    assert abs(wp.modes.direction[0, 1]) > 0.99
+
+
+def test_mesh_without_a_clamped_face_names_the_field(tmp_path):
+    path = tmp_path / "wall.msh"
+    _write_hex_wall(path, clamp_set=None)
+    with pytest.raises(ValidationError, match="clamped_sets"):
+        spec.MeshGeometry(kind="mesh", path=str(path))
+    with pytest.raises(ValidationError, match=r"clamped_sets\[0\].*a facet set of the mesh"):
+        spec.MeshGeometry(kind="mesh", path=str(path), clamped_sets=["table"])
+    with pytest.raises(ValidationError, match="clamped_plane"):
+        spec.MeshGeometry(kind="mesh", path=str(path), clamped_plane={"axis": "z", "coordinate_mm": -20})
+    with pytest.raises(ValidationError, match="workpiece.geometry.path"):
+        spec.MeshGeometry(kind="mesh", path=str(tmp_path / "none.vtu"), clamped_sets=["table"])
