@@ -497,3 +497,22 @@ def test_mesh_without_a_clamped_face_names_the_field(tmp_path):
         spec.MeshGeometry(kind="mesh", path=str(path), clamped_plane={"axis": "z", "coordinate_mm": -20})
     with pytest.raises(ValidationError, match="workpiece.geometry.path"):
         spec.MeshGeometry(kind="mesh", path=str(tmp_path / "none.vtu"), clamped_sets=["table"])
+
+
+def test_heat_conduction_in_an_imported_tet_bar_is_exact_for_the_1d_steady_state(tmp_path):
+    import meshio
+    from skfem import MeshTet
+    from skfem.io.meshio import to_meshio
+
+    a = 0.01
+    path = tmp_path / "bar.vtu"  # a 10 x 10 x 100 mm bar, top face at z = 0, in mm
+    mesh = MeshTet.init_tensor(np.linspace(-5, 5, 3), np.linspace(-5, 5, 3), np.linspace(-100, 0, 11))
+    meshio.write(path, to_meshio(mesh))
+    g = spec.mesh_geometry_to_si(spec.MeshGeometry(
+        kind="mesh", path=str(path), clamped_plane={"axis": "z", "coordinate_mm": -100}))
+    alpha = KAPPA / (RHO * CV)
+    # heat over the whole top face, root held at 0: quadratic tetrahedra integrate the linear
+    # steady profile and the mean time exactly, as the hexahedra do
+    r = ft.thermal_response(g, ALU, cut_radius=0.01)
+    assert r.resistance == pytest.approx(L_BEAM / (KAPPA * a * a), rel=1e-9)
+    assert r.mean_time == pytest.approx(L_BEAM**2 / (3 * alpha), rel=1e-9)
