@@ -17,7 +17,7 @@ its truth file:
 ``--out DIR`` keeps the campaigns (``DIR/<id>/`` beside ``DIR/<id>.truth.json``) and the
 reports; the set can be re-scored there with the same truth format as the development set.
 ``--dev`` also scores the development set ``../shared/data/concealed-dev`` (relative to the
-repository; ``--dev-dir`` elsewhere, e.g. from a checkout elsewhere) with its ``../../tools/score_diagnosis.py``
+repository; ``--dev-dir`` for another folder) with its ``../../tools/score_diagnosis.py``
 when both are present.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/diagnose.py [--n 8] [--seed 0] [--out DIR]
