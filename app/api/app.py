@@ -110,10 +110,9 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         return Response(metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
     openapi.install(app)
+    _declare_limit_responses([*router.routes, *campaign_router.routes])
     app.include_router(router)
     app.include_router(campaign_router)
-
-    _declare_limit_responses(app)
 
     @app.get("/", include_in_schema=False)
     def dashboard():
@@ -133,13 +132,15 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
     return app
 
 
-def _declare_limit_responses(app: FastAPI) -> None:
+def _declare_limit_responses(routes: list) -> None:
     """Declare in the OpenAPI document the answers that apply to whole groups of routes: 429
     (request rate) on every ``/v1`` route, 429 (active jobs) and 503 (broker or store down) on
     every submit, 410 (expired) on every route of one job."""
     from fastapi.routing import APIRoute
 
-    for route in app.routes:
+    # the routers' own routes, declared before they are included (an included router's routes
+    # need not be listed in app.routes)
+    for route in routes:
         if not isinstance(route, APIRoute) or not route.path.startswith("/v1/"):
             continue
         extra = problems.responses(429)

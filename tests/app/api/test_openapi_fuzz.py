@@ -28,11 +28,14 @@ def _schemathesis() -> list[str]:
 
 
 def test_schemathesis_run_with_every_check_is_clean(tmp_path):
-    server = Cluster(tmp_path, None, workers=1)
+    # the request-rate limit (documented 429) would answer most of the generated calls
+    server = Cluster(tmp_path, None, workers=1, rate_limit_per_minute=1_000_000)
     server.serve()
     try:
         p = subprocess.run(
             [*_schemathesis(), "run", f"{server.url}/openapi.json", "--checks", "all",
+             # DELETE of an unfinished job is its cancel and keeps it readable (schemathesis.toml)
+             "--exclude-checks", "use_after_free",
              "--phases", "examples,coverage,fuzzing,stateful", "--max-examples", "5", "--workers", "1",
              "--max-time", str(MAX_TIME_S), "--no-shrink", "--no-color", "--request-timeout", "20",
              "--seed", "1"],
