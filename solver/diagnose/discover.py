@@ -111,6 +111,15 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                          f"against {other.delta_bic:.1f}); cut {cases[k].id} "
                          f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) tells them "
                          "apart most, a repeat or a deeper cut there would decide")
+        weak = [o for o in ranked if o.delta_bic < 0 and o.cv_gain is not None and o.cv_gain > 0 and o not in ok]
+        if choice is None and weak:
+            # evidence that points one way but stays below the rule: said, not selected
+            o = weak[0]
+            k = int(np.argmax(o.ll - ll0))
+            notes.append(f"evidence too thin: {o.effect} ({o.seed}) improves the cuts (BIC {o.delta_bic:.1f}, "
+                         f"held-out gain {o.cv_gain:.3f}) but not beyond {-BIC_EVIDENCE:g}; cut {cases[k].id} "
+                         f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) carries most "
+                         "of it, a repeat there and cuts between its ladder neighbours would decide")
         final = choice.state if choice is not None else base
         sims1 = sim.run(final, all_idx)
     ll1 = np.array([cut_loglik(cases[i], sims1[i], scatter, flutes) for i in all_idx])

@@ -18,6 +18,7 @@ What each effect can and cannot do decides where its search looks and which cuts
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -40,6 +41,8 @@ from .simulated import (
     stable_force_cuts,
 )
 from .spectrum import runout_harmonics
+
+log = logging.getLogger(__name__)
 
 #: at most this many cuts steer a search that simulates (the most informative ones)
 STEER_CUTS = 6
@@ -422,6 +425,88 @@ def process_damping(ctx: Context, notes: list[str]):
                        f"limits of the low speed band (below {split:.0f} rpm)", refine)
 
 
+#: damping ratios a workpiece mode is started from [-] (thin walls and bars: lightly damped)
+START_DAMPING = (0.01, 0.02, 0.04)
+#: natural frequencies are started at most this far below (or above) the chatter frequency [-]
+START_SHIFT = (0.8, 1.25)
+
+
+def average_directional(entry: float, exit_: float, kr: float) -> tuple[float, float]:
+    """Averaged directional factors (alpha_xx, alpha_yy) of the zero-order solution (Altintas):
+    x along the feed, y normal to it, angles [rad] clockwise from +y, ``kr`` = Kr / Kt."""
+    def axx(p):
+        return 0.5 * (math.cos(2 * p) - 2 * kr * p + kr * math.sin(2 * p))
+
+    def ayy(p):
+        return 0.5 * (-math.cos(2 * p) - 2 * kr * p - kr * math.sin(2 * p))
+
+    return axx(exit_) - axx(entry), ayy(exit_) - ayy(entry)
+
+
+def hopf_ratio(chatter_hz: float, tooth_hz: float, zeta: float) -> float:
+    """Chatter over natural frequency r of a single mode on the recorded lobe: the phase of the
+    regeneration (omega_c T = eps + 2 pi j) fixes the mode's phase, cot(eps / 2) = 2 zeta r / (1 - r^2).
+    Independent of which tooth-frequency alias of the chatter was recorded."""
+    eps = 2 * math.pi * (chatter_hz / tooth_hz % 1.0)
+    t = math.tan(eps / 2)
+    if abs(t) < 1e-12:
+        return float("inf")
+    c = 1.0 / t
+    # the positive root of c r^2 + 2 zeta r - c = 0
+    return float((-zeta + math.copysign(math.sqrt(zeta**2 + c**2), c)) / c)
+
+
+def ladder_limit(ctx: Context, i: int) -> float:
+    """Limit depth [m] on the depth ladder of chatter cut ``i``: midway between its deepest stable
+    and shallowest chatter cut (the chatter depth when no stable cut lies below)."""
+    c = ctx.cases[i]
+    op = c.operation
+    same = [j for j, k in enumerate(ctx.cases)
+            if k.variant == c.variant and k.rpm == c.rpm and k.temperature == c.temperature and k.label
+            and (k.operation.feed_per_tooth_mm, k.operation.radial_depth_mm, k.operation.milling)
+            == (op.feed_per_tooth_mm, op.radial_depth_mm, op.milling)]
+    stable = [ctx.cases[j].depth for j in same if ctx.cases[j].label == "stable" and ctx.cases[j].depth < c.depth]
+    chatter = [ctx.cases[j].depth for j in same if ctx.cases[j].label == "chatter"]
+    top = min(chatter) if chatter else c.depth
+    below = [d for d in stable if d < top]
+    return 0.5 * (max(below) + top) if below else top
+
+
+def mode_starts(ctx: Context, i: int) -> list[tuple[float, float, float, str]]:
+    """Start points (fn [Hz], k [N/m], zeta, direction) of a workpiece mode that would chatter as
+    cut ``i`` did, from the zero-order solution of one mode in the feed/normal frame.
+
+    Two readings of the cut, for each damping ratio of :data:`START_DAMPING` and each direction
+    whose directional factor lets the mode chatter: the phase relation of the recorded chatter
+    frequency at the cut's speed (fn = fc / r, k from a_lim = 2 pi / (N Kt alpha Re G(fc))), and the
+    lobe's bottom (fn = fc / (1 + zeta), |Re G|min = 1 / (4 k zeta (1 + zeta))) with the ladder's
+    limit depth. The first is exact for one mode of the zero-order model, the second holds where
+    the phase is uncertain (low speeds, coarse frequency resolution)."""
+    c = ctx.cases[i]
+    fc = float(c.chatter_freq)
+    op = c.operation
+    cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
+                    down_milling=op.milling == "down", temperature=c.temperature)
+    entry, exit_ = cut.immersion_angles(ctx.tool.diameter_mm * 1e-3)
+    kt, kr = float(ctx.K[0]), float(ctx.K[1]) / float(ctx.K[0])
+    alphas = dict(zip("xy", average_directional(entry, exit_, kr)))
+    a_lim = ladder_limit(ctx, i)
+    tooth = ctx.flutes * c.rpm / 60.0
+    gain = a_lim * ctx.flutes * kt / (2 * math.pi)  # k = gain * alpha * k Re G
+    out = []
+    for z in START_DAMPING:
+        r_hopf = hopf_ratio(fc, tooth, z)
+        for r in (r_hopf, 1.0 + z):
+            if not START_SHIFT[0] < r < START_SHIFT[1]:
+                continue
+            kre = (1 - r**2) / ((1 - r**2) ** 2 + (2 * z * r) ** 2)  # k Re G at the chatter frequency
+            for d, a in alphas.items():
+                k = gain * a * kre
+                if k > 0:  # the direction's factor must let this side of the mode chatter
+                    out.append((fc / r, k, z, d))
+    return out
+
+
 def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
     variants = sorted({c.variant for c in ctx.cases})
     out = []
@@ -443,27 +528,33 @@ def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
             c, s = ctx.cases[i], ctx.sims0.get(i)
             if c.label == "chatter" and np.isfinite(c.chatter_freq) and (
                     s is None or not s.chatter or abs(s.chatter_freq - c.chatter_freq) > 0.05 * c.chatter_freq):
-                seeds.append(("chatter", float(c.chatter_freq)))
+                seeds.append(("chatter", float(c.chatter_freq), i))
         # a workpiece mode chatters near its own frequency: the unexplained chatter farthest from
         # every machine mode first
         # (near a machine mode, chatter is the machine's: a mode there is not told from it)
         seeds = sorted((kf for kf in seeds if away(kf[1]) > WORKPIECE_AWAY), key=lambda kf: -away(kf[1]))
         tr = _transfer_fit(ctx, [i for i in idx if ctx.cases[i].features is not None])
         if tr is not None and away(tr[0]) > WORKPIECE_AWAY:
-            seeds.append(("harmonics", tr[0]))
+            seeds.append(("harmonics", tr[0], None))
         unique = []
-        for kind, f in seeds:
-            if all(abs(f - g) > 0.05 * g for _, g in unique):
-                unique.append((kind, f))
-        for kind, fn in unique[:2]:
-            o = _workpiece_search(ctx, v, idx, kind, fn, kref)
+        for kind, f, i in seeds:
+            if all(abs(f - g) > 0.05 * g for _, g, _ in unique):
+                unique.append((kind, f, i))
+        for kind, fn, i in unique[:2]:
+            starts = mode_starts(ctx, i) if i is not None else []
+            log.info("workpiece-mode starts", extra={"workpiece": v, "seed_hz": fn, "starts": [
+                (round(f, 1), float(f"{k:.3g}"), z, d) for f, k, z, d in starts]})
+            o = _workpiece_search(ctx, v, idx, kind, fn, kref, starts)
             if o is not None:
                 out.append(o)
     return out
 
 
-def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float, kref: float) -> Outcome | None:
-    """Fit a mode on the cuts of workpiece ``v`` from a frequency seed ``fn`` [Hz]."""
+def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float, kref: float,
+                      starts: list[tuple[float, float, float, str]] = ()) -> Outcome | None:
+    """Fit a mode on the cuts of workpiece ``v`` from a frequency seed ``fn`` [Hz]: from the
+    physical ``starts`` (see :func:`mode_starts`) where a chatter cut gives them, else from a grid
+    of stiffnesses at ``fn``, then refined on the simulated steering cuts."""
     def mode(f, k, z, d, v=v):
         st = ctx.base.copy()
         st.variant_modes[v] = [{"frequency_hz": float(f), "stiffness_n_per_m": float(k),
@@ -482,16 +573,21 @@ def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float
     for _, i in sorted(chi, reverse=True)[:2]:
         if i not in steer:
             steer.append(i)
-    states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
+    if starts:
+        states = [mode(f, k, z, d) for f, k, z, d in starts]
+    else:
+        states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
 
     def refine(p, level):
         f, k, z, d = p["frequency_hz"], p["stiffness_n_per_m"], p["damping_ratio"], p["direction"]
         if level == 0:
             return [mode(f, k * g, z, d) for g in (0.55, 1.8)]
-        if level == 1 and kind == "chatter":  # a mode chatters a little above its natural frequency
-            return [mode(f * g, k, z, d) for g in (0.97, 0.94)]
+        if level == 1 and kind == "chatter":
+            # a mode chatters a little above its natural frequency; physical starts already sit
+            # below the chatter, so they are moved either way
+            return [mode(f * g, k, z, d) for g in ((0.98, 1.02) if starts else (0.97, 0.94))]
         if level == 2 and kind == "chatter":
-            return [mode(f * g, k, z, d) for g in (0.985, 1.015)]
+            return [mode(f * g, k, z, d) for g in ((0.99, 1.01) if starts else (0.985, 1.015))]
         return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
 
     return grid_search(ctx, "workpiece_mode", states, steer, idx, 3,

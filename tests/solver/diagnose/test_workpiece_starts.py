@@ -1,0 +1,61 @@
+"""Start points of the workpiece-mode search against the zero-order characteristic equation of one
+mode, and the averaged directional factors against a quadrature of the instantaneous ones."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from solver.diagnose.hypotheses import average_directional, hopf_ratio
+
+
+def _instantaneous(phi: float, kr: float) -> tuple[float, float]:
+    """a_xx, a_yy of the time-varying directional matrix (Altintas), x feed, y normal."""
+    return (-(math.sin(2 * phi) + kr * (1 - math.cos(2 * phi))),
+            math.sin(2 * phi) - kr * (1 + math.cos(2 * phi)))
+
+
+@pytest.mark.parametrize("entry, exit_, kr", [(0.0, math.pi, 0.3), (math.acos(0.0), math.pi, 0.33),
+                                               (0.0, math.acos(0.5), 0.25)])
+def test_average_directional_is_the_integral_of_the_instantaneous_factors(entry, exit_, kr):
+    axx, ayy = average_directional(entry, exit_, kr)
+    qx = integrate.quad(lambda p: _instantaneous(p, kr)[0], entry, exit_)[0]
+    qy = integrate.quad(lambda p: _instantaneous(p, kr)[1], entry, exit_)[0]
+    assert axx == pytest.approx(qx, rel=1e-9, abs=1e-12)
+    assert ayy == pytest.approx(qy, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("zeta", [0.01, 0.03])
+@pytest.mark.parametrize("r_true", [1.004, 1.02, 1.06, 1.15])
+def test_hopf_ratio_solves_the_single_mode_characteristic_equation(zeta, r_true):
+    """A mode fn chatters at fc = r fn on a lobe whose tooth frequency follows from the phase of
+    G(fc); the ratio recovered from (fc, tooth frequency) alone puts the characteristic equation
+    1 - (N a Kt alpha / 4 pi)(1 - exp(-i w T)) G = 0 at zero with the limit of the same relation."""
+    fn, k, flutes, kt, alpha = 640.0, 3e6, 2, 8e8, -1.2
+    fc = r_true * fn
+    g = 1.0 / (k * (1 - r_true**2 + 2j * zeta * r_true))
+    # lobe j: omega_c T = eps + 2 pi j, with eps from the phase of G (independent of the method)
+    psi = math.atan2(g.imag, g.real)
+    eps = (3 * math.pi + 2 * psi) % (2 * math.pi)
+    tooth = fc / (3 + eps / (2 * math.pi))  # lobe j = 3
+    r = hopf_ratio(fc, tooth, zeta)
+    assert r == pytest.approx(r_true, rel=1e-9)
+    # the limit of the same mode from its real part, as the start points take it
+    a_lim = 2 * math.pi / (flutes * kt * alpha * g.real)
+    assert a_lim > 0
+    w = 2 * math.pi * fc
+    char = 1 - flutes * a_lim * kt * alpha / (4 * math.pi) * (1 - np.exp(-1j * w / tooth)) * g
+    assert abs(char) < 1e-9
+
+
+def test_hopf_ratio_below_the_mode_when_the_phase_asks_for_it():
+    """With a positive directional factor a mode chatters below its natural frequency (Re G > 0):
+    the relation gives r < 1 there."""
+    zeta, r_true = 0.02, 0.97
+    g = 1.0 / (1 - r_true**2 + 2j * zeta * r_true)
+    psi = math.atan2(g.imag, g.real)
+    eps = (math.pi + 2 * psi) % (2 * math.pi)
+    fc = 600.0
+    tooth = fc / (2 + eps / (2 * math.pi))
+    assert hopf_ratio(fc, tooth, zeta) == pytest.approx(r_true, rel=1e-9)
