@@ -2,12 +2,13 @@
 mode, and the averaged directional factors against a quadrature of the instantaneous ones."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from scipy import integrate
+from scipy import integrate, optimize
 
-from solver.diagnose.hypotheses import average_directional, hopf_ratio
+from solver.diagnose.hypotheses import START_DAMPING, average_directional, hopf_ratio, ladder_limit, mode_starts
 
 
 def _instantaneous(phi: float, kr: float) -> tuple[float, float]:
@@ -59,3 +60,50 @@ def test_hopf_ratio_below_the_mode_when_the_phase_asks_for_it():
     fc = 600.0
     tooth = fc / (2 + eps / (2 * math.pi))
     assert hopf_ratio(fc, tooth, zeta) == pytest.approx(r_true, rel=1e-9)
+
+
+def _one_mode_lobe(fn, k, zeta, alpha, flutes, kt, tooth_hz):
+    """Chatter frequency [Hz] and limit [m] of one mode at one speed, from the roots of the
+    imaginary part of the zero-order characteristic equation (the critical root: least depth)."""
+    def product(f):
+        r = f / fn
+        g = 1.0 / (k * (1 - r**2 + 2j * zeta * r))
+        return (1 - np.exp(-2j * np.pi * f / tooth_hz)) * g
+
+    grid = np.linspace(0.7 * fn, 1.3 * fn, 6001)
+    im = np.array([product(f).imag for f in grid])
+    best = None
+    for a, b, ya, yb in zip(grid, grid[1:], im, im[1:]):
+        if ya * yb < 0:
+            f = optimize.brentq(lambda x: product(x).imag, a, b, xtol=1e-12)
+            depth = 4 * np.pi / (flutes * kt * alpha * product(f).real)
+            if depth > 0 and (best is None or depth < best[1]):
+                best = (f, depth)
+    return best
+
+
+def test_mode_starts_recover_a_single_mode_from_its_chatter_cut_and_ladder():
+    fn, k, zeta, flutes, kt, kr_ratio, rpm = 635.0, 2.6e6, 0.02, 2, 8.0e8, 0.33, 15240.0
+    op = SimpleNamespace(radial_depth_mm=6.0, feed_per_tooth_mm=0.1, milling="down")
+    entry, exit_ = math.pi / 2, math.pi  # half immersion, down milling
+    alpha_y = average_directional(entry, exit_, kr_ratio)[1]
+    fc, a_lim = _one_mode_lobe(fn, k, zeta, alpha_y, flutes, kt, flutes * rpm / 60.0)
+
+    def case(depth, label):
+        return SimpleNamespace(variant="bar", rpm=rpm, temperature=25.0, operation=op, depth=depth, label=label,
+                               chatter_freq=fc if label == "chatter" else float("nan"))
+
+    cases = [case(0.5 * a_lim, "stable"), case(0.9 * a_lim, "stable"), case(1.1 * a_lim, "chatter"),
+             case(1.6 * a_lim, "chatter")]
+    ctx = SimpleNamespace(cases=cases, tool=SimpleNamespace(diameter_mm=12.0), K=np.array([kt, kr_ratio * kt]),
+                          flutes=flutes)
+    assert ladder_limit(ctx, 2) == pytest.approx(a_lim, rel=1e-12)
+    starts = mode_starts(ctx, 2)
+    assert zeta in START_DAMPING
+    near = [(f, kk) for f, kk, z, d in starts if z == zeta and d == "y" and abs(f / fn - 1) < 1e-3]
+    assert near, starts
+    assert near[0][1] == pytest.approx(k, rel=1e-3)
+    # x along the feed has a positive factor at this immersion: it could only chatter below its
+    # natural frequency, which the recorded phase does not give
+    assert {d for _, _, _, d in starts} == {"y"}
+    assert all(f < fc for f, _, _, _ in starts)
