@@ -45,6 +45,18 @@ FREQ_CAP = 3.0
 FORCE_FLOOR = 0.01
 
 
+def with_workpiece_modes(system: dict, extra: list[dict] | None) -> dict:
+    """The ``spec.System`` document ``system`` with the workpiece modes ``extra`` added (a copy;
+    ``system`` itself when there are none)."""
+    if not extra:
+        return system
+    doc = copy.deepcopy(system)
+    wp = doc.get("workpiece") or {"modes": []}
+    wp["modes"] = list(wp.get("modes") or []) + list(extra)
+    doc["workpiece"] = wp
+    return doc
+
+
 @dataclass
 class ModelState:
     """A model of the campaign: a wire system and workpiece modes added per variant.
@@ -69,14 +81,7 @@ class ModelState:
 
     def system_doc(self, variant: str) -> dict:
         """The system document of the cuts of ``variant``."""
-        extra = self.variant_modes.get(variant) or []
-        if not extra:
-            return self.system
-        doc = copy.deepcopy(self.system)
-        wp = doc.get("workpiece") or {"modes": []}
-        wp["modes"] = list(wp.get("modes") or []) + list(extra)
-        doc["workpiece"] = wp
-        return doc
+        return with_workpiece_modes(self.system, self.variant_modes.get(variant))
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from ..identify.coefficients import mean_force_design
 from ..io.campaign import CampaignData
 from ..simulate import SensorModel, apply_sensor, simulate_cut
 from .features import CHATTER_THRESHOLD, CutFeatures, cut_features
+from .likelihood import with_workpiece_modes
 
 log = logging.getLogger(__name__)
 
@@ -122,14 +123,7 @@ class State:
         return State(copy.deepcopy(self.system), copy.deepcopy(self.variant_modes), copy.deepcopy(self.sensor))
 
     def system_doc(self, variant: str) -> dict:
-        extra = self.variant_modes.get(variant) or []
-        if not extra:
-            return self.system
-        doc = copy.deepcopy(self.system)
-        wp = doc.get("workpiece") or {"modes": []}
-        wp["modes"] = list(wp.get("modes") or []) + list(extra)
-        doc["workpiece"] = wp
-        return doc
+        return with_workpiece_modes(self.system, self.variant_modes.get(variant))
 
 
 @dataclass(frozen=True)
