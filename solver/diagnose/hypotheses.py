@@ -63,6 +63,9 @@ class Outcome:
     cv_ll: np.ndarray | None = None
     delta_bic: float = float("nan")
     cv_gain: float | None = None
+    #: the cuts the effect's parameters act on, when fewer than the campaign's (a mode of one
+    #: fixture acts on that fixture's cuts only): the sample size of its BIC penalty
+    n_cuts: int | None = None
 
 
 @dataclass
@@ -590,6 +593,9 @@ def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float
             return [mode(f * g, k, z, d) for g in ((0.99, 1.01) if starts else (0.985, 1.015))]
         return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
 
-    return grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
-                       f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine,
-                       rounds=4 if kind == "chatter" else 2)
+    o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
+                    f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine,
+                    rounds=4 if kind == "chatter" else 2)
+    if o is not None and len(idx) < len(ctx.cases):
+        o.n_cuts = len(idx)
+    return o
