@@ -1,0 +1,82 @@
+"""The calibration's loose coefficient direction is profiled over the campaign's cuts."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from solver.diagnose import discover
+from solver.diagnose.simulated import State
+
+KT_TRUE, KR_TRUE = 900e6, 260e6
+
+
+class FakeSimulator:
+    """Per-cut 'features' that are the cut's log-likelihood under the state's coefficients: the
+    cuts at the reference temperature favour the true Kt, Kr; a hot cut favours something else."""
+
+    def __init__(self, cases):
+        self.cases = cases
+        self.runs = 0
+
+    def run(self, state, idx):
+        self.runs += 1
+        c = state.system["cutting"]
+        kt, kr = c["kt_n_per_mm2"] * 1e6, c["kr_n_per_mm2"] * 1e6
+        out = {}
+        for i in idx:
+            target = (KT_TRUE, KR_TRUE) if self.cases[i].temperature == 25.0 else (0.5 * KT_TRUE, KR_TRUE)
+            out[i] = -(((kt - target[0]) / 30e6) ** 2 + ((kr - target[1]) / 30e6) ** 2)
+        return out
+
+
+def _base(kt, kr):
+    return State({"cutting": {"kt_n_per_mm2": kt * 1e-6, "kr_n_per_mm2": kr * 1e-6,
+                              "kte_n_per_mm": 0.0, "kre_n_per_mm": 0.0}})
+
+
+@pytest.fixture
+def profile(monkeypatch):
+    monkeypatch.setattr(discover, "cut_loglik", lambda case, sim, scatter, flutes: sim)
+    monkeypatch.setattr(discover, "stable_force_cuts", lambda cases, t_ref=None: [])
+    cases = [SimpleNamespace(temperature=25.0) for _ in range(6)] + [SimpleNamespace(temperature=100.0)]
+
+    def run(K0, cov):
+        sim = FakeSimulator(cases)
+        base = _base(*K0)
+        sims0 = sim.run(base, range(len(cases)))
+        ff = SimpleNamespace(cov=np.pad(cov, ((0, 2), (0, 2))))
+        notes = []
+        st, sims = discover.profile_coefficients(sim, cases, base, sims0, ff, 2, 25.0, notes)
+        c = st.system["cutting"]
+        return np.array([c["kt_n_per_mm2"], c["kr_n_per_mm2"]]) * 1e6, sims, notes, sim
+
+    return run
+
+
+def test_a_coefficient_error_along_the_loose_direction_is_profiled_away(profile):
+    # the forces fixed Kt + Kr, the loose direction is Kt - Kr; the calibration is 100 N/mm2 off along it
+    v, u = np.array([1.0, -1.0]) / np.sqrt(2), np.array([1.0, 1.0]) / np.sqrt(2)
+    K0 = np.array([KT_TRUE, KR_TRUE]) + 100e6 * v
+    cov = (80e6) ** 2 * np.outer(v, v) + (5e6) ** 2 * np.outer(u, u)
+    K, sims, notes, _ = profile(K0, cov)
+    assert np.linalg.norm(K - [KT_TRUE, KR_TRUE]) < 0.3 * np.linalg.norm(K0 - [KT_TRUE, KR_TRUE])
+    # the move stays on the loose direction: the well-determined combination Kt + Kr is unchanged
+    assert abs((K - K0) @ u) < 1e-3 * KT_TRUE
+    assert set(sims) == set(range(7))  # the baseline's simulations cover every cut
+    assert any("profiled" in n for n in notes)
+
+
+def test_the_hot_cut_does_not_pull_the_reference_coefficients(profile):
+    v = np.array([1.0, 0.0])
+    K0 = np.array([KT_TRUE, KR_TRUE])
+    cov = (80e6) ** 2 * np.outer(v, v) + (1e6) ** 2 * np.eye(2)
+    K, *_ = profile(K0, cov)
+    assert abs(K[0] - KT_TRUE) < 0.02 * KT_TRUE
+
+
+def test_a_tight_calibration_is_kept(profile):
+    K0 = np.array([KT_TRUE * 1.05, KR_TRUE])
+    K, _, notes, sim = profile(K0, (1e6) ** 2 * np.eye(2))
+    np.testing.assert_allclose(K, K0)
+    assert sim.runs == 1 and not notes
