@@ -80,9 +80,10 @@ def solve_simulation(
     return spec.simulation_result_from(result, list(request.record))
 
 
-def solve_diagnosis(campaign, progress: Progress | None = None):
+def solve_diagnosis(campaign, progress: Progress | None = None, workers: int = 1):
     """Run a diagnosis on a campaign (``millstab.campaign/1``: loaded data, a folder, a zip path or
-    zip bytes) and return its report (``millstab.diagnosis/1``)."""
+    zip bytes) and return its report (``millstab.diagnosis/1``); ``workers`` cut simulations run
+    at once (processes, or threads inside a job worker)."""
     from .diagnose import diagnose
 
-    return diagnose(campaign, progress)
+    return diagnose(campaign, progress, workers=workers)

@@ -42,6 +42,11 @@ class Settings(BaseSettings):
         description="A lobe request with more spindle speeds than this is split into chunks of "
         "this many speeds that run on several workers in parallel.",
     )
+    diagnosis_threads: int = Field(
+        1, ge=1, le=64,
+        description="Cut simulations a diagnosis job runs at once in its worker (threads; the "
+        "simulation kernel releases the GIL). Raise it where a worker has cores to itself.",
+    )
     job_time_limit_s: float = Field(
         3600.0, gt=0, description="Hard time limit of one job chunk [s]; the job fails after it."
     )

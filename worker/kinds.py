@@ -216,7 +216,10 @@ def diagnose(payload: dict, progress=None):
 
     from solver.api import solve_diagnosis
 
-    return solve_diagnosis(base64.b64decode(payload["zip_base64"]), progress)
+    from .config import Settings
+
+    return solve_diagnosis(base64.b64decode(payload["zip_base64"]), progress,
+                           workers=Settings().diagnosis_threads)
 
 
 # ------------------------------------------------------------------------------------ health

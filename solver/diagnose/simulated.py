@@ -25,8 +25,9 @@ from __future__ import annotations
 import copy
 import logging
 import math
+import multiprocessing
 import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -191,7 +192,12 @@ class Simulator:
 
     def __enter__(self) -> "Simulator":
         if self.workers > 1:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker)
+            if multiprocessing.current_process().daemon:
+                # a job worker's process may have no children: threads, since the simulation
+                # kernel releases the GIL (``nogil``)
+                self._pool = ThreadPoolExecutor(max_workers=self.workers)
+            else:
+                self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker)
         return self
 
     def __exit__(self, *exc) -> None:
