@@ -21,6 +21,7 @@ from .simulated import (
     cut_loglik,
     harmonic_chi2,
     observe_cases,
+    profile_coefficients,
     stable_force_cuts,
 )
 
@@ -173,79 +174,6 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         fit=FitSection(before=metrics(sims0, ll0), after=metrics(sims1, ll1)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
         boundaries=[], method="time-domain", untested=untested, notes=notes)
-
-
-#: steps along the calibration's least-determined direction of (Kt, Kr), in its standard deviations
-NUISANCE_STEPS = (-2.0, -1.0, 1.0, 2.0)
-
-
-def profile_coefficients(sim: Simulator, cases, base, sims0, ff, flutes: int, t_ref: float, notes: list[str]):
-    """The calibrated model with its cutting coefficients moved, within their uncertainty, to the
-    value the whole campaign supports best (a profile over the nuisance).
-
-    Mean forces fix one combination of Kt and Kr well and leave the other loose (a campaign's
-    offsets and drift are several newtons); the limits and chatter of every cut depend on both.
-    The coefficients are stepped along the least-determined eigenvector of the calibration's
-    covariance, each step simulated on every cut at the reference temperature ``t_ref`` (the
-    calibration's own domain; other temperatures are the softening hypothesis's), and the best
-    step under the cut likelihood plus the calibration's Gaussian prior is the baseline. A coefficient error inside the calibration's
-    interval then never reads as an effect. Returns the baseline state and its simulations."""
-    if ff is None or not np.all(np.isfinite(ff.cov[:2, :2])):
-        return base, sims0
-    w, V = np.linalg.eigh(ff.cov[:2, :2])
-    sd, v = math.sqrt(max(w[-1], 0.0)), V[:, -1]
-    K0 = np.array([base.system["cutting"]["kt_n_per_mm2"] * 1e6, base.system["cutting"]["kr_n_per_mm2"] * 1e6])
-    if not sd > 0.01 * K0[0]:  # a tight calibration: nothing to profile
-        return base, sims0
-    all_idx = [i for i, k in enumerate(cases) if abs(k.temperature - t_ref) < 1e-9]
-    # the likelihood's force scatter of the calibrated model, held fixed over the steps
-    ref = [i for i in stable_force_cuts(cases, t_ref) if sims0.get(i) is not None and not sims0[i].chatter]
-    res = np.array([cases[i].features.mean_force - sims0[i].mean_force for i in ref]).ravel()
-    scatter = Scatter(force=max(1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0, 0.05),
-                      force_rel=0.02)
-
-    def state(t):
-        st = base.copy()
-        Kt, Kr = K0 + t * sd * v
-        if Kt <= 0 or Kr < 0:
-            return None
-        st.system["cutting"]["kt_n_per_mm2"] = float(Kt * 1e-6)
-        st.system["cutting"]["kr_n_per_mm2"] = float(Kr * 1e-6)
-        return st
-
-    def score(sims, t):
-        return float(sum(cut_loglik(cases[i], sims[i], scatter, flutes) for i in all_idx)) - 0.5 * t * t
-
-    tried = {0.0: (base, sims0, score(sims0, 0.0))}
-    for t in NUISANCE_STEPS:
-        st = state(t)
-        if st is not None:
-            sims = sim.run(st, all_idx)
-            tried[t] = (st, sims, score(sims, t))
-    ts = sorted(tried)
-    best = max(ts, key=lambda t: tried[t][2])
-    j = ts.index(best)
-    if 0 < j < len(ts) - 1:  # the vertex of the parabola through the best step and its neighbours
-        t0, t1, t2 = ts[j - 1], best, ts[j + 1]
-        y0, y1, y2 = (tried[t][2] for t in (t0, t1, t2))
-        den = (t0 - t1) * (t0 - t2) * (t1 - t2)
-        a = (t2 * (y1 - y0) + t1 * (y0 - y2) + t0 * (y2 - y1)) / den
-        b = (t2 * t2 * (y0 - y1) + t1 * t1 * (y2 - y0) + t0 * t0 * (y1 - y2)) / den
-        if a < 0:
-            tv = float(np.clip(-b / (2 * a), t0, t2))
-            st = state(tv)
-            if st is not None and all(abs(tv - t) > 0.1 for t in ts):
-                sims = sim.run(st, all_idx)
-                tried[tv] = (st, sims, score(sims, tv))
-                if tried[tv][2] > tried[best][2]:
-                    best = tv
-    st, _, sc = tried[best]
-    sims = sims0 if best == 0.0 else sim.run(st, list(range(len(cases))))
-    c = st.system["cutting"]
-    notes.append(f"calibration: Kt and Kr profiled along their least-determined direction over the cuts at "
-                 f"{t_ref:g} degC ({best:+.2f} standard deviations, log-likelihood gain {sc - tried[0.0][2]:.1f}): "
-                 f"Kt {c['kt_n_per_mm2']:.1f}, Kr {c['kr_n_per_mm2']:.1f} N/mm2 is the baseline")
-    return st, sims
 
 
 def _where(cases, sims0, scatter, flutes):

@@ -38,6 +38,7 @@ from .simulated import (
     _set_cutting,
     cut_loglik,
     fit_forces,
+    profile_coefficients,
     stable_force_cuts,
 )
 from .spectrum import runout_harmonics
@@ -156,22 +157,33 @@ def edge_forces(ctx: Context, notes: list[str]):
                      "cannot be told apart)")
         return None, None, [], []
 
-    def fit(train):
+    def parameters(st):
+        c = st.system["cutting"]
+        return {"kte_n_per_mm": c["kte_n_per_mm"], "kre_n_per_mm": c["kre_n_per_mm"],
+                "kt_n_per_mm2": c["kt_n_per_mm2"], "kr_n_per_mm2": c["kr_n_per_mm2"]}
+
+    def fit_with(train):
         ff = fit_forces(ctx.cases, [i for i in train if i in ref], ctx.tool, edges=True)
         if ff is None:
-            return None
+            return None, None
         st = ctx.base.copy()
         _set_cutting(st.system, ff.K)
-        c = st.system["cutting"]
-        return st, {"kte_n_per_mm": c["kte_n_per_mm"], "kre_n_per_mm": c["kre_n_per_mm"],
-                    "kt_n_per_mm2": c["kt_n_per_mm2"], "kr_n_per_mm2": c["kr_n_per_mm2"]}
+        return st, ff
 
-    res = fit(ref)
-    if res is None:
+    def fit(train):
+        st, _ = fit_with(train)
+        return None if st is None else (st, parameters(st))
+
+    st, ff = fit_with(ref)
+    if st is None:
         return None, None, [], []
     affected = list(range(len(ctx.cases)))
-    ll = ctx.evaluate(res[0], affected)
-    return Outcome("edge_forces", res[1], res[0], 2, ll, f"mean forces at {len(feeds)} feeds"), fit, ref, affected
+    # the four coefficients from mean forces leave Kt and Kr loose along one direction, which the
+    # limits of every cut fix: profiled as the calibration's are
+    st, _ = profile_coefficients(ctx.sim, ctx.cases, st, ctx.sim.run(st, affected), ff, ctx.flutes, ctx.t_ref,
+                                 [], what="edge_forces")
+    ll = ctx.evaluate(st, affected)
+    return Outcome("edge_forces", parameters(st), st, 2, ll, f"mean forces at {len(feeds)} feeds"), fit, ref, affected
 
 
 def runout(ctx: Context, notes: list[str]):

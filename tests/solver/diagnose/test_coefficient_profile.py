@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from solver.diagnose import discover
+from solver.diagnose import simulated
 from solver.diagnose.simulated import State
 
 KT_TRUE, KR_TRUE = 900e6, 260e6
@@ -37,18 +37,20 @@ def _base(kt, kr):
 
 @pytest.fixture
 def profile(monkeypatch):
-    monkeypatch.setattr(discover, "cut_loglik", lambda case, sim, scatter, flutes: sim)
-    monkeypatch.setattr(discover, "stable_force_cuts", lambda cases, t_ref=None: [])
+    monkeypatch.setattr(simulated, "cut_loglik", lambda case, sim, scatter, flutes: sim)
+    monkeypatch.setattr(simulated, "stable_force_cuts", lambda cases, t_ref=None: [])
     cases = [SimpleNamespace(temperature=25.0) for _ in range(6)] + [SimpleNamespace(temperature=100.0)]
 
-    def run(K0, cov):
+    def run(K0, cov, edges=(0.0, 0.0)):
         sim = FakeSimulator(cases)
         base = _base(*K0)
+        base.system["cutting"].update(kte_n_per_mm=edges[0] * 1e-3, kre_n_per_mm=edges[1] * 1e-3)
         sims0 = sim.run(base, range(len(cases)))
-        ff = SimpleNamespace(cov=np.pad(cov, ((0, 2), (0, 2))))
+        ff = SimpleNamespace(cov=cov if cov.shape == (4, 4) else np.pad(cov, ((0, 2), (0, 2))))
         notes = []
-        st, sims = discover.profile_coefficients(sim, cases, base, sims0, ff, 2, 25.0, notes)
+        st, sims = simulated.profile_coefficients(sim, cases, base, sims0, ff, 2, 25.0, notes)
         c = st.system["cutting"]
+        run.edges = np.array([c["kte_n_per_mm"], c["kre_n_per_mm"]]) * 1e3
         return np.array([c["kt_n_per_mm2"], c["kr_n_per_mm2"]]) * 1e6, sims, notes, sim
 
     return run
@@ -80,3 +82,17 @@ def test_a_tight_calibration_is_kept(profile):
     K, _, notes, sim = profile(K0, (1e6) ** 2 * np.eye(2))
     np.testing.assert_allclose(K, K0)
     assert sim.runs == 1 and not notes
+
+
+def test_fitted_edge_terms_follow_the_step_by_their_regression(profile):
+    # a fit of four coefficients: Kte falls 20 N/m for every N/mm2 that Kt rises (the mean forces
+    # trade one for the other), Kre is independent
+    sd_kt, slope = 60e6, -20e3 / 1e6
+    cov = np.diag([sd_kt**2, (2e6) ** 2, 0.0, (3e3) ** 2])
+    cov[0, 2] = cov[2, 0] = slope * sd_kt**2
+    cov[2, 2] = slope**2 * sd_kt**2 + (1e2) ** 2
+    K0, E0 = np.array([KT_TRUE + 90e6, KR_TRUE]), np.array([30e3, 15e3])
+    K, *_ = profile(K0, cov, E0)
+    dK = K - K0
+    assert abs(K[0] - KT_TRUE) < 0.3 * 90e6
+    np.testing.assert_allclose(profile.edges, [E0[0] + slope * dK[0], E0[1]], rtol=1e-6)
