@@ -164,13 +164,20 @@ def print_scores(rows: list[dict]) -> None:
             print(f"  {r['truth']:22s} {name:20s} truth {t:10.4g}  recovered {g:10.4g}  error {e:+.3g} ({kind})")
     if not any_p:
         print("  (none comparable)")
-    print("\nfit before -> after (label accuracy, force NRMSE):")
+    print("\nfit before -> after (label accuracy, on held-out cuts, force NRMSE):")
+    held = []
     for r in rows:
         fit = r.get("fit") or {}
         b, a = fit.get("before") or {}, fit.get("after") or {}
         fmt = lambda x: "  n/a" if not isinstance(x, (int, float)) else f"{x:5.3f}"  # noqa: E731
+        if isinstance(a.get("label_accuracy_held_out"), (int, float)):
+            held.append(a["label_accuracy_held_out"])
         print(f"  {r['campaign_id']} {r['truth']:22s} labels {fmt(b.get('label_accuracy'))} -> "
-              f"{fmt(a.get('label_accuracy'))}   force {fmt(b.get('force_nrmse'))} -> {fmt(a.get('force_nrmse'))}")
+              f"{fmt(a.get('label_accuracy'))} (held out {fmt(a.get('label_accuracy_held_out'))})   "
+              f"force {fmt(b.get('force_nrmse'))} -> {fmt(a.get('force_nrmse'))}")
+    if held:
+        print(f"held-out label accuracy after correction >= 0.95 on {sum(h >= 0.95 for h in held)}/{len(held)} "
+              f"campaigns (mean {np.mean(held):.3f})")
 
 
 def main(argv=None) -> int:

@@ -98,7 +98,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
             o.delta_bic = float(-2.0 * np.sum(o.ll - ll0) + o.n_params * math.log(max(o.n_cuts or n, 2)))
             if o.delta_bic < -BIC_EVIDENCE and o.cv_ll is None and o.effect in fits:
                 fit, pool, affected = fits[o.effect]
-                o.cv_ll = H.analytic_cv(ctx, fit, pool, affected)
+                o.cv_ll, o.cv_labels = H.analytic_cv(ctx, fit, pool, affected)
             if o.cv_ll is not None:
                 o.cv_gain = float(np.mean(o.cv_ll - ll0))
         tick(0.9)
@@ -128,12 +128,20 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                          f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) carries most "
                          "of it, a repeat there and cuts between its ladder neighbours would decide")
         final = choice.state if choice is not None else base
+        if choice is None:
+            held_labels = H.Context.labels(sims0)
+        elif choice.cv_labels is None and choice.effect in fits:
+            _, held_labels = H.analytic_cv(ctx, *fits[choice.effect])
+        else:
+            held_labels = choice.cv_labels
         sims1 = sim.run(final, all_idx)
     ll1 = np.array([cut_loglik(cases[i], sims1[i], scatter, flutes) for i in all_idx])
 
-    def metrics(sims, ll):
+    def metrics(sims, ll, held=None):
         lab = [(cases[i].label, sims[i].label) for i in all_idx if cases[i].label and sims[i] is not None]
         acc = float(np.mean([a == b for a, b in lab])) if lab else None
+        lab_held = [(cases[i].label, held[i]) for i in all_idx if cases[i].label and i in (held or {})]
+        acc_held = float(np.mean([a == b for a, b in lab_held])) if lab_held else None
         rs, fs = [], []
         for i in all_idx:
             s, cf = sims[i], cases[i].features
@@ -142,7 +150,8 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
             rs.append(cf.mean_force - s.mean_force)
             fs.append(cf.mean_force)
         nrmse = float(np.sqrt(np.mean(np.square(rs))) / np.sqrt(np.mean(np.square(fs)))) if rs else None
-        return Metrics(label_accuracy=acc, force_nrmse=nrmse, negative_log_likelihood=float(-np.sum(ll)))
+        return Metrics(label_accuracy=acc, force_nrmse=nrmse, negative_log_likelihood=float(-np.sum(ll)),
+                       label_accuracy_held_out=acc_held)
 
     hyps = []
     for o in ranked:
@@ -171,7 +180,8 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
     return DiagnosisReport(
         mismatch_found=choice is not None,
         where=where, hypotheses=hyps, selected=[choice.effect] if choice is not None else ["none"],
-        fit=FitSection(before=metrics(sims0, ll0), after=metrics(sims1, ll1)),
+        fit=FitSection(before=metrics(sims0, ll0, H.Context.labels(sims0)),
+                       after=metrics(sims1, ll1, held_labels)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
         boundaries=[], method="time-domain", untested=untested, notes=notes)
 

@@ -64,6 +64,8 @@ class Outcome:
     cv_ll: np.ndarray | None = None
     delta_bic: float = float("nan")
     cv_gain: float | None = None
+    #: label predicted for each cut by the effect fitted without that cut's fold
+    cv_labels: dict[int, str] | None = None
     #: the cuts the effect's parameters act on, when fewer than the campaign's (a mode of one
     #: fixture acts on that fixture's cuts only): the sample size of its BIC penalty
     n_cuts: int | None = None
@@ -82,6 +84,11 @@ class Context:
     tool: spec.Tool
     K: np.ndarray  # calibrated Kt, Kr, Kte, Kre (SI)
 
+    @staticmethod
+    def labels(sims: dict) -> dict[int, str]:
+        """Predicted label per simulated cut (a simulation outside the model's domain: chatter)."""
+        return {i: (s.label if s is not None else "chatter") for i, s in sims.items()}
+
     def evaluate(self, state: State, idx) -> np.ndarray:
         """Per-cut log-likelihood of every cut; those outside ``idx`` keep the baseline's."""
         ll = self.ll0.copy()
@@ -98,10 +105,11 @@ def folds(n: int, idx, k: int = FOLDS, seed: int = 0) -> list[list[int]]:
 
 
 def analytic_cv(ctx: Context, fit: Callable[[list[int]], tuple[State, dict] | None], pool: list[int],
-                affected: list[int]) -> np.ndarray:
-    """Held-out per-cut log-likelihood: every affected cut simulated with the effect fitted
-    without its fold."""
+                affected: list[int]) -> tuple[np.ndarray, dict[int, str]]:
+    """Held-out per-cut log-likelihood and predicted label: every affected cut simulated with the
+    effect fitted without its fold (the other cuts keep the baseline's)."""
     cv = ctx.ll0.copy()
+    labels = ctx.labels(ctx.sims0)
     for test in folds(len(ctx.cases), affected):
         train = [i for i in pool if i not in test]
         res = fit(train)
@@ -109,7 +117,8 @@ def analytic_cv(ctx: Context, fit: Callable[[list[int]], tuple[State, dict] | No
             continue
         ll = ctx.evaluate(res[0], test)
         cv[test] = ll[test]
-    return cv
+        labels.update(ctx.labels(ctx.sim.run(res[0], test)))
+    return cv, labels
 
 
 # ---------------------------------------------------------------------------------------------
@@ -351,14 +360,19 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
     st, params = states[best]
     ll = ctx.evaluate(st, affected)
     cv = ll.copy()
+    # only the steering cuts chose the candidate: every other cut is held out of the fit already
+    labels = ctx.labels(ctx.sims0)
+    labels.update(ctx.labels(ctx.sim.run(st, affected)))
     pos = {i: j for j, i in enumerate(steer)}
     for test in folds(len(ctx.cases), steer):
         train = [pos[i] for i in steer if i not in test]
         b = int(np.argmax(M[:, train].sum(axis=1))) if train else best
         for i in test:
             cv[i] = M[b, pos[i]]
+        labels.update(ctx.labels(ctx.sim.run(states[b][0], test)))
     out = Outcome(effect, params, st, n_params, ll, seed)
     out.cv_ll = cv
+    out.cv_labels = labels
     return out
 
 

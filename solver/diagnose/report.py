@@ -90,6 +90,11 @@ class Metrics(_Model):
         "tooth-harmonic amplitude [-] (multi-flute cutters with force signals)."
     )
     negative_log_likelihood: float = Field(description="Of every observation [nats].")
+    label_accuracy_held_out: float | None = Field(
+        None, description="Fraction of labelled cuts predicted right by the model fitted without them "
+        "(cross-validation folds of the selected effect; the baseline's own prediction where no effect "
+        "is selected) [-]. Recorded-signal campaigns only."
+    )
 
 
 class FitSection(_Model):
