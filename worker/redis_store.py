@@ -24,6 +24,10 @@ Layout (``P`` = prefix)::
     P queued              zset: "<id>:<idx>" of queued units by age (probes first)
     P running             zset: "<id>:<idx>" of running units by lease expiry
     P finished            zset: finished job ids by finished_at (retention)
+    P blob:<sha256>       string: content-addressed bytes (base64), e.g. a campaign zip
+    P blobrefs:<sha256>   set: ids of the campaigns whose zip is that blob
+    P campaign:<id>       hash: owner, sha256, created_at, meta (JSON)
+    P campaigns:<owner>   zset: campaign ids by created_at
     P key:<id>            hash: API key name, hash, created_at, revoked_at
     P keyhash:<sha256>    string: API key id
     P keyids              zset: API key ids by created_at
@@ -31,6 +35,9 @@ Layout (``P`` = prefix)::
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import json
 import secrets
 import time
 import uuid
@@ -311,6 +318,20 @@ redis.call('HSET', kk, 'revoked_at', fmt(now()))
 return 1
 """
 
+_DELETE_CAMPAIGN = r"""
+local id = ARGV[2]
+local ck = P .. 'campaign:' .. id
+local c = redis.call('HMGET', ck, 'owner', 'sha256')
+if not c[1] then return 0 end
+redis.call('DEL', ck)
+redis.call('ZREM', P .. 'campaigns:' .. c[1], id)
+local refs = P .. 'blobrefs:' .. c[2]
+redis.call('SREM', refs, id)
+-- the zip goes with the last campaign that holds it
+if redis.call('SCARD', refs) == 0 then redis.call('DEL', refs, P .. 'blob:' .. c[2]) end
+return 1
+"""
+
 _FLOATS = ("progress", "created_at", "started_at", "finished_at", "updated_at")
 _INTS = ("units_total", "units_done")
 _JOB_FIELDS = ("id", "owner", "kind", "state", "progress", "request", "result", "error", "idempotency_key",
@@ -359,6 +380,7 @@ class RedisStore:
             ("create", _CREATE), ("claim", _CLAIM), ("heartbeat", _HEARTBEAT), ("finish", _FINISH),
             ("complete", _COMPLETE), ("fail", _FAIL), ("cancel", _CANCEL), ("delete", _DELETE),
             ("release", _RELEASE), ("requeue", _REQUEUE), ("purge", _PURGE), ("revoke", _REVOKE),
+            ("delete_campaign", _DELETE_CAMPAIGN),
         )}
 
     def _run(self, name: str, *args):
@@ -537,18 +559,51 @@ class RedisStore:
     # ------------------------------------------------------------------ content-addressed blobs
     def put_blob(self, data: bytes) -> str:
         """See :meth:`Store.put_blob` (kept as base64 text: the client decodes replies as text)."""
-        import base64
-        import hashlib
-
         digest = hashlib.sha256(data).hexdigest()
         self.r.set(self._k("blob", digest), base64.b64encode(data).decode("ascii"), nx=True)
         return digest
 
     def get_blob(self, digest: str) -> bytes | None:
-        import base64
-
         text = self.r.get(self._k("blob", digest))
         return None if text is None else base64.b64decode(text)
+
+    # ------------------------------------------------------------------ campaigns
+    def put_campaign(self, meta: dict, data: bytes) -> dict:
+        """See :meth:`Store.put_campaign`: the zip, its reference and the metadata are written
+        in one MULTI/EXEC transaction, so either all are stored or none."""
+        digest = hashlib.sha256(data).hexdigest()
+        meta = {**meta, "sha256": digest}
+        with self.r.pipeline(transaction=True) as p:
+            p.set(self._k("blob", digest), base64.b64encode(data).decode("ascii"), nx=True)
+            p.sadd(self._k("blobrefs", digest), meta["id"])
+            p.hset(self._k("campaign", meta["id"]), mapping={
+                "owner": meta["owner"], "sha256": digest, "created_at": repr(float(meta["created_at"])),
+                "meta": json.dumps(meta)})
+            p.zadd(self._k("campaigns", meta["owner"]), {meta["id"]: float(meta["created_at"])})
+            p.execute()
+        return meta
+
+    def get_campaign(self, campaign_id: str, owner: str | None = None) -> dict | None:
+        """See :meth:`Store.get_campaign`."""
+        got_owner, meta = self.r.hmget(self._k("campaign", campaign_id), "owner", "meta")
+        if meta is None or (owner is not None and got_owner != owner):
+            return None
+        return json.loads(meta)
+
+    def list_campaigns(self, owner: str) -> list[dict]:
+        """See :meth:`Store.list_campaigns`."""
+        ids = self.r.zrevrange(self._k("campaigns", owner), 0, -1)
+        if not ids:
+            return []
+        with self.r.pipeline(transaction=False) as p:
+            for i in ids:
+                p.hget(self._k("campaign", i), "meta")
+            metas = p.execute()
+        return [json.loads(m) for m in metas if m is not None]
+
+    def delete_campaign(self, campaign_id: str) -> bool:
+        """See :meth:`Store.delete_campaign`."""
+        return bool(self._run("delete_campaign", campaign_id))
 
     # ------------------------------------------------------------------ monitoring
     def worker_beat(self, worker_id: str) -> None:

@@ -76,6 +76,15 @@ CREATE TABLE IF NOT EXISTS blobs (
     data BLOB NOT NULL,
     created_at REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS campaigns (
+    id TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    sha256 TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    meta TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS campaigns_owner ON campaigns(owner, created_at);
+CREATE INDEX IF NOT EXISTS campaigns_sha256 ON campaigns(sha256);
 CREATE TABLE IF NOT EXISTS expired_jobs (
     id TEXT PRIMARY KEY,
     owner TEXT NOT NULL,
@@ -572,6 +581,47 @@ class Store:
         """The bytes stored under ``digest``, None if absent."""
         row = self._conn().execute("SELECT data FROM blobs WHERE sha256=?", (digest,)).fetchone()
         return None if row is None else bytes(row[0])
+
+    # ------------------------------------------------------------------ campaigns
+    def put_campaign(self, meta: dict, data: bytes) -> dict:
+        """Store an uploaded campaign in one transaction: its zip once under its SHA-256 (shared
+        with any other campaign of the same bytes) and ``meta`` (a JSON object with ``id``,
+        ``owner``, ``created_at``; ``sha256`` is set here). Either both are stored or neither.
+        Returns the metadata as stored."""
+        digest = hashlib.sha256(data).hexdigest()
+        meta = {**meta, "sha256": digest}
+        with self._tx() as db:
+            db.execute("INSERT OR IGNORE INTO blobs (sha256, data, created_at) VALUES (?,?,?)",
+                       (digest, sqlite3.Binary(data), time.time()))
+            db.execute("INSERT INTO campaigns (id, owner, sha256, created_at, meta) VALUES (?,?,?,?,?)",
+                       (meta["id"], meta["owner"], digest, float(meta["created_at"]), json.dumps(meta)))
+        return meta
+
+    def get_campaign(self, campaign_id: str, owner: str | None = None) -> dict | None:
+        """The metadata of campaign ``campaign_id`` (None if absent, or owned by someone else
+        when ``owner`` is given)."""
+        row = self._conn().execute("SELECT owner, meta FROM campaigns WHERE id=?", (campaign_id,)).fetchone()
+        if row is None or (owner is not None and row["owner"] != owner):
+            return None
+        return json.loads(row["meta"])
+
+    def list_campaigns(self, owner: str) -> list[dict]:
+        """The metadata of the owner's campaigns, newest first."""
+        rows = self._conn().execute(
+            "SELECT meta FROM campaigns WHERE owner=? ORDER BY created_at DESC, id", (owner,)).fetchall()
+        return [json.loads(r[0]) for r in rows]
+
+    def delete_campaign(self, campaign_id: str) -> bool:
+        """Delete a campaign, and its zip unless another campaign holds the same bytes; False if
+        there was no such campaign."""
+        with self._tx() as db:
+            row = db.execute("SELECT sha256 FROM campaigns WHERE id=?", (campaign_id,)).fetchone()
+            if row is None:
+                return False
+            db.execute("DELETE FROM campaigns WHERE id=?", (campaign_id,))
+            db.execute("DELETE FROM blobs WHERE sha256=? AND NOT EXISTS "
+                       "(SELECT 1 FROM campaigns WHERE sha256=?)", (row[0], row[0]))
+        return True
 
     # ------------------------------------------------------------------ monitoring
     def worker_beat(self, worker_id: str) -> None:

@@ -19,7 +19,7 @@ from . import openapi, problems
 from .limits import BodyLimit
 from .observe import RequestLog
 from .quotas import RateLimit
-from .campaigns import router as campaign_router
+from .campaigns import import_legacy_campaigns, router as campaign_router
 from .routes import router
 from .settings import ApiSettings
 
@@ -51,6 +51,7 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
     settings = settings or ApiSettings()
     configure_from(settings)
     service = service or JobService(settings)
+    import_legacy_campaigns(settings.data_dir / "campaigns", service.store)
     metrics = Metrics(service.store, live_after_s=max(settings.lease_s, 5.0))
 
     @asynccontextmanager

@@ -3,19 +3,17 @@ diagnosis jobs (``POST /v1/diagnoses``).
 
 An uploaded zip is checked as a whole by the campaign reader of :mod:`solver.io`; a
 campaign with problems is refused with every problem (file, line or JSON path, message) as
-problem+json, so nothing is half-imported. An accepted one is stored under
-``MILLSTAB_DATA_DIR/campaigns/<id>/`` (written to a temporary folder and renamed into place, so a
-reader never sees a partial campaign), owned by the caller's API key. An identification or a
-diagnosis job names the campaign's zip by its SHA-256; the zip is kept once in the job store
-(content-addressed), so a worker on another machine needs no shared folder.
+problem+json, so nothing is half-imported. An accepted one is stored in the job store (the
+SQLite file of the embedded mode, the Redis of the distributed mode), owned by the caller's API
+key: its metadata, and its zip kept once under its SHA-256 (content-addressed), in one
+transaction. Every API replica and every worker on the same job store therefore sees it; an
+identification or a diagnosis job names the zip by its SHA-256 instead of carrying it.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -25,7 +23,7 @@ from fastapi import APIRouter, Depends, Header, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 
-from ..jobs import JobService
+from ..jobs import JobService, ServiceUnavailable
 from .deps import get_owner, get_service, get_settings
 from .models import CampaignList, CampaignSummary, DiagnosisRequest, IdentificationRequest, JobStatus
 from .problems import ApiProblem, json_body, responses
@@ -38,89 +36,38 @@ Service = Annotated[JobService, Depends(get_service)]
 Settings_ = Annotated[ApiSettings, Depends(get_settings)]
 
 ZIP_TYPES = ("application/zip", "application/x-zip-compressed", "application/octet-stream")
-_ID_CHARS = frozenset("0123456789abcdef")
 
 
-class CampaignStore:
-    """Campaigns on disk: ``<root>/<id>/campaign.zip`` and ``<root>/<id>/meta.json``.
+def _store_call(fn, *args):
+    """A call to the job store's campaigns; an unavailable store is a 503 (nothing is stored)."""
+    from worker.store import TRANSIENT_ERRORS
 
-    Parameters
-    ----------
-    root : Path
-        ``MILLSTAB_DATA_DIR/campaigns``.
-    """
-
-    def __init__(self, root: Path):
-        self.root = Path(root)
-
-    def _dir(self, campaign_id: str) -> Path | None:
-        # ids are uuid hex: anything else never names a folder (no path tricks)
-        if len(campaign_id) != 32 or not set(campaign_id) <= _ID_CHARS:
-            return None
-        return self.root / campaign_id
-
-    def save(self, owner: str, blob: bytes, summary: dict) -> dict:
-        """Store a validated campaign atomically; returns its metadata."""
-        campaign_id = uuid.uuid4().hex
-        meta = {"id": campaign_id, "owner": owner, "created_at": time.time(), "size_bytes": len(blob), **summary}
-        self.root.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{campaign_id}.", dir=self.root))
-        try:
-            (tmp / "campaign.zip").write_bytes(blob)
-            (tmp / "meta.json").write_text(json.dumps(meta), encoding="utf-8")
-            for f in tmp.iterdir():
-                with open(f, "rb") as fh:
-                    os.fsync(fh.fileno())
-            os.replace(tmp, self.root / campaign_id)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return meta
-
-    def meta(self, campaign_id: str, owner: str | None = None) -> dict | None:
-        d = self._dir(campaign_id)
-        if d is None:
-            return None
-        try:
-            meta = json.loads((d / "meta.json").read_text(encoding="utf-8"))
-        except (FileNotFoundError, NotADirectoryError):
-            return None
-        except json.JSONDecodeError:
-            from worker.logs import get_logger, log_event
-
-            log_event(get_logger("api"), "campaign.meta_unreadable", 30, exc_info=True, campaign_id=campaign_id)
-            return None
-        if owner is not None and meta.get("owner") != owner:
-            return None
-        return meta
-
-    def blob(self, campaign_id: str) -> bytes | None:
-        d = self._dir(campaign_id)
-        try:
-            return None if d is None else (d / "campaign.zip").read_bytes()
-        except (FileNotFoundError, NotADirectoryError):
-            return None
-
-    def list(self, owner: str) -> list[dict]:
-        if not self.root.is_dir():
-            return []
-        out = []
-        for d in self.root.iterdir():
-            if d.name.startswith("."):
-                continue
-            m = self.meta(d.name, owner)
-            if m is not None:
-                out.append(m)
-        return sorted(out, key=lambda m: m["created_at"], reverse=True)
-
-    def delete(self, campaign_id: str) -> None:
-        d = self._dir(campaign_id)
-        if d is not None:
-            shutil.rmtree(d, ignore_errors=True)
+    try:
+        return fn(*args)
+    except TRANSIENT_ERRORS as exc:
+        raise ServiceUnavailable(f"the job store is unavailable: {type(exc).__name__}: {exc}") from exc
 
 
-def campaign_store(settings: ApiSettings) -> CampaignStore:
-    return CampaignStore(settings.data_dir / "campaigns")
+def import_legacy_campaigns(folder: Path, store) -> int:
+    """Move campaigns that an earlier version kept on disk (``<folder>/<id>/campaign.zip`` and
+    ``meta.json``) into the job store; each folder is removed once its campaign is stored.
+    Returns how many were moved."""
+    from worker.logs import get_logger, log_event
+
+    if not folder.is_dir():
+        return 0
+    n = 0
+    for d in sorted(folder.iterdir()):
+        if d.name.startswith(".") or not (d / "meta.json").is_file() or not (d / "campaign.zip").is_file():
+            continue
+        meta = json.loads((d / "meta.json").read_text(encoding="utf-8"))
+        if store.get_campaign(meta["id"]) is None:
+            store.put_campaign(meta, (d / "campaign.zip").read_bytes())
+        shutil.rmtree(d)
+        n += 1
+    if n:
+        log_event(get_logger("api"), "campaigns.imported", count=n, folder=str(folder))
+    return n
 
 
 def summary_of(data) -> dict:
@@ -171,18 +118,18 @@ _ZIP_BODY = {
 @router.post("/v1/campaigns", status_code=201, response_model=CampaignSummary, tags=["campaigns"],
              summary="Upload a campaign zip (millstab.campaign/1); every problem is listed when it is refused",
              openapi_extra=_ZIP_BODY, responses={**responses(401, 413, 415, 422)})
-async def upload_campaign(request: Request, owner: Owner, settings: Settings_):
+async def upload_campaign(request: Request, owner: Owner, service: Service, settings: Settings_):
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype not in ZIP_TYPES:
         raise ApiProblem(415, "Unsupported media type", f"send the campaign zip as the body with Content-Type "
                          f"application/zip (got {ctype or 'none'})", "/problems/unsupported-media-type")
     blob = await request.body()
-    meta = await run_in_threadpool(_validate_and_save, settings, owner, blob)
+    meta = await run_in_threadpool(_validate_and_save, service, settings, owner, blob)
     body = view(meta)
     return JSONResponse(body, status_code=201, headers={"Location": body["links"]["self"]})
 
 
-def _validate_and_save(settings: ApiSettings, owner: str, blob: bytes) -> dict:
+def _validate_and_save(service: JobService, settings: ApiSettings, owner: str, blob: bytes) -> dict:
     from solver.io import CampaignError, read_campaign
 
     if not blob:
@@ -195,17 +142,19 @@ def _validate_and_save(settings: ApiSettings, owner: str, blob: bytes) -> dict:
         data = read_campaign(blob)
     except CampaignError as exc:
         raise _problem_of(exc) from None
-    return campaign_store(settings).save(owner, blob, summary_of(data))
+    meta = {"id": uuid.uuid4().hex, "owner": owner, "created_at": time.time(), "size_bytes": len(blob),
+            **summary_of(data)}
+    return _store_call(service.store.put_campaign, meta, blob)
 
 
 @router.get("/v1/campaigns", response_model=CampaignList, tags=["campaigns"],
             summary="The caller's campaigns, newest first", responses=responses(401))
-def list_campaigns(owner: Owner, settings: Settings_):
-    return {"items": [view(m) for m in campaign_store(settings).list(owner)]}
+def list_campaigns(owner: Owner, service: Service):
+    return {"items": [view(m) for m in _store_call(service.store.list_campaigns, owner)]}
 
 
-def _meta_or_404(settings: ApiSettings, campaign_id: str, owner: str) -> dict:
-    meta = campaign_store(settings).meta(campaign_id, owner)
+def _meta_or_404(service: JobService, campaign_id: str, owner: str) -> dict:
+    meta = _store_call(service.store.get_campaign, campaign_id, owner)
     if meta is None:
         raise ApiProblem(404, "Not found", f"no campaign {campaign_id}", "/problems/campaign-not-found")
     return meta
@@ -214,54 +163,51 @@ def _meta_or_404(settings: ApiSettings, campaign_id: str, owner: str) -> dict:
 @router.get("/v1/campaigns/{campaign_id}", response_model=CampaignSummary, tags=["campaigns"],
             summary="Summary of a stored campaign: cuts, labels, channels, FRFs",
             responses=responses(401, 404))
-def get_campaign(campaign_id: str, owner: Owner, settings: Settings_):
-    return view(_meta_or_404(settings, campaign_id, owner))
+def get_campaign(campaign_id: str, owner: Owner, service: Service):
+    return view(_meta_or_404(service, campaign_id, owner))
 
 
 @router.delete("/v1/campaigns/{campaign_id}", status_code=204, tags=["campaigns"],
                summary="Delete a stored campaign (identification and diagnosis jobs and their results stay)",
                responses={204: {"description": "Deleted"}, **responses(401, 404)})
-def delete_campaign(campaign_id: str, owner: Owner, settings: Settings_):
-    _meta_or_404(settings, campaign_id, owner)
-    campaign_store(settings).delete(campaign_id)
+def delete_campaign(campaign_id: str, owner: Owner, service: Service):
+    _meta_or_404(service, campaign_id, owner)
+    _store_call(service.store.delete_campaign, campaign_id)
     return Response(status_code=204)
 
 
 @router.post("/v1/identifications", status_code=202, dependencies=[Depends(json_body)], response_model=JobStatus, tags=["jobs"],
              summary="Submit an identification job on a stored campaign (millstab.identification/1 result)",
              responses={**responses(400, 401, 404, 413, 415, 422)})
-def submit_identification(body: IdentificationRequest, owner: Owner, service: Service, settings: Settings_,
+def submit_identification(body: IdentificationRequest, owner: Owner, service: Service,
                           idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
-    return _submit_on_campaign(service, settings, owner, "identify", body.campaign_id, idempotency_key)
+    return _submit_on_campaign(service, owner, "identify", body.campaign_id, idempotency_key)
 
 
 @router.post("/v1/diagnoses", status_code=202, dependencies=[Depends(json_body)], response_model=JobStatus, tags=["jobs"],
              summary="Submit a diagnosis job on a stored campaign (millstab.diagnosis/1 result)",
              responses={**responses(400, 401, 404, 413, 415, 422)})
-def submit_diagnosis(body: DiagnosisRequest, owner: Owner, service: Service, settings: Settings_,
+def submit_diagnosis(body: DiagnosisRequest, owner: Owner, service: Service,
                      idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200)] = None):
-    return _submit_on_campaign(service, settings, owner, "diagnose", body.campaign_id, idempotency_key)
+    return _submit_on_campaign(service, owner, "diagnose", body.campaign_id, idempotency_key)
 
 
-def _submit_on_campaign(service: JobService, settings: ApiSettings, owner: str, kind: str, campaign_id: str,
-                        idempotency_key: str | None):
-    """Submit a ``kind`` job whose one unit carries the stored campaign's zip; the job's request
-    (what idempotency compares) is the campaign id alone."""
+def _submit_on_campaign(service: JobService, owner: str, kind: str, campaign_id: str, idempotency_key: str | None):
+    """Submit a ``kind`` job whose one unit names the stored campaign's zip by its SHA-256; the
+    job's request (what idempotency compares) is the campaign id alone."""
     from .routes import submit_response
 
-    _meta_or_404(settings, campaign_id, owner)
-    blob = campaign_store(settings).blob(campaign_id)
-    if blob is None:
-        raise ApiProblem(404, "Not found", f"no campaign {campaign_id}", "/problems/campaign-not-found")
+    meta = _meta_or_404(service, campaign_id, owner)
     request = {"campaign_id": campaign_id}
-    # the zip is kept once in the job store, under its SHA-256; the job names it
-    payload = {"campaign_id": campaign_id, "campaign_sha256": service.store.put_blob(blob)}
+    payload = {"campaign_id": campaign_id, "campaign_sha256": meta["sha256"]}
     return submit_response(service, owner, kind, request, idempotency_key, payloads=[payload])
 
 
-def load_campaign(settings: ApiSettings, campaign_id: str):
-    """The stored campaign ``campaign_id`` as loaded data (for the identification charts)."""
+def load_campaign(service: JobService, campaign_id: str):
+    """The stored campaign ``campaign_id`` as loaded data (for the identification charts); None
+    when it was deleted."""
     from solver.io import read_campaign
 
-    blob = campaign_store(settings).blob(campaign_id)
+    meta = service.store.get_campaign(campaign_id)
+    blob = None if meta is None else service.store.get_blob(meta["sha256"])
     return None if blob is None else read_campaign(blob)

@@ -73,6 +73,8 @@ class CampaignSummary(BaseModel):
     title: str
     created_at: str | None = Field(description="ISO 8601, UTC.")
     size_bytes: int = Field(description="Size of the uploaded zip [bytes].")
+    sha256: str | None = Field(None, description="SHA-256 of the uploaded zip: its address in the job store, "
+                               "where the zip is kept once however many campaigns and jobs use it.")
     cuts: int
     cuts_with_signals: int
     labels: dict[str, int] = Field(description='Cuts per recorded label: "stable", "chatter", "unknown".')

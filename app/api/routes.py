@@ -142,7 +142,7 @@ def get_result(job_id: str, owner: Owner, service: Service):
             summary="A Plotly figure of the result (JSON, plain lists)",
             responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}},
                        **_AUTH, **responses(404, 409, 500)})
-def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[ApiSettings, Depends(get_settings)],
+def get_chart(job_id: str, owner: Owner, service: Service,
               figure: Annotated[str | None, Query(max_length=64, description="Which figure (simulations: "
                                                    "force, spectrum, chip_thickness, surface; identifications: "
                                                    "stability, frf, coefficients; diagnoses: stability, hypotheses); "
@@ -153,7 +153,7 @@ def get_chart(job_id: str, owner: Owner, service: Service, settings: Annotated[A
     if job.kind == "identify":
         from .campaigns import load_campaign
 
-        context = load_campaign(settings, json.loads(job.request)["campaign_id"])
+        context = load_campaign(service, json.loads(job.request)["campaign_id"])
         if context is None:
             raise ApiProblem(404, "No chart", "the campaign of this identification was deleted", "/problems/no-chart")
     try:

@@ -1,4 +1,4 @@
-"""Operations side of the two job stores: content-addressed blobs, worker heartbeats and the
+"""Operations side of the two job stores: content-addressed blobs and campaigns, worker heartbeats and the
 metrics snapshot, the request id kept with a job, the attempts that count towards
 MILLSTAB_MAX_ATTEMPTS, queued units for republishing. Every test runs against both stores."""
 
@@ -38,6 +38,31 @@ def test_blobs_are_stored_once_under_their_sha256(store):
     d1, d2 = store.put_blob(data), store.put_blob(data)
     assert d1 == d2 == hashlib.sha256(data).hexdigest()
     assert store.get_blob(d1) == data and store.get_blob("0" * 64) is None
+
+
+def _campaign(owner: str, created_at: float) -> dict:
+    return {"id": uuid.uuid4().hex, "owner": owner, "created_at": created_at, "title": f"of {owner}"}
+
+
+def test_campaigns_keep_their_zip_once_per_content_and_belong_to_their_owner(store):
+    import hashlib
+
+    zip_a, zip_b = b"PK\x03\x04" + bytes(range(256)) * 40, b"PK\x03\x04 another"
+    a1 = store.put_campaign(_campaign("alice", 100.0), zip_a)
+    a2 = store.put_campaign(_campaign("alice", 200.0), zip_b)
+    b1 = store.put_campaign(_campaign("bob", 150.0), zip_a)  # the same bytes as a1
+    assert a1["sha256"] == b1["sha256"] == hashlib.sha256(zip_a).hexdigest()
+    assert store.get_campaign(a1["id"]) == a1 and store.get_campaign(a1["id"], "alice") == a1
+    assert store.get_campaign(a1["id"], "bob") is None and store.get_campaign(uuid.uuid4().hex) is None
+    assert [m["id"] for m in store.list_campaigns("alice")] == [a2["id"], a1["id"]]  # newest first
+    assert [m["id"] for m in store.list_campaigns("bob")] == [b1["id"]] and store.list_campaigns("eve") == []
+    assert store.get_blob(a1["sha256"]) == zip_a and store.get_blob(a2["sha256"]) == zip_b
+    # the zip goes with the last campaign that holds it
+    assert store.delete_campaign(a1["id"]) and not store.delete_campaign(a1["id"])
+    assert store.get_campaign(a1["id"]) is None and store.get_blob(a1["sha256"]) == zip_a
+    assert store.delete_campaign(b1["id"])
+    assert store.get_blob(a1["sha256"]) is None and store.list_campaigns("bob") == []
+    assert store.get_blob(a2["sha256"]) == zip_b
 
 
 def test_request_id_is_kept_with_the_job(store):

@@ -1,5 +1,5 @@
 """A campaign is kept once in the job store, content-addressed: identification and diagnosis jobs
-name its SHA-256 instead of carrying the zip."""
+name its SHA-256 instead of carrying the zip; campaigns an earlier version kept on disk move in."""
 
 from __future__ import annotations
 
@@ -39,3 +39,25 @@ async def test_jobs_on_a_campaign_name_its_blob_stored_once(tmp_path):
         assert app.state.service.store.get_blob(digest) == blob
     finally:
         app.state.service.close()
+
+
+def test_campaigns_of_an_earlier_version_move_from_the_data_folder_into_the_job_store(tmp_path):
+    from app.api.campaigns import import_legacy_campaigns
+    from worker.store import Store
+
+    blob = b"PK\x05\x06" + b"\0" * 18  # the bytes are moved as they are
+    folder = tmp_path / "campaigns"
+    (folder / ("a" * 32)).mkdir(parents=True)
+    (folder / ("a" * 32) / "campaign.zip").write_bytes(blob)
+    meta = {"id": "a" * 32, "owner": "key:k1", "created_at": 1.0, "size_bytes": len(blob), "title": "old"}
+    (folder / ("a" * 32) / "meta.json").write_text(json.dumps(meta))
+    (folder / ".tmp-partial").mkdir()  # a write an earlier version left unfinished: not a campaign
+    store = Store(tmp_path / "jobs.sqlite3")
+    try:
+        assert import_legacy_campaigns(folder, store) == 1
+        got = store.get_campaign("a" * 32, "key:k1")
+        assert got == {**meta, "sha256": hashlib.sha256(blob).hexdigest()} and store.get_blob(got["sha256"]) == blob
+        assert not (folder / ("a" * 32)).exists()
+        assert import_legacy_campaigns(folder, store) == 0
+    finally:
+        store.close()

@@ -4,6 +4,7 @@ real embedded workers on the real solvers."""
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import io
 import json
 import time
@@ -45,7 +46,7 @@ async def wait_done(client, location: str, timeout: float = 90.0) -> dict:
         await asyncio.sleep(0.05)
 
 
-async def test_seed_campaign_upload_summary_and_atomic_storage(client, settings):
+async def test_seed_campaign_upload_summary_and_atomic_storage(app, client, settings):
     blob = seed_zip()
     r = await client.post("/v1/campaigns", content=blob, headers=ZIP)
     assert r.status_code == 201, r.text
@@ -62,13 +63,14 @@ async def test_seed_campaign_upload_summary_and_atomic_storage(client, settings)
     assert s["model"]["system"]["tool"]["flutes"] == 1
     assert (await client.get(f"/v1/campaigns/{s['id']}")).json() == s
     assert [c["id"] for c in (await client.get("/v1/campaigns")).json()["items"]] == [s["id"]]
-    # stored whole under the data folder, no temporary leftovers
-    folder = settings.data_dir / "campaigns"
-    assert sorted(p.name for p in folder.iterdir()) == [s["id"]]
-    assert (folder / s["id"] / "campaign.zip").read_bytes() == blob
+    # stored whole in the job store: the metadata, and the zip under its SHA-256
+    store = app.state.service.store
+    assert s["sha256"] == hashlib.sha256(blob).hexdigest()
+    assert store.get_campaign(s["id"])["owner"] == "local" and store.get_blob(s["sha256"]) == blob
+    assert not (settings.data_dir / "campaigns").exists()
 
 
-async def test_invalid_campaign_lists_every_problem_with_file_and_path(client, settings):
+async def test_invalid_campaign_lists_every_problem_with_file_and_path(app, client):
     async def problems(files: dict) -> list[dict]:
         r = await client.post("/v1/campaigns", content=zip_of(files), headers=ZIP)
         assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
@@ -104,7 +106,8 @@ async def test_invalid_campaign_lists_every_problem_with_file_and_path(client, s
     assert r.status_code == 422 and r.json()["errors"][0]["file"] == "(zip)"
     r = await client.post("/v1/campaigns", content=seed_zip(), headers={"content-type": "application/json"})
     assert r.status_code == 415 and r.headers["content-type"] == PROBLEM
-    assert not (settings.data_dir / "campaigns").exists() or not any((settings.data_dir / "campaigns").iterdir())
+    assert (await client.get("/v1/campaigns")).json()["items"] == []
+    assert app.state.service.store._conn().execute("SELECT COUNT(*) FROM blobs").fetchone()[0] == 0
 
 
 async def test_campaign_size_limit_is_413(app, client, settings):
