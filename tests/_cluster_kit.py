@@ -71,6 +71,16 @@ class Cluster:
         self.wait_healthy()
         return p
 
+    def replica(self, name: str) -> tuple[Proc, str]:
+        """Another `millstab serve`, on a port and with a data folder of its own: an API replica
+        on another machine, sharing only the broker and the job store. Returns it and its URL."""
+        port = free_port()
+        env = dict(self.env, MILLSTAB_DATA_DIR=str(self.tmp / f"api-{name}-data"))
+        p = self._cli("serve", "--port", str(port), log=f"serve-{name}.log", env=env)
+        url = f"http://127.0.0.1:{port}"
+        self.wait_healthy(url=url)
+        return p, url
+
     def worker(self, name: str) -> Proc:
         """A `millstab worker` with a data folder of its own: like a worker on another machine, it
         shares only the broker and the job store (Redis) with the API."""
@@ -86,11 +96,11 @@ class Cluster:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def wait_healthy(self, timeout: float = 60.0, headers: dict | None = None) -> None:
+    def wait_healthy(self, timeout: float = 60.0, headers: dict | None = None, url: str | None = None) -> None:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                r = httpx.get(f"{self.url}/healthz", timeout=15, headers=headers)
+                r = httpx.get(f"{url or self.url}/healthz", timeout=15, headers=headers)
                 if r.status_code == 200:
                     return
             except httpx.HTTPError:

@@ -148,3 +148,55 @@ def test_simulation_and_identification_run_on_a_worker_that_shares_no_folder(clu
     assert fx["y"][:50] == result["signals"]["Fx_N"][:50]
     assert report["format"] == "millstab.identification/1"
     assert ichart.status_code == 200 and ichart.headers["x-chart-figures"].startswith("stability")
+
+
+def test_api_replicas_share_campaigns_through_the_job_store(cluster, redis_url):
+    """Two `millstab serve` replicas, each with a data folder of its own, on one Redis: a
+    campaign uploaded through one is diagnosed through the other, and stays its key's own."""
+    import hashlib
+    import io
+    import zipfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    broker = f"{redis_url.rsplit('/', 1)[0]}/4"
+    c = cluster(broker, lease_s=3)
+    c.worker("w1")
+    _, url_a = c.replica("a")
+    _, url_b = c.replica("b")
+    k1, k2 = c.key(), c.key()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(root / "tests" / "data" / "seed-paper-stability" / "campaign.json", "campaign.json")
+    blob = buf.getvalue()
+    zip_type = {"content-type": "application/zip"}
+    with httpx.Client(base_url=url_a, headers={"X-API-Key": k1}, timeout=30) as a1, \
+            httpx.Client(base_url=url_b, headers={"X-API-Key": k1}, timeout=30) as b1, \
+            httpx.Client(base_url=url_b, headers={"X-API-Key": k2}, timeout=30) as b2:
+        up = a1.post("/v1/campaigns", content=blob, headers=zip_type)
+        assert up.status_code == 201, up.text
+        cid = up.json()["id"]
+        assert up.json()["sha256"] == hashlib.sha256(blob).hexdigest()
+        assert b1.get(f"/v1/campaigns/{cid}").json() == up.json()
+        assert [m["id"] for m in b1.get("/v1/campaigns").json()["items"]] == [cid]
+        # another key sees nothing of it, through either replica
+        assert b2.get(f"/v1/campaigns/{cid}").status_code == 404
+        assert b2.get("/v1/campaigns").json()["items"] == []
+        assert b2.post("/v1/diagnoses", json={"campaign_id": cid}).status_code == 404
+        assert b2.delete(f"/v1/campaigns/{cid}").status_code == 404
+        with httpx.Client(base_url=url_a, headers={"X-API-Key": k2}, timeout=30) as a2:
+            assert a2.get(f"/v1/campaigns/{cid}").status_code == 404
+        r = b1.post("/v1/diagnoses", json={"campaign_id": cid})
+        assert r.status_code == 202, r.text
+        job = wait_job(a1, r.headers["location"], timeout=180)  # followed through the other replica
+        assert job["state"] == "succeeded", job
+        report = a1.get(r.headers["location"] + "/result").json()
+        assert b2.get(r.headers["location"]).status_code == 404
+        # deleted through one replica, gone for both; the zip leaves the store with it
+        assert b1.delete(f"/v1/campaigns/{cid}").status_code == 204
+        assert a1.get(f"/v1/campaigns/{cid}").status_code == 404
+    assert report["format"] == "millstab.diagnosis/1" and report["provenance"]["workers"][0].startswith("celery:")
+    store = RedisStore(broker)
+    assert store.get_blob(hashlib.sha256(blob).hexdigest()) is None
+    # neither replica wrote a campaign to its own folder
+    assert not list(c.tmp.glob("api-*-data/campaigns"))
