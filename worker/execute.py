@@ -344,9 +344,10 @@ def _resolve_blobs(store: Store, payload):
     return {**payload, "zip_base64": base64.b64encode(blob).decode("ascii")}
 
 
-def time_limit_problem(limit: float | None) -> dict:
-    return problem(504, "Time limit exceeded", f"the job ran longer than its limit of {limit} s",
-                   "/problems/time-limit")
+def time_limit_problem(limit: float) -> dict:
+    """The reason of a job stopped by its chunk time limit (``MILLSTAB_JOB_TIME_LIMIT_S``)."""
+    return problem(504, "Time limit exceeded", f"time limit of {float(limit):g} s exceeded: a chunk of the job ran longer "
+                   "than MILLSTAB_JOB_TIME_LIMIT_S and was stopped", "/problems/time-limit", time_limit_s=limit)
 
 
 def _plain(v):

@@ -17,14 +17,16 @@ single_thread_env()
 
 from celery.exceptions import SoftTimeLimitExceeded  # noqa: E402
 from celery.signals import worker_process_init  # noqa: E402
+from celery.worker.request import Request  # noqa: E402
 
+import json  # noqa: E402
 import logging  # noqa: E402
 import threading  # noqa: E402
 
 from .celery_app import TASK_RUN_UNIT, make_celery  # noqa: E402
 from .config import Settings  # noqa: E402
 from .logs import configure_from, get_logger, log_event  # noqa: E402
-from .store import TRANSIENT_ERRORS, Store, open_store  # noqa: E402, F401
+from .store import TRANSIENT_ERRORS, Store, Unit, open_store  # noqa: E402, F401
 
 settings = Settings()
 configure_from(settings)
@@ -67,9 +69,47 @@ def _beat() -> None:
         time.sleep(BEAT_S)
 
 
+class UnitRequest(Request):
+    """A ``run_unit`` task as the worker's main process sees it.
+
+    Celery's hard time limit kills a pool process whose kernel did not stop at the soft limit.
+    Left alone, the task would be delivered again and the job end, after
+    ``MILLSTAB_MAX_ATTEMPTS`` such kills, as a lost worker; instead the main process fails the
+    job with the time-limit problem before the kill, fenced by the dying process's claim.
+    """
+
+    def on_timeout(self, soft, timeout):
+        if not soft:
+            fail_at_hard_limit(str(self.args[0]), int(self.args[1]), self.worker_pid)
+        super().on_timeout(soft, timeout)
+
+
+def fail_at_hard_limit(job_id: str, idx: int, pid: int | None) -> bool:
+    """Fail job ``job_id`` with the time-limit problem if pool process ``pid`` still holds the
+    claim of its unit ``idx``; True if the job failed now."""
+    from .execute import time_limit_problem
+
+    claimant = f"celery:{socket.gethostname()}:{pid}"
+    store = open_store(settings)
+    try:
+        failed = store.fail_job(Unit(job_id, idx, "", "", 0, claimant), job_id,
+                                json.dumps(time_limit_problem(settings.job_time_limit_s)))
+    except TRANSIENT_ERRORS:
+        # the store is away: the task comes back, and the job ends by MILLSTAB_MAX_ATTEMPTS
+        log_event(log, "chunk.time_limit_unrecorded", logging.ERROR, exc_info=True, job_id=job_id, chunk=idx,
+                  worker=claimant)
+        return False
+    finally:
+        store.close()
+    log_event(log, "worker.killed", logging.ERROR, worker=claimant, job_id=job_id, chunk=idx,
+              reason="hard time limit", time_limit_s=settings.job_time_limit_s, job_failed=failed)
+    return failed
+
+
 @app.task(
     name=TASK_RUN_UNIT,
     bind=True,
+    Request=UnitRequest,
     # infrastructure errors (a locked or unreachable store) are retried with backoff;
     # invalid input and non-convergence are not: the job fails with its message
     autoretry_for=TRANSIENT_ERRORS,
@@ -95,7 +135,6 @@ def run_unit_task(self, job_id: str, idx: int) -> str:
         return run_unit(store, unit, settings.job_time_limit_s, max_attempts=settings.max_attempts)
     except SoftTimeLimitExceeded:
         from .execute import time_limit_problem
-        import json
 
         log_event(log, "chunk.time_limit", logging.WARNING, job_id=job_id, chunk=idx, worker=worker_id())
         store.fail_job(unit, job_id, json.dumps(time_limit_problem(settings.job_time_limit_s)))

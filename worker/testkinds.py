@@ -1,7 +1,7 @@
 """Job kinds that misbehave on purpose, for the fault tests of the service.
 
 ``crash`` kills its own worker process (a poison job); ``spin`` runs without ever reporting
-progress (a runaway kernel). Workers run them only with ``MILLSTAB_TEST_KINDS=true``
+progress or heeding an exception raised into it (a runaway kernel). Workers run them only with ``MILLSTAB_TEST_KINDS=true``
 (:func:`enable`); no API route submits them, so users cannot reach them.
 """
 
@@ -29,9 +29,14 @@ def crash(request: dict, progress=None):
 
 
 def spin(request: dict, progress=None):
-    """Never return and never call ``progress`` (sleeps in short steps, to spare the CPU)."""
+    """Never return and never call ``progress``, not even when an exception is raised into it (a
+    soft time limit): a compiled kernel that never gives control back behaves so. Only killing
+    its process stops it. (It sleeps in short steps, to spare the CPU.)"""
     while True:
-        time.sleep(0.05)
+        try:
+            time.sleep(0.05)
+        except Exception:  # noqa: BLE001 - a runaway kernel does not hear the soft limit
+            continue
 
 
 def enable() -> None:

@@ -51,6 +51,14 @@ def _problem(job) -> dict:
     return json.loads(job.error)
 
 
+def assert_time_limit(job, limit_s: float) -> None:
+    """The job failed with the time-limit problem, whose reason names the limit."""
+    err = _problem(job)
+    assert job.state == "failed" and err["type"] == "/problems/time-limit", job
+    assert err["detail"].startswith(f"time limit of {limit_s:g} s exceeded") and err["time_limit_s"] == limit_s
+    assert "MILLSTAB_JOB_TIME_LIMIT_S" in err["detail"]
+
+
 def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(cluster, tmp_path):
     c = cluster(None, workers=1, lease_s=2, max_attempts=2, job_time_limit_s=1.5, test_kinds="true")
     c.serve()
@@ -62,7 +70,7 @@ def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(c
         t0 = time.monotonic()
         spin = service.submit("local", "test_spin", {}).job
         job = _wait_state(service, spin.id, timeout=60)
-        assert job.state == "failed" and _problem(job)["type"] == "/problems/time-limit", job
+        assert_time_limit(job, 1.5)
         assert time.monotonic() - t0 >= 1.5
         # R9: a job that kills its worker: started max_attempts times, then failed with the reason
         crash = service.submit("local", "test_crash", {}).job
@@ -93,9 +101,13 @@ def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the
         assert _wait_state(service, probe.id, 90).state == "succeeded"  # the pool process is warm
         cache = _kernel_cache()
         assert cache
+        # R10: the kernel does not hear Celery's soft limit; the hard limit kills its pool process
         spin = service.submit("k", "test_spin", {}).job
-        job = _wait_state(service, spin.id, timeout=90)
-        assert job.state == "failed" and _problem(job)["type"] == "/problems/time-limit", job
+        t0 = time.monotonic()
+        job = _wait_state(service, spin.id, timeout=120)
+        assert_time_limit(job, 1.5)
+        assert time.monotonic() - t0 >= 1.5 + 30  # the hard limit: 30 s after the soft one
+        assert service.store.unit_rows(spin.id)[0]["attempts"] == 1  # not delivered again
         crash = service.submit("k", "test_crash", {}).job
         job = _wait_state(service, crash.id, timeout=120)
         err = _problem(job)
@@ -103,8 +115,10 @@ def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the
         assert err["attempts"] == 2
     finally:
         service.close()
+    log = w1.log.read_text()
+    assert '"event": "worker.killed"' in log and '"reason": "hard time limit"' in log
     # R14: the pool processes Celery started after each crash loaded the kernels from the cache
-    assert w1.log.read_text().count('"event": "worker.started"') >= 3
+    assert log.count('"event": "worker.started"') >= 3
     assert _kernel_cache() == cache
 
 
