@@ -24,9 +24,8 @@ services:
       MILLSTAB_DATA_DIR: /data
     ports:
       - "127.0.0.1:8000:8000"
-    volumes:
-      # uploaded campaigns (the job store is in Redis)
-      - millstab-data:/data
+    # no volume: jobs, API keys and uploaded campaigns are all in the job store (Redis), so API
+    # replicas share them
     depends_on:
       redis:
         condition: service_healthy
@@ -70,5 +69,4 @@ configs:
 
 volumes:
   redis-data:
-  millstab-data:
   prometheus-data:

@@ -50,10 +50,9 @@ def test_environment_names_real_settings_and_shares_the_store(compose):
     assert resolved["api"].broker_url.startswith("redis://redis:")
     assert resolved["api"].resolved_store_url == resolved["worker"].resolved_store_url
     assert resolved["api"].resolved_store_url.startswith("redis://redis:")
-    assert "volumes" not in worker  # a worker needs nothing but Redis: it may run on any machine
-    # the API keeps uploaded campaigns in its data folder, on a named volume
-    data = api["environment"]["MILLSTAB_DATA_DIR"]
-    assert {v.split(":")[0] for v in api["volumes"] if v.split(":")[1] == data} <= set(compose["volumes"])
+    # a worker needs nothing but Redis: it may run on any machine; the API keeps its campaigns in
+    # the job store too, so its replicas share them
+    assert "volumes" not in worker and "volumes" not in api
     redis_cmd = compose["services"]["redis"]["command"]
     assert redis_cmd[redis_cmd.index("--appendonly") + 1] == "yes"
 

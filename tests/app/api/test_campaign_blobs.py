@@ -61,3 +61,29 @@ def test_campaigns_of_an_earlier_version_move_from_the_data_folder_into_the_job_
         assert import_legacy_campaigns(folder, store) == 0
     finally:
         store.close()
+
+
+async def test_a_store_unavailable_at_upload_is_503_and_stores_nothing(tmp_path, monkeypatch):
+    import sqlite3
+
+    app = create_app(ApiSettings(data_dir=tmp_path / "data"))
+    store = app.state.service.store
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(SEED, "campaign.json")
+
+    def locked(meta, data):  # what SQLite raises when another writer holds the file past the timeout
+        raise sqlite3.OperationalError("database is locked")
+
+    try:
+        transport = httpx.ASGITransport(app=app, client=("127.0.0.1", 1))
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            with monkeypatch.context() as m:
+                m.setattr(store, "put_campaign", locked)
+                r = await c.post("/v1/campaigns", content=buf.getvalue(), headers={"content-type": "application/zip"})
+            assert r.status_code == 503 and int(r.headers["retry-after"]) > 0, r.text
+            assert r.json()["type"] == "/problems/unavailable" and "nothing was stored" in r.json()["detail"]
+            assert (await c.get("/v1/campaigns")).json()["items"] == []
+        assert store._conn().execute("SELECT COUNT(*) FROM blobs").fetchone()[0] == 0
+    finally:
+        app.state.service.close()
