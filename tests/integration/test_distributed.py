@@ -110,7 +110,7 @@ def _in_group(pid: int, pgid: int) -> bool:
 
 def test_simulation_and_identification_run_on_a_worker_that_shares_no_folder(cluster, redis_url):
     """A short simulation and an identification of an uploaded campaign, run by a worker whose
-    data folder is its own (the campaign travels in the job, the state in Redis)."""
+    data folder is its own (the campaign's zip and the state are in Redis)."""
     import io
     import zipfile
     from pathlib import Path
