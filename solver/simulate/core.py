@@ -1,9 +1,12 @@
 """The coupled time-domain milling simulation (seed paper, section 3).
 
-:func:`simulate_cut` sets up the angular surface memory, the modal step matrices and the output
-buffers, runs :func:`solver.kernels.simulate.simulate_steps` in chunks (so that progress
-is reported and a run can be cancelled), applies the sensor model and computes the chatter
-indicators. See the kernel module for the model and its conventions.
+:func:`simulate_cut` runs in named steps: the force law and heat balance (:func:`force_law`), the
+coupled modes (:func:`structure`), the angle bins, internal step and output sampling
+(:func:`time_grid`), the initial surface and output buffers (:func:`memory`), the kernel
+:func:`solver.kernels.simulate.simulate_steps` run in chunks so that progress is reported and a
+run can be cancelled (:func:`run_kernel`), and the result: decimation, the sensor chain and the
+chatter indicators (:func:`assemble_result`). See the kernel module for the model and its
+conventions.
 """
 
 from __future__ import annotations
@@ -265,6 +268,489 @@ def _check(name: str, value: float, ok: bool, expected: str) -> None:
         raise InvalidInputError(name, value, expected)
 
 
+@dataclass(frozen=True)
+class ForceLaw:
+    """The cutting law and the heat balance as the kernel takes them (SI).
+
+    Parameters
+    ----------
+    coef : ndarray, shape (6,)
+        K_t, K_r, K_a [N/m^2], K_te, K_re, K_ae [N/m].
+    temp_c, temp_b : float
+        Temperature law (c T)^(-b) of the seed paper's eq. (9); b = 0 without one.
+    process_damping : float
+        Process damping coefficient [N/m].
+    cutting_speed : float
+        Cutting speed R Omega [m/s].
+    preheat : float
+        Workpiece temperature before the cut [degC].
+    heat_fraction, heat_capacity, conductance : float
+        Lumped heat balance (:class:`ThermalModel`); a zero fraction keeps the preheat temperature.
+    """
+
+    coef: np.ndarray
+    temp_c: float
+    temp_b: float
+    process_damping: float
+    cutting_speed: float
+    preheat: float
+    heat_fraction: float
+    heat_capacity: float
+    conductance: float
+
+
+@dataclass(frozen=True)
+class Structure:
+    """The modes the cut couples: the machine's (tool side) and the workpiece's.
+
+    Parameters
+    ----------
+    modes : ModalSet
+        Machine modes, then workpiece modes.
+    side : ndarray, shape (n,)
+        +1 for a tool mode, -1 for a workpiece mode.
+    """
+
+    modes: ModalSet
+    side: np.ndarray
+
+    @property
+    def highest_freq(self) -> float:
+        """Highest natural frequency [Hz] (0 without modes)."""
+        return float(self.modes.omega_n.max()) / (2 * np.pi) if self.modes.count else 0.0
+
+
+@dataclass(frozen=True)
+class TimeGrid:
+    """Angle bins, internal step, axial slices, output sampling and feed of one run (SI).
+
+    Parameters
+    ----------
+    omega, spindle_freq, tooth_freq : float
+        Spindle speed [rad/s], spindle and tooth frequency [Hz].
+    radius : float
+        Tool radius [m].
+    steps_per_rev : int
+        Angle bins (internal steps) per revolution S.
+    dtheta, dt : float
+        Bin [rad] and internal step [s].
+    n_steps : int
+        Internal steps of the run.
+    duration : float
+        Length of the run [s].
+    sample_rate : float
+        Output rate [Hz].
+    n_out, over, n_fine : int
+        Output samples, oversampling of the recorded force before the anti-aliasing decimation,
+        and recorded (fine) samples.
+    ramp_time : float
+        Time over which the feed builds up [s].
+    steady0 : int
+        First output sample after the ramp.
+    feed_speed : float
+        Feed speed after the ramp [m/s].
+    flute_offset : ndarray of int64, shape (nf,)
+        Angular position of each flute in bins.
+    flute_radius : ndarray, shape (nf,)
+        Edge radius of each flute, runout included [m].
+    uniform : bool
+        Even pitch and no runout: the forcing period is the tooth period.
+    period_steps : int
+        Steps per forcing period.
+    slices : int
+        Axial slices nz.
+    slice_width : float
+        Slice thickness [m].
+    slice_z : ndarray, shape (nz,)
+        Height of each slice above the tool tip [m].
+    window, sinphi, cosphi : ndarray, shape (nz, S)
+        Share of each bin inside the immersion, and the sine and cosine of its angle.
+    entry, exit : float
+        Immersion angles [rad].
+    """
+
+    omega: float
+    spindle_freq: float
+    tooth_freq: float
+    radius: float
+    steps_per_rev: int
+    dtheta: float
+    dt: float
+    n_steps: int
+    duration: float
+    sample_rate: float
+    n_out: int
+    over: int
+    n_fine: int
+    ramp_time: float
+    steady0: int
+    feed_speed: float
+    flute_offset: np.ndarray
+    flute_radius: np.ndarray
+    uniform: bool
+    period_steps: int
+    slices: int
+    slice_width: float
+    slice_z: np.ndarray
+    window: np.ndarray
+    sinphi: np.ndarray
+    cosphi: np.ndarray
+    entry: float
+    exit: float
+
+
+@dataclass
+class Memory:
+    """Everything the kernel carries from one step to the next, and the output buffers.
+
+    ``surf`` is the angular surface memory (the delay history of the chip), ``z`` the modal
+    displacements and velocities, ``state`` the temperature, the current force and the last
+    output values, ``ymin``/``ymax``/``tipx``/``tipy`` the dexel walls and the edge tips.
+    """
+
+    surf: np.ndarray
+    z: np.ndarray
+    state: np.ndarray
+    dexel_on: bool
+    x0: float
+    dx: float
+    ymin: np.ndarray
+    ymax: np.ndarray
+    tipx: np.ndarray
+    tipy: np.ndarray
+    out_force: np.ndarray
+    out_tool: np.ndarray
+    out_wp: np.ndarray
+    out_chip: np.ndarray
+    out_temp: np.ndarray
+    out_idx: np.ndarray
+    once: np.ndarray
+
+
+@dataclass(frozen=True)
+class KernelRun:
+    """What the kernel produced: the valid recorded samples and once-per-period points."""
+
+    n_fine: int
+    once: np.ndarray
+    diverged_at: float | None
+
+
+def _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, axial_slices,
+              steps_per_tooth, ramp_revolutions, thermal) -> None:
+    """Raise :class:`InvalidInputError` naming the first argument out of range."""
+    cut = system.cut
+    if cut is None:
+        raise InvalidInputError("operation", None, "an operation (the cut)")
+    _check("spindle_speed", spindle_speed, math.isfinite(spindle_speed) and spindle_speed > 0, "> 0 rad/s")
+    _check("axial_depth", depth, math.isfinite(depth) and depth > 0, "> 0 m")
+    _check("revolutions", revolutions, int(revolutions) == revolutions and revolutions >= 1, "an integer >= 1")
+    _check("sample_rate", sample_rate, math.isfinite(sample_rate) and sample_rate > 0, "> 0 Hz")
+    _check("surface_model", surface, surface in ("dexel", "angular"), '"dexel" or "angular"')
+    if axial_slices is not None:
+        _check("axial_slices", axial_slices, int(axial_slices) == axial_slices and 1 <= axial_slices <= 1000,
+               "an integer in [1, 1000]")
+    if steps_per_tooth is not None:
+        _check("steps_per_tooth", steps_per_tooth, int(steps_per_tooth) == steps_per_tooth and steps_per_tooth >= 4,
+               "an integer >= 4")
+    if ramp_revolutions is not None:
+        _check("ramp_revolutions", ramp_revolutions,
+               math.isfinite(ramp_revolutions) and 0 <= ramp_revolutions < revolutions,
+               f"in [0, revolutions = {revolutions})")
+    law = system.law
+    T0 = float(cut.temperature)
+    if law.temp_b is not None and law.temp_c is not None and law.temp_c * T0 <= 0:
+        raise InvalidInputError("workpiece_temperature", T0, "> 0 degC with a temperature law")
+    if thermal is not None:
+        _check("thermal.heat_fraction", thermal.heat_fraction, 0 <= thermal.heat_fraction <= 1, "in [0, 1]")
+        _check("thermal.heat_capacity", thermal.heat_capacity, thermal.heat_capacity > 0, "> 0 J/K")
+        _check("thermal.conductance", thermal.conductance, thermal.conductance >= 0, ">= 0 W/K")
+
+
+def force_law(system: MillingSystem, spindle_speed: float, thermal: ThermalModel | None) -> ForceLaw:
+    """The cutting law, process damping and heat balance of a system at a spindle speed [rad/s]."""
+    law = system.law
+    has_law = law.temp_b is not None and law.temp_c is not None and law.temp_b > 0
+    eta, heat_cap, cond = (0.0, 1.0, 0.0) if thermal is None else (
+        float(thermal.heat_fraction), float(thermal.heat_capacity), float(thermal.conductance))
+    return ForceLaw(
+        coef=np.array([law.K_t, law.K_r, law.K_a, law.K_te, law.K_re, law.K_ae], dtype=float),
+        temp_c=float(law.temp_c) if has_law else 1.0,
+        temp_b=float(law.temp_b) if has_law else 0.0,
+        process_damping=float(law.process_damping or 0.0),
+        cutting_speed=0.5 * system.tool.diameter * float(spindle_speed),
+        preheat=float(system.cut.temperature),
+        heat_fraction=eta, heat_capacity=heat_cap, conductance=cond,
+    )
+
+
+def structure(machine: ModalSet, workpiece: ModalSet | None) -> Structure:
+    """The coupled modes: the machine's (tool side) then the workpiece's."""
+    wp = workpiece if workpiece is not None else ModalSet.concatenate()
+    return Structure(modes=ModalSet.concatenate(machine, wp),
+                     side=np.concatenate([np.ones(machine.count), -np.ones(wp.count)]))
+
+
+def time_grid(
+    system: MillingSystem,
+    spindle_speed: float,
+    depth: float,
+    revolutions: int,
+    sample_rate: float,
+    highest_freq: float,
+    steps_per_tooth: int | None,
+    axial_slices: int | None,
+    ramp_revolutions: float | None,
+) -> TimeGrid:
+    """The angle bins, internal step, slices and output sampling of a run.
+
+    ``highest_freq`` [Hz] is that of the highest mode the run meets: the default step resolves
+    it with :data:`STEPS_PER_MODE_PERIOD` steps per period, and the immersion window with at
+    least :data:`MIN_STEPS_PER_REV` bins per revolution.
+    """
+    tool, cut = system.tool, system.cut
+    nf = tool.flutes
+    R = 0.5 * tool.diameter
+    omega = float(spindle_speed)
+    spindle_freq = omega / (2 * np.pi)
+    tooth_freq = nf * spindle_freq
+    if steps_per_tooth is None:
+        steps_per_tooth = max(math.ceil(MIN_STEPS_PER_REV / nf),
+                              math.ceil(STEPS_PER_MODE_PERIOD * highest_freq / tooth_freq))
+    S = int(steps_per_tooth) * nf
+    dtheta = 2 * np.pi / S
+    dt = dtheta / omega
+    n_steps = int(revolutions) * S
+    if n_steps > MAX_STEPS:
+        raise InvalidInputError("revolutions", revolutions,
+                                f"at most {MAX_STEPS // S} revolutions with {S} steps per revolution")
+    duration = n_steps * dt
+    n_out = int(math.floor(duration * sample_rate + 1e-9)) + 1
+    # forces are recorded at `over` times the output rate and low-passed before decimation, as an
+    # acquisition board's anti-aliasing filter does: the harmonics of an interrupted cut reach far
+    # above the Nyquist frequency and would fold onto non-harmonic (chatter) frequencies
+    over = max(1, math.ceil(1.0 / (dt * sample_rate)))
+    n_fine = int(math.floor(duration * sample_rate * over + 1e-9)) + 1
+    if n_fine > MAX_SAMPLES:
+        raise InvalidInputError("sample_rate", sample_rate, f"at most {MAX_SAMPLES} samples per run")
+    ramp_revs = 0.1 * revolutions if ramp_revolutions is None else float(ramp_revolutions)
+    ramp_t = ramp_revs * 2 * np.pi / omega
+    steady0 = int(math.ceil(ramp_t * sample_rate))
+    if n_out - steady0 < 64:
+        raise InvalidInputError("revolutions", revolutions,
+                                "enough revolutions for 64 output samples after the feed ramp")
+
+    # flutes: position in bins (uneven pitch rounded to the step), edge radius with runout;
+    # flute j lags flute 1 by flute_angles[j] (it cuts pitch[j-1] / Omega after flute j-1); the
+    # runout angle is measured in the same sense, so flute_radius needs no sign change
+    angles = tool.flute_angles
+    flute_offset = np.rint(-angles / dtheta).astype(np.int64) % S
+    flute_radius = R + tool.runout * np.cos(angles - tool.runout_angle)
+    uniform = tool.uniform_pitch and tool.runout == 0.0
+
+    # axial slices and the angle of every bin of every slice (helix lag psi = z tan(beta) / R)
+    if axial_slices is None:
+        lag = depth * math.tan(tool.helix) / R
+        axial_slices = 1 if lag == 0 else int(min(64, max(2, math.ceil(lag / SLICE_LAG))))
+    nz = int(axial_slices)
+    db = depth / nz
+    zc = (np.arange(nz) + 0.5) * db
+    psi = zc * math.tan(tool.helix) / R
+    phi = np.mod(np.arange(S)[None, :] * dtheta - psi[:, None], 2 * np.pi)
+    entry, exit_ = cut.immersion_angles(tool.diameter)
+    return TimeGrid(
+        omega=omega, spindle_freq=spindle_freq, tooth_freq=tooth_freq, radius=R, steps_per_rev=S,
+        dtheta=dtheta, dt=dt, n_steps=n_steps, duration=duration, sample_rate=float(sample_rate),
+        n_out=n_out, over=over, n_fine=n_fine, ramp_time=ramp_t, steady0=steady0,
+        feed_speed=cut.feed_per_tooth * tooth_freq, flute_offset=flute_offset, flute_radius=flute_radius,
+        uniform=uniform, period_steps=S // nf if uniform else S, slices=nz, slice_width=db, slice_z=zc,
+        window=np.ascontiguousarray(_window_weights(phi, dtheta, entry, exit_)),
+        sinphi=np.ascontiguousarray(np.sin(phi)), cosphi=np.ascontiguousarray(np.cos(phi)),
+        entry=entry, exit=exit_,
+    )
+
+
+def memory(grid: TimeGrid, system: MillingSystem, n_modes: int, surface: str) -> Memory:
+    """The initial state and the output buffers of a run.
+
+    The initial surface is the last pass before t = 0, made by the previous flute on a rigid
+    path; the modes start at rest.
+    """
+    S, dt, nf, nz = grid.steps_per_rev, grid.dt, system.tool.flutes, grid.slices
+    feed_v, ramp_t, R = grid.feed_speed, grid.ramp_time, grid.radius
+    flute_offset = grid.flute_offset
+    arrival = (np.arange(S)[:, None] - flute_offset[None, :]) % S  # (S, nf) first arrival step
+    last = np.argmax(arrival, axis=1)
+    t_prev = (arrival[np.arange(S), last] - S) * dt
+    cx_prev = np.array([kern.feed_position(t, feed_v, ramp_t) for t in t_prev]) if ramp_t > 0 else feed_v * t_prev
+    surf = np.ascontiguousarray(grid.flute_radius[last][None, :] + cx_prev[None, :] * grid.sinphi)
+
+    dexel_on = surface == "dexel"
+    x_end = kern.feed_position(grid.duration, feed_v, ramp_t)
+    if dexel_on:
+        dx = system.cut.feed_per_tooth / DEXEL_PER_FEED
+        x0 = -0.5 * R
+        nd = int(math.ceil((x_end + R - x0) / dx)) + 1
+        if nd > MAX_DEXELS:
+            dx = (x_end + R - x0) / (MAX_DEXELS - 1)
+            nd = MAX_DEXELS
+    else:
+        dx, x0, nd = 1.0, 0.0, 1
+
+    state = np.zeros(5 + 10 + nf)
+    state[0] = float(system.cut.temperature)
+    n_fine = grid.n_fine
+    return Memory(
+        surf=surf, z=np.zeros((n_modes, 2)), state=state, dexel_on=dexel_on, x0=x0, dx=dx,
+        ymin=np.full((nz, nd), np.inf), ymax=np.full((nz, nd), -np.inf),
+        tipx=np.zeros((nz, nf)), tipy=np.zeros((nz, nf)),
+        out_force=np.zeros((n_fine, 3)), out_tool=np.zeros((n_fine, 3)), out_wp=np.zeros((n_fine, 3)),
+        out_chip=np.zeros((n_fine, nf)), out_temp=np.zeros(n_fine), out_idx=np.zeros(1, dtype=np.int64),
+        once=np.zeros((grid.n_steps // grid.period_steps + 1, 3)),
+    )
+
+
+def run_kernel(
+    grid: TimeGrid,
+    law: ForceLaw,
+    structure: Structure,
+    mem: Memory,
+    n_start: int = 0,
+    n_stop: int | None = None,
+    progress: Progress | None = None,
+) -> KernelRun | None:
+    """Advance the cut over steps [n_start, n_stop) with one set of modes, in chunks.
+
+    The state carries over in ``mem``, so consecutive calls (with the same or other modes) make
+    one run. Returns None while the response stays bounded, else where it diverged.
+    """
+    n_stop = grid.n_steps if n_stop is None else n_stop
+    modes, side = structure.modes, structure.side
+    Phi, G0, G1 = modal_step(modes, grid.dt)
+    mdir = np.ascontiguousarray(modes.direction, dtype=float).reshape(modes.count, 3)
+    S, dt = grid.steps_per_rev, grid.dt
+    out_dt = 1.0 / (grid.sample_rate * grid.over)
+    chunk = max(20_000, grid.n_steps // 50)
+    bound = DIVERGENCE_RADII * grid.radius
+    n0 = n_start
+    while n0 < n_stop:
+        n1 = min(n_stop, n0 + chunk)
+        k0 = int(mem.out_idx[0])
+        status = kern.simulate_steps(
+            n0, n1, dt, S, grid.flute_offset, grid.flute_radius, grid.sinphi, grid.cosphi, grid.window,
+            mem.surf, grid.slice_width, law.coef,
+            law.temp_c, law.temp_b, law.process_damping, law.cutting_speed, grid.feed_speed, grid.ramp_time,
+            Phi, G0, G1, mdir, side,
+            law.preheat, law.heat_fraction, law.heat_capacity, law.conductance,
+            mem.z, mem.state,
+            mem.dexel_on, mem.x0, mem.dx, mem.ymin, mem.ymax, mem.tipx, mem.tipy,
+            out_dt, mem.out_force, mem.out_tool, mem.out_wp, mem.out_chip, mem.out_temp, mem.out_idx,
+            grid.period_steps, mem.once,
+        )
+        k1 = int(mem.out_idx[0])
+        first_bad = _first_unbounded(mem.out_tool[k0:k1] - mem.out_wp[k0:k1], bound)
+        if status != kern.OK or first_bad is not None:
+            # keep the record up to the last sample within the bound; the kernel stops at the
+            # first non-finite state, whose sample it has not written
+            n_fine = k0 + (first_bad if first_bad is not None else k1 - k0)
+            diverged_at = n_fine / (grid.sample_rate * grid.over)
+            n_valid_periods = min(mem.once.shape[0], int(diverged_at / (grid.period_steps * dt)) + 1)
+            return KernelRun(n_fine=n_fine, once=mem.once[:n_valid_periods], diverged_at=diverged_at)
+        n0 = n1
+        if progress is not None:
+            progress(0.95 * n0 / grid.n_steps)
+    return None
+
+
+@dataclass(frozen=True)
+class Record:
+    """The output signals at the output rate (the force low-passed before decimation)."""
+
+    n_out: int
+    steady0: int
+    force: np.ndarray
+    tool: np.ndarray
+    workpiece: np.ndarray
+    chip: np.ndarray
+    temperature: np.ndarray
+
+
+def decimate(grid: TimeGrid, mem: Memory, n_fine: int, diverged: bool) -> Record:
+    """The recorded signals at the output rate."""
+    over, steady0 = grid.over, grid.steady0
+    if over > 1 and (not diverged or n_fine > DECIMATE_MIN * over):
+        force = sps.decimate(mem.out_force[:n_fine], over, ftype="fir", axis=0, zero_phase=True)
+    else:
+        force = mem.out_force[:n_fine:over]
+    n_out = min(grid.n_out, force.shape[0], -(-n_fine // over))
+    force = np.ascontiguousarray(force[:n_out])
+    # displacement, chip and temperature are smooth or must stay non-negative: point-sampled
+    if n_out - steady0 < 64:
+        steady0 = 0  # a diverged run that stopped during the feed ramp: judge all of it
+    return Record(
+        n_out=n_out, steady0=steady0, force=force,
+        tool=mem.out_tool[:n_fine:over][:n_out], workpiece=mem.out_wp[:n_fine:over][:n_out],
+        chip=mem.out_chip[:n_fine:over][:n_out], temperature=mem.out_temp[:n_fine:over][:n_out],
+    )
+
+
+def record_sensor(record: Record, sample_rate: float, sensor: SensorModel | None) -> np.ndarray:
+    """The force as the sensor chain records it (the true force without a sensor)."""
+    return record.force if sensor is None else apply_sensor(record.force, sample_rate, sensor)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The chatter indicators of a record."""
+
+    stable: bool
+    spectrum: object
+    growth: object
+    chatter_freq: float
+
+
+def judge(grid: TimeGrid, recorded: np.ndarray, record: Record, once: np.ndarray, feed_per_tooth: float,
+          diverged: bool) -> Verdict:
+    """Ratio criterion, once-per-period growth and the chatter frequency of a record."""
+    steady0 = record.steady0
+    forcing = grid.spindle_freq if not grid.uniform else grid.tooth_freq
+    spec_ind = spectrum_indicators(recorded[steady0:, :2], grid.sample_rate, grid.tooth_freq, forcing)
+    first_period = int(math.ceil(grid.ramp_time / (grid.period_steps * grid.dt))) if not diverged else 0
+    grow = growth_indicator(once[first_period:, :2], CONVERGED_FRACTION * feed_per_tooth)
+    growing = grow.growth > GROWTH_THRESHOLD and grow.late_rms > grow.floor
+    stable = bool(spec_ind.ratio <= 0.10 and not growing and not diverged)
+    rel = record.tool[steady0:, :2] - record.workpiece[steady0:, :2]
+    if growing and spec_ind.ratio <= 0.10:
+        rel = rel[rel.shape[0] // 2 :]  # growing chatter: judge where it has grown
+    vib_freq = vibration_chatter_freq(rel, grid.sample_rate, grid.tooth_freq, forcing)
+    if not math.isfinite(vib_freq) and diverged:
+        vib_freq = spec_ind.chatter_freq
+    return Verdict(stable=stable, spectrum=spec_ind, growth=grow, chatter_freq=vib_freq)
+
+
+def machined_surface(grid: TimeGrid, mem: Memory) -> DexelSurface:
+    """The finished walls of the dexel model: only dexels that a flute passed over at phi = 0 or
+    pi during the run hold a finished wall."""
+    rev = 2 * np.pi / grid.omega
+    feed_v, ramp_t = grid.feed_speed, grid.ramp_time
+    x_range = (kern.feed_position(rev, feed_v, ramp_t), kern.feed_position(grid.duration - 2 * rev, feed_v, ramp_t))
+    entry, exit_ = grid.entry, grid.exit
+    return _walls(mem.ymin, mem.ymax, mem.x0, mem.dx, grid.slice_z, grid.radius, x_range, window_has=(
+        bool(grid.window.any() and _in_window(np.pi, entry, exit_)),
+        bool(_in_window(0.0, entry, exit_) or _in_window(2 * np.pi, entry, exit_))))
+
+
+def divergence_note(grid: TimeGrid, diverged_at: float, depth: float) -> str:
+    """Why a diverged run stopped, in words (and logged)."""
+    bound = DIVERGENCE_RADII * grid.radius
+    _log.info("simulation diverged", extra={"diverged_at_s": diverged_at, "duration_s": grid.duration,
+                                            "axial_depth_m": float(depth)})
+    return (f"the simulated response diverged: the relative tool-workpiece displacement grew "
+            f"past {DIVERGENCE_RADII:g} tool radius ({bound * 1e3:g} mm) at t = "
+            f"{diverged_at:.6g} s of {grid.duration:.6g} s; the record stops there and no surface is "
+            f"given. The cut is far beyond its stability limit.")
+
+
 def simulate_cut(
     system: MillingSystem,
     spindle_speed: float,
@@ -320,240 +806,51 @@ def simulate_cut(
     SimulationResult
     """
     t_start = time.perf_counter()
-    cut = system.cut
-    if cut is None:
-        raise InvalidInputError("operation", None, "an operation (the cut)")
-    _check("spindle_speed", spindle_speed, math.isfinite(spindle_speed) and spindle_speed > 0, "> 0 rad/s")
-    _check("axial_depth", depth, math.isfinite(depth) and depth > 0, "> 0 m")
-    _check("revolutions", revolutions, int(revolutions) == revolutions and revolutions >= 1, "an integer >= 1")
-    _check("sample_rate", sample_rate, math.isfinite(sample_rate) and sample_rate > 0, "> 0 Hz")
-    _check("surface_model", surface, surface in ("dexel", "angular"), '"dexel" or "angular"')
-    if axial_slices is not None:
-        _check("axial_slices", axial_slices, int(axial_slices) == axial_slices and 1 <= axial_slices <= 1000,
-               "an integer in [1, 1000]")
-    if steps_per_tooth is not None:
-        _check("steps_per_tooth", steps_per_tooth, int(steps_per_tooth) == steps_per_tooth and steps_per_tooth >= 4,
-               "an integer >= 4")
-    if ramp_revolutions is not None:
-        _check("ramp_revolutions", ramp_revolutions,
-               math.isfinite(ramp_revolutions) and 0 <= ramp_revolutions < revolutions,
-               f"in [0, revolutions = {revolutions})")
-    tool, law = system.tool, system.law
-    T0 = float(cut.temperature)
-    if law.temp_b is not None and law.temp_c is not None and law.temp_c * T0 <= 0:
-        raise InvalidInputError("workpiece_temperature", T0, "> 0 degC with a temperature law")
-    if thermal is not None:
-        _check("thermal.heat_fraction", thermal.heat_fraction, 0 <= thermal.heat_fraction <= 1, "in [0, 1]")
-        _check("thermal.heat_capacity", thermal.heat_capacity, thermal.heat_capacity > 0, "> 0 J/K")
-        _check("thermal.conductance", thermal.conductance, thermal.conductance >= 0, ">= 0 W/K")
+    _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, axial_slices,
+              steps_per_tooth, ramp_revolutions, thermal)
+    law = force_law(system, spindle_speed, thermal)
+    modes = structure(system.machine, system.workpiece)
+    grid = time_grid(system, spindle_speed, depth, revolutions, sample_rate, modes.highest_freq,
+                     steps_per_tooth, axial_slices, ramp_revolutions)
+    mem = memory(grid, system, modes.modes.count, surface)
+    run = run_kernel(grid, law, modes, mem, progress=progress)
+    if run is None:
+        run = KernelRun(n_fine=int(mem.out_idx[0]), once=mem.once, diverged_at=None)
+    return assemble_result(grid, mem, run, system, depth, sensor, t_start, progress)
 
-    nf = tool.flutes
-    R = 0.5 * tool.diameter
-    omega = float(spindle_speed)
-    spindle_freq = omega / (2 * np.pi)
-    tooth_freq = nf * spindle_freq
-    machine = system.machine
-    wp = system.workpiece if system.workpiece is not None else ModalSet.concatenate()
-    modes = ModalSet.concatenate(machine, wp)
-    side = np.concatenate([np.ones(machine.count), -np.ones(wp.count)])
 
-    # ---- time step: fine for the highest mode and for the immersion window
-    if steps_per_tooth is None:
-        f_max = float(modes.omega_n.max()) / (2 * np.pi) if modes.count else 0.0
-        steps_per_tooth = max(math.ceil(MIN_STEPS_PER_REV / nf),
-                              math.ceil(STEPS_PER_MODE_PERIOD * f_max / tooth_freq))
-    S = int(steps_per_tooth) * nf
-    dtheta = 2 * np.pi / S
-    dt = dtheta / omega
-    n_steps = int(revolutions) * S
-    if n_steps > MAX_STEPS:
-        raise InvalidInputError("revolutions", revolutions,
-                                f"at most {MAX_STEPS // S} revolutions with {S} steps per revolution")
-    duration = n_steps * dt
-    n_out = int(math.floor(duration * sample_rate + 1e-9)) + 1
-    # forces are recorded at `over` times the output rate and low-passed before decimation, as an
-    # acquisition board's anti-aliasing filter does: the harmonics of an interrupted cut reach far
-    # above the Nyquist frequency and would fold onto non-harmonic (chatter) frequencies
-    over = max(1, math.ceil(1.0 / (dt * sample_rate)))
-    n_fine = int(math.floor(duration * sample_rate * over + 1e-9)) + 1
-    if n_fine > MAX_SAMPLES:
-        raise InvalidInputError("sample_rate", sample_rate, f"at most {MAX_SAMPLES} samples per run")
-    ramp_revs = 0.1 * revolutions if ramp_revolutions is None else float(ramp_revolutions)
-    ramp_t = ramp_revs * 2 * np.pi / omega
-    steady0 = int(math.ceil(ramp_t * sample_rate))
-    if n_out - steady0 < 64:
-        raise InvalidInputError("revolutions", revolutions,
-                                "enough revolutions for 64 output samples after the feed ramp")
-
-    # ---- flutes: position in bins (uneven pitch rounded to the step), edge radius with runout
-    # flute j lags flute 1 by flute_angles[j] (it cuts pitch[j-1] / Omega after flute j-1); the
-    # runout angle is measured in the same sense, so flute_radius needs no sign change
-    angles = tool.flute_angles
-    flute_offset = np.rint(-angles / dtheta).astype(np.int64) % S
-    flute_radius = R + tool.runout * np.cos(angles - tool.runout_angle)
-    uniform = tool.uniform_pitch and tool.runout == 0.0
-    period_steps = S // nf if uniform else S
-
-    # ---- axial slices and the angle of every bin of every slice (helix lag psi = z tan(beta) / R)
-    if axial_slices is None:
-        lag = depth * math.tan(tool.helix) / R
-        axial_slices = 1 if lag == 0 else int(min(64, max(2, math.ceil(lag / SLICE_LAG))))
-    nz = int(axial_slices)
-    db = depth / nz
-    zc = (np.arange(nz) + 0.5) * db
-    psi = zc * math.tan(tool.helix) / R
-    phi = np.mod(np.arange(S)[None, :] * dtheta - psi[:, None], 2 * np.pi)
-    entry, exit_ = cut.immersion_angles(tool.diameter)
-    window = np.ascontiguousarray(_window_weights(phi, dtheta, entry, exit_))
-    sinphi = np.ascontiguousarray(np.sin(phi))
-    cosphi = np.ascontiguousarray(np.cos(phi))
-
-    # ---- initial surface: the last pass before t = 0 made by the previous flute on a rigid path
-    feed_v = cut.feed_per_tooth * tooth_freq
-    arrival = (np.arange(S)[:, None] - flute_offset[None, :]) % S  # (S, nf) first arrival step
-    last = np.argmax(arrival, axis=1)
-    t_prev = (arrival[np.arange(S), last] - S) * dt
-    cx_prev = np.array([kern.feed_position(t, feed_v, ramp_t) for t in t_prev]) if ramp_t > 0 else feed_v * t_prev
-    surf = np.ascontiguousarray(flute_radius[last][None, :] + cx_prev[None, :] * sinphi)
-
-    # ---- modes
-    Phi, G0, G1 = modal_step(modes, dt)
-    mdir = np.ascontiguousarray(modes.direction, dtype=float).reshape(modes.count, 3)
-    z = np.zeros((modes.count, 2))
-
-    # ---- law, thermal
-    coef = np.array([law.K_t, law.K_r, law.K_a, law.K_te, law.K_re, law.K_ae], dtype=float)
-    has_law = law.temp_b is not None and law.temp_c is not None and law.temp_b > 0
-    temp_c = float(law.temp_c) if has_law else 1.0
-    temp_b = float(law.temp_b) if has_law else 0.0
-    pd = float(law.process_damping or 0.0)
-    v_cut = R * omega
-    eta, heat_cap, cond = (0.0, 1.0, 0.0) if thermal is None else (
-        float(thermal.heat_fraction), float(thermal.heat_capacity), float(thermal.conductance))
-
-    # ---- dexel walls
-    dexel_on = surface == "dexel"
-    x_end = kern.feed_position(duration, feed_v, ramp_t)
-    if dexel_on:
-        dx = cut.feed_per_tooth / DEXEL_PER_FEED
-        x0 = -0.5 * R
-        nd = int(math.ceil((x_end + R - x0) / dx)) + 1
-        if nd > MAX_DEXELS:
-            dx = (x_end + R - x0) / (MAX_DEXELS - 1)
-            nd = MAX_DEXELS
-    else:
-        dx, x0, nd = 1.0, 0.0, 1
-    ymin = np.full((nz, nd), np.inf)
-    ymax = np.full((nz, nd), -np.inf)
-    tipx = np.zeros((nz, nf))
-    tipy = np.zeros((nz, nf))
-
-    # ---- outputs
-    state = np.zeros(5 + 10 + nf)
-    state[0] = T0
-    out_force = np.zeros((n_fine, 3))
-    out_tool = np.zeros((n_fine, 3))
-    out_wp = np.zeros((n_fine, 3))
-    out_chip = np.zeros((n_fine, nf))
-    out_temp = np.zeros(n_fine)
-    out_idx = np.zeros(1, dtype=np.int64)
-    once = np.zeros((n_steps // period_steps + 1, 3))
-
-    chunk = max(20_000, n_steps // 50)
-    bound = DIVERGENCE_RADII * R
-    diverged_at = None
-    n0 = 0
-    while n0 < n_steps:
-        n1 = min(n_steps, n0 + chunk)
-        k0 = int(out_idx[0])
-        status = kern.simulate_steps(
-            n0, n1, dt, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
-            temp_c, temp_b, pd, v_cut, feed_v, ramp_t,
-            Phi, G0, G1, mdir, side,
-            T0, eta, heat_cap, cond,
-            z, state,
-            dexel_on, x0, dx, ymin, ymax, tipx, tipy,
-            1.0 / (sample_rate * over), out_force, out_tool, out_wp, out_chip, out_temp, out_idx,
-            period_steps, once,
-        )
-        k1 = int(out_idx[0])
-        first_bad = _first_unbounded(out_tool[k0:k1] - out_wp[k0:k1], bound)
-        if status != kern.OK or first_bad is not None:
-            # keep the record up to the last sample within the bound; the kernel stops at the
-            # first non-finite state, whose sample it has not written
-            n_fine = k0 + (first_bad if first_bad is not None else k1 - k0)
-            diverged_at = n_fine / (sample_rate * over)
-            n_valid_periods = min(once.shape[0], int(diverged_at / (period_steps * dt)) + 1)
-            once = once[:n_valid_periods]
-            break
-        n0 = n1
-        if progress is not None:
-            progress(0.95 * n0 / n_steps)
-    else:
-        n_fine = int(out_idx[0])
-    note = None
-    if diverged_at is not None:
-        note = (f"the simulated response diverged: the relative tool-workpiece displacement grew "
-                f"past {DIVERGENCE_RADII:g} tool radius ({bound * 1e3:g} mm) at t = "
-                f"{diverged_at:.6g} s of {duration:.6g} s; the record stops there and no surface is "
-                f"given. The cut is far beyond its stability limit.")
-        _log.info("simulation diverged", extra={"diverged_at_s": diverged_at, "duration_s": duration,
-                                                "axial_depth_m": float(depth)})
-    if over > 1 and (diverged_at is None or n_fine > DECIMATE_MIN * over):
-        out_force = sps.decimate(out_force[:n_fine], over, ftype="fir", axis=0, zero_phase=True)
-    else:
-        out_force = out_force[:n_fine:over]
-    n_out = min(n_out, out_force.shape[0], -(-n_fine // over))
-    out_force = np.ascontiguousarray(out_force[:n_out])
-    # displacement, chip and temperature are smooth or must stay non-negative: point-sampled
-    out_tool, out_wp = out_tool[:n_fine:over][:n_out], out_wp[:n_fine:over][:n_out]
-    out_chip, out_temp = out_chip[:n_fine:over][:n_out], out_temp[:n_fine:over][:n_out]
-    if n_out - steady0 < 64:
-        steady0 = 0  # a diverged run that stopped during the feed ramp: judge all of it
-
-    recorded = out_force if sensor is None else apply_sensor(out_force, sample_rate, sensor)
-    spec_ind = spectrum_indicators(recorded[steady0:, :2], sample_rate, tooth_freq,
-                                   spindle_freq if not uniform else tooth_freq)
-    first_period = int(math.ceil(ramp_t / (period_steps * dt))) if diverged_at is None else 0
-    grow = growth_indicator(once[first_period:, :2], CONVERGED_FRACTION * cut.feed_per_tooth)
-    growing = grow.growth > GROWTH_THRESHOLD and grow.late_rms > grow.floor
-    stable = bool(spec_ind.ratio <= 0.10 and not growing and diverged_at is None)
-    rel = out_tool[steady0:, :2] - out_wp[steady0:, :2]
-    if growing and spec_ind.ratio <= 0.10:
-        rel = rel[rel.shape[0] // 2 :]  # growing chatter: judge where it has grown
-    vib_freq = vibration_chatter_freq(rel, sample_rate, tooth_freq, spindle_freq if not uniform else tooth_freq)
-    if not math.isfinite(vib_freq) and diverged_at is not None:
-        vib_freq = spec_ind.chatter_freq
-
-    surface_out = None
-    if dexel_on and diverged_at is None:
-        # only dexels that a flute passed over at phi = 0 or pi during the run hold a finished wall
-        rev = 2 * np.pi / omega
-        x_range = (kern.feed_position(rev, feed_v, ramp_t), kern.feed_position(duration - 2 * rev, feed_v, ramp_t))
-        surface_out = _walls(ymin, ymax, x0, dx, zc, R, x_range, window_has=(
-            bool(window.any() and _in_window(np.pi, entry, exit_)),
-            bool(_in_window(0.0, entry, exit_) or _in_window(2 * np.pi, entry, exit_))))
+def assemble_result(grid: TimeGrid, mem: Memory, run: KernelRun, system: MillingSystem, depth: float,
+                    sensor: SensorModel | None, t_start: float, progress: Progress | None) -> SimulationResult:
+    """The result of a run: the record at the output rate, the sensor chain, the indicators and
+    the machined surface."""
+    diverged = run.diverged_at is not None
+    note = None if not diverged else divergence_note(grid, run.diverged_at, depth)
+    rec = decimate(grid, mem, run.n_fine, diverged)
+    recorded = record_sensor(rec, grid.sample_rate, sensor)
+    verdict = judge(grid, recorded, rec, run.once, system.cut.feed_per_tooth, diverged)
+    spec_ind, grow, stable = verdict.spectrum, verdict.growth, verdict.stable
+    surface_out = machined_surface(grid, mem) if mem.dexel_on and not diverged else None
     if progress is not None:
         progress(1.0)
     return SimulationResult(
-        spindle_speed=omega,
+        spindle_speed=grid.omega,
         depth=float(depth),
-        sample_rate=float(sample_rate),
-        time=np.arange(n_out) / sample_rate,
+        sample_rate=grid.sample_rate,
+        time=np.arange(rec.n_out) / grid.sample_rate,
         force=recorded,
-        force_true=out_force,
-        tool_displacement=out_tool,
-        workpiece_displacement=out_wp,
-        chip_thickness=out_chip,
-        temperature=out_temp,
-        once_per_period=once,
-        period=period_steps * dt,
-        tooth_freq=tooth_freq,
-        spindle_freq=spindle_freq,
-        ramp_time=ramp_t,
+        force_true=rec.force,
+        tool_displacement=rec.tool,
+        workpiece_displacement=rec.workpiece,
+        chip_thickness=rec.chip,
+        temperature=rec.temperature,
+        once_per_period=run.once,
+        period=grid.period_steps * grid.dt,
+        tooth_freq=grid.tooth_freq,
+        spindle_freq=grid.spindle_freq,
+        ramp_time=grid.ramp_time,
         stable=stable,
         sims_ratio=spec_ind.ratio,
-        chatter_freq=float("nan") if stable else vib_freq,
+        chatter_freq=float("nan") if stable else verdict.chatter_freq,
         force_chatter_freq=float("nan") if stable else spec_ind.chatter_freq,
         growth=grow.growth,
         multiplier=grow.multiplier,
@@ -561,15 +858,16 @@ def simulate_cut(
         spectrum_freq=spec_ind.freq,
         spectrum_amplitude=spec_ind.amplitude,
         peaks=spec_ind.peaks,
-        mean_force=out_force[steady0:].mean(axis=0),
+        mean_force=rec.force[rec.steady0:].mean(axis=0),
         surface=surface_out,
-        dt=dt,
-        steps_per_rev=S,
-        axial_slices=nz,
+        dt=grid.dt,
+        steps_per_rev=grid.steps_per_rev,
+        axial_slices=grid.slices,
         elapsed=time.perf_counter() - t_start,
-        diverged_at=diverged_at,
+        diverged_at=run.diverged_at,
         note=note,
     )
+
 
 
 def _first_unbounded(rel: np.ndarray, bound: float) -> int | None:
