@@ -63,6 +63,8 @@ def solve_simulation(
             full_scale=s.full_scale_n, bits=s.bits, seed=s.seed,
         )
     thermal = spec.thermal_to_si(request)
+    if request.toolpath is not None:
+        return _simulate_along_path(request, system, sensor, thermal, progress)
     result = simulate_cut(
         system,
         request.spindle_speed_rpm * 2 * np.pi / 60.0,
@@ -78,6 +80,33 @@ def solve_simulation(
         progress=progress,
     )
     return spec.simulation_result_from(result, list(request.record))
+
+
+def _simulate_along_path(request, system, sensor, thermal, progress) -> spec.SimulationResult:
+    """A simulation request with a toolpath: the wall's modes updated as the tool advances."""
+    from .atlas.spec import SimulationPathSegment
+    from .atlas.core import wire_modes
+    from .simulate.path import simulate_along_path
+
+    sim = simulate_along_path(
+        request.toolpath, system, request.spindle_speed_rpm * 2 * np.pi / 60.0, request.axial_depth_mm * 1e-3,
+        request.revolutions, request.sample_rate_hz, surface=request.surface_model,
+        axial_slices=request.axial_slices, steps_per_tooth=request.steps_per_tooth,
+        ramp_revolutions=request.ramp_revolutions, sensor=sensor, thermal=thermal, progress=progress,
+    )
+    segments = []
+    for st, v in zip(sim.stretches, sim.run.segments):
+        segments.append(SimulationPathSegment(
+            start_revolution=v.start_revolution, end_revolution=v.end_revolution,
+            start_time_s=v.start_time, end_time_s=v.end_time, position_mm=list(st.position_mm),
+            removal_front_x_mm=st.front_mm, removed_volume_mm3=st.basis.state.removed_volume * 1e9,
+            wall_thickness_mm=st.wall_thickness_mm, workpiece_modes=wire_modes(st.basis.state.modes),
+            sims_ratio=None if not np.isfinite(v.sims_ratio) else float(v.sims_ratio), chatter=v.chatter,
+            force_chatter_frequency_hz=None if not np.isfinite(v.force_chatter_freq) else float(v.force_chatter_freq),
+            vibration_rms_um=None if not np.isfinite(v.vibration_rms) else float(v.vibration_rms * 1e6),
+        ))
+    out = spec.simulation_result_from(sim.run.result, list(request.record))
+    return out.model_copy(update={"path_segments": segments})
 
 
 def solve_diagnosis(campaign, progress: Progress | None = None):

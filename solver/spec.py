@@ -722,6 +722,10 @@ class ThermalSpec(_Model):
         return self
 
 
+# the tool path of a simulation along a pass builds on the models above
+from .atlas.spec import SimulationPathSegment, SimulationToolpath, check_simulation_path  # noqa: E402
+
+
 class SimulationRequest(_Model):
     """A time-domain simulation request (``millstab.simulate/1``)."""
 
@@ -744,10 +748,15 @@ class SimulationRequest(_Model):
         description="Revolutions over which the feed builds up from zero (soft entry); default a "
         "tenth of the run; 0 starts at full feed.",
     )
+    toolpath: SimulationToolpath | None = Field(
+        None, description="Simulate along the last of these passes over a wall that loses material as "
+        "the tool advances (docs/simulate.md); null: a fixed workpiece.")
 
     @model_validator(mode="after")
     def _pair(self) -> "SimulationRequest":
         _check_pair(self.system, self.operation)
+        if self.toolpath is not None:
+            check_simulation_path(self)
         if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and (
             self.system.workpiece is None or self.system.workpiece.geometry is None
         ):
@@ -861,6 +870,9 @@ class SimulationResult(_Model):
         "null when it stayed bounded."
     )
     note: str | None = Field(None, description="Why the run stopped early (a diverged response), in words.")
+    path_segments: list[SimulationPathSegment] | None = Field(
+        None, description="With a toolpath: per update of the workpiece's modes, the tool's position, the "
+        "wall's modes and the stretch's chatter indicators.")
     provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 

@@ -53,10 +53,14 @@ class Station:
 
 def _pass_boxes(req: AtlasRequest) -> list[tuple[float, float, float, float]]:
     """Per pass: the y of the face before and after it [mm], and its x range [mm]."""
-    g = req.system.workpiece.geometry
+    return pass_slabs(req.system.workpiece.geometry, req.toolpath.passes)
+
+
+def pass_slabs(g, passes) -> list[tuple[float, float, float, float]]:
+    """Per pass of a wall geometry: the y of the face before and after it [mm], and its x range [mm]."""
     faces = {"+y": g.thickness_mm / 2, "-y": -g.thickness_mm / 2}
     out = []
-    for p in req.toolpath.passes:
+    for p in passes:
         sign = 1 if p.side == "+y" else -1
         before = faces[p.side]
         after = before - sign * p.radial_depth_mm
@@ -65,7 +69,8 @@ def _pass_boxes(req: AtlasRequest) -> list[tuple[float, float, float, float]]:
     return out
 
 
-def _box(before: float, after: float, x0: float, x1: float, z0: float, z1: float) -> fe.Box:
+def slab_box(before: float, after: float, x0: float, x1: float, z0: float, z1: float) -> fe.Box:
+    """The SI box between two face positions (y), over an x and a z range [mm]."""
     lo, hi = min(before, after), max(before, after)
     return fe.Box((x0 * 1e-3, lo * 1e-3, z0 * 1e-3), (x1 * 1e-3, hi * 1e-3, z1 * 1e-3))
 
@@ -78,7 +83,7 @@ def stations(req: AtlasRequest) -> list[Station]:
     out = []
     for i, p in enumerate(req.toolpath.passes):
         z0, z1 = p.top_z_mm - p.axial_depth_mm, p.top_z_mm
-        earlier = [_box(*slabs[j][:4], req.toolpath.passes[j].top_z_mm - req.toolpath.passes[j].axial_depth_mm,
+        earlier = [slab_box(*slabs[j][:4], req.toolpath.passes[j].top_z_mm - req.toolpath.passes[j].axial_depth_mm,
                         req.toolpath.passes[j].top_z_mm) for j in range(i)]
         before, after, _, _ = slabs[i]
         dx = p.to_mm[0] - p.from_mm[0]
@@ -88,7 +93,7 @@ def stations(req: AtlasRequest) -> list[Station]:
             y = p.from_mm[1] + f * (p.to_mm[1] - p.from_mm[1])
             removed = list(earlier)
             if s > 0:
-                removed.append(_box(before, after, min(p.from_mm[0], x), max(p.from_mm[0], x), z0, z1))
+                removed.append(slab_box(before, after, min(p.from_mm[0], x), max(p.from_mm[0], x), z0, z1))
             # the thickness the tool leaves at x (before the tool at the pass's first station)
             left = g.thickness_mm
             for j in range(i):
@@ -107,7 +112,12 @@ def stations(req: AtlasRequest) -> list[Station]:
 
 def wall_and_material(req: AtlasRequest) -> tuple[fe.Wall, fe.Material]:
     """SI geometry and material of the request's workpiece."""
-    g, m = req.system.workpiece.geometry, req.system.workpiece.material
+    return wall_of(req.system.workpiece)
+
+
+def wall_of(workpiece) -> tuple[fe.Wall, fe.Material]:
+    """SI geometry and material of a wire wall workpiece (``AtlasWorkpiece``)."""
+    g, m = workpiece.geometry, workpiece.material
     wall = fe.Wall(
         length=g.length_mm * 1e-3, height=g.height_mm * 1e-3, thickness=g.thickness_mm * 1e-3,
         base_length=g.base_length_mm * 1e-3, base_width=g.base_width_mm * 1e-3,
@@ -127,7 +137,7 @@ def path_mesh(req: AtlasRequest, all_stations: list[Station]):
     """The wall's mesh, conforming to every pass's material and every station's x."""
     wall, _ = wall_and_material(req)
     slabs = _pass_boxes(req)
-    boxes = [_box(*slabs[j][:4], p.top_z_mm - p.axial_depth_mm, p.top_z_mm) for j, p in enumerate(req.toolpath.passes)]
+    boxes = [slab_box(*slabs[j][:4], p.top_z_mm - p.axial_depth_mm, p.top_z_mm) for j, p in enumerate(req.toolpath.passes)]
     boxes += [fe.Box((s.position_mm[0] * 1e-3, -wall.thickness, -wall.height), (s.position_mm[0] * 1e-3, wall.thickness, 0.0))
               for s in all_stations]
     return fe.wall_mesh(wall, tuple(boxes))
@@ -140,7 +150,7 @@ def _rotate(modes: ModalSet, rotation: float) -> ModalSet:
                     direction=np.ascontiguousarray(modes.direction @ R.T))
 
 
-def _wire_modes(modes: ModalSet) -> list[spec.Mode]:
+def wire_modes(modes: ModalSet) -> list[spec.Mode]:
     """Wire modes of a modal set, lowest first, without those of negligible compliance."""
     if modes.count == 0:
         return []
@@ -221,8 +231,8 @@ def solve_atlas(req: AtlasRequest, progress: Progress | None = None) -> AtlasRes
         )
         state = fe.in_process_modes(wall, material, st.removed, contact, mesh=mesh, modes_kept=wp.modes_kept,
                                     rotation=st.rotation)
-        wmodes = _wire_modes(state.modes)
-        mmodes = _wire_modes(_rotate(machine_modes(req, st), st.rotation))
+        wmodes = wire_modes(state.modes)
+        mmodes = wire_modes(_rotate(machine_modes(req, st), st.rotation))
         lobes = solve_lobes(station_lobe_request(req, st, mmodes, wmodes))
         limit = np.array([np.inf if b.axial_depth_limit_mm is None else b.axial_depth_limit_mm for b in lobes.boundary])
         out.append(AtlasStation(

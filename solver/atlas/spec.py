@@ -207,6 +207,80 @@ class Toolpath(_Model):
                               description="Workpiece origin in the machine frame [mm].")
 
 
+class SimulationToolpath(_Model):
+    """A time-domain simulation along a pass (the ``toolpath`` of ``millstab.simulate/1``): the
+    wall loses material as the tool advances, and its modes at the tool are updated every
+    ``update_every_revolutions``."""
+
+    workpiece: AtlasWorkpiece = Field(description="The wall before the cut (its modes follow the path; "
+                                      "system.workpiece stays null).")
+    passes: list[Pass] = Field(min_length=1, max_length=100, description="The passes, in order: the "
+                               "earlier ones are removed before the run, the last one is simulated.")
+    update_every_revolutions: Annotated[int, Field(ge=1, le=100000)] = Field(
+        10, description="Revolutions between updates of the workpiece's modes and cut point [-].")
+
+    def simulated(self) -> Pass:
+        return self.passes[-1]
+
+
+class SimulationPathSegment(_Model):
+    """One stretch of a simulation along a pass: where the tool is, the wall's state and modes
+    there, and the chatter indicators of the stretch's own record."""
+
+    start_revolution: int
+    end_revolution: int
+    start_time_s: float
+    end_time_s: float
+    position_mm: list[float] = Field(description="Tool centre at the middle of the stretch, workpiece frame [mm].")
+    removal_front_x_mm: float = Field(description="x up to which the simulated pass is removed over the "
+                                      "stretch [mm].")
+    removed_volume_mm3: float
+    wall_thickness_mm: float = Field(description="Thickness the tool leaves at its x [mm].")
+    workpiece_modes: list[spec.Mode] = Field(description="The wall's modes at the contact, tool frame, lowest first.")
+    sims_ratio: float | None = Field(description="Ratio criterion on the stretch's recorded force (after the "
+                                     "feed ramp); null when the stretch has fewer than 64 samples.")
+    chatter: bool = Field(description="sims_ratio above 0.10.")
+    force_chatter_frequency_hz: float | None = None
+    vibration_rms_um: float | None = Field(description="RMS of the relative tool-workpiece displacement "
+                                           "(x, y) about its mean over the stretch [um].")
+
+
+#: most segments (updates of the workpiece's modes) of one simulation along a pass
+MAX_SEGMENTS = 400
+
+
+def check_simulation_path(req) -> None:
+    """Raise ValueError naming the field when a simulation request's ``toolpath`` does not fit
+    its part, its tool, its depths or its length (``req`` a ``spec.SimulationRequest``)."""
+    tp = req.toolpath
+    g = tp.workpiece.geometry
+    p = tp.simulated()
+    check_passes(g, tp.passes, req.system.tool.diameter_mm, req.axial_depth_mm)
+    last = f"toolpath.passes[{len(tp.passes) - 1}]"
+    if req.system.workpiece is not None:
+        raise ValueError("system.workpiece: expected null with a toolpath (the wall is toolpath.workpiece)")
+    if abs(p.axial_depth_mm - req.axial_depth_mm) > 1e-9 * req.axial_depth_mm:
+        raise ValueError(f"{last}.axial_depth_mm: got {p.axial_depth_mm}, expected the simulated axial_depth_mm "
+                         f"({req.axial_depth_mm})")
+    if abs(p.radial_depth_mm - req.operation.radial_depth_mm) > 1e-9 * p.radial_depth_mm:
+        raise ValueError(f"{last}.radial_depth_mm: got {p.radial_depth_mm}, expected operation.radial_depth_mm "
+                         f"({req.operation.radial_depth_mm})")
+    per_rev = req.system.tool.flutes * req.operation.feed_per_tooth_mm
+    length = abs(p.to_mm[0] - p.from_mm[0])
+    ramp = 0.1 * req.revolutions if req.ramp_revolutions is None else req.ramp_revolutions
+    travel = (req.revolutions - 0.5 * ramp) * per_rev
+    if travel > length * (1 + 1e-9):
+        most = int(length / per_rev + 0.5 * ramp)
+        raise ValueError(f"revolutions: got {req.revolutions}, expected at most about {most}: the tool "
+                         f"advances {per_rev:.6g} mm per revolution and the simulated pass is {length:.6g} mm long")
+    n_seg = -(-req.revolutions // tp.update_every_revolutions)
+    if n_seg > MAX_SEGMENTS:
+        raise ValueError(f"toolpath.update_every_revolutions: got {tp.update_every_revolutions}, expected at "
+                         f"least {-(-req.revolutions // MAX_SEGMENTS)} (at most {MAX_SEGMENTS} updates per run)")
+    if req.thermal is not None and req.thermal.heat_capacity_j_per_k is None:
+        raise ValueError("thermal.heat_capacity_j_per_k: got null, expected a value with a toolpath")
+
+
 class AtlasRequest(_Model):
     """A stability atlas request (``millstab.atlas/1``)."""
 
@@ -237,37 +311,8 @@ class AtlasRequest(_Model):
 def check_path(req: AtlasRequest) -> None:
     """Raise ValueError naming the field when the path does not fit the part or the machine."""
     g = req.system.workpiece.geometry
-    half_l, half_t = g.length_mm / 2, g.thickness_mm / 2
     tol = _TOL * max(g.length_mm, g.height_mm)
-    faces = {"+y": half_t, "-y": -half_t}
-    tool_d = req.system.tool.diameter_mm
-    for i, p in enumerate(req.toolpath.passes):
-        where = f"toolpath.passes[{i}]"
-        for name in ("from_mm", "to_mm"):
-            x, y = getattr(p, name)
-            if abs(x) > half_l + tol or abs(y) > half_t + tol:
-                raise ValueError(f"{where}.{name}: got {getattr(p, name)}, expected a point on the wall's "
-                                 f"centre plane within its length (|x| <= {half_l}, |y| <= {half_t} mm)")
-        if abs(p.from_mm[1] - p.to_mm[1]) > tol or abs(p.from_mm[0] - p.to_mm[0]) <= tol:
-            raise ValueError(f"{where}.to_mm: got {p.to_mm} from {p.from_mm}, expected a pass along the "
-                             "wall's length (x changes, y does not)")
-        if p.top_z_mm > tol or p.top_z_mm - p.axial_depth_mm < -g.height_mm - tol:
-            raise ValueError(f"{where}.axial_depth_mm: got {p.axial_depth_mm} from top_z_mm {p.top_z_mm}, "
-                             f"expected an engagement within the wall's height (z from 0 down to -{g.height_mm} mm)")
-        if p.axial_depth_mm > req.max_axial_depth_mm:
-            raise ValueError(f"{where}.axial_depth_mm: got {p.axial_depth_mm}, expected at most "
-                             f"max_axial_depth_mm ({req.max_axial_depth_mm})")
-        if p.radial_depth_mm > tool_d:
-            raise ValueError(f"{where}.radial_depth_mm: got {p.radial_depth_mm}, expected at most the tool "
-                             f"diameter ({tool_d})")
-        face = faces[p.side]
-        left = abs(faces["+y"] - faces["-y"])
-        sign = 1 if p.side == "+y" else -1
-        new_face = face - sign * p.radial_depth_mm
-        if left - p.radial_depth_mm <= tol:
-            raise ValueError(f"{where}.radial_depth_mm: got {p.radial_depth_mm}, expected less than the "
-                             f"{left:.6g} mm the wall has left on this pass")
-        faces[p.side] = new_face
+    check_passes(g, req.toolpath.passes, req.system.tool.diameter_mm, req.max_axial_depth_mm)
     m = req.system.machine
     if m.positions is not None:
         axis = m.axis
@@ -286,6 +331,42 @@ def check_path(req: AtlasRequest) -> None:
         bad = [s for s in req.stations if s >= n]
         if bad or len(set(req.stations)) != len(req.stations) or not req.stations:
             raise ValueError(f"stations: got {req.stations}, expected distinct station numbers below {n}")
+
+
+def check_passes(g: WallGeometry, passes: list[Pass], tool_diameter_mm: float, max_depth_mm: float) -> None:
+    """Raise ValueError naming the field (``toolpath.passes[i]...``) when a pass leaves the wall,
+    cuts more than the wall has left, or engages more than ``max_depth_mm``."""
+    half_l, half_t = g.length_mm / 2, g.thickness_mm / 2
+    tol = _TOL * max(g.length_mm, g.height_mm)
+    faces = {"+y": half_t, "-y": -half_t}
+    tool_d = tool_diameter_mm
+    for i, p in enumerate(passes):
+        where = f"toolpath.passes[{i}]"
+        for name in ("from_mm", "to_mm"):
+            x, y = getattr(p, name)
+            if abs(x) > half_l + tol or abs(y) > half_t + tol:
+                raise ValueError(f"{where}.{name}: got {getattr(p, name)}, expected a point on the wall's "
+                                 f"centre plane within its length (|x| <= {half_l}, |y| <= {half_t} mm)")
+        if abs(p.from_mm[1] - p.to_mm[1]) > tol or abs(p.from_mm[0] - p.to_mm[0]) <= tol:
+            raise ValueError(f"{where}.to_mm: got {p.to_mm} from {p.from_mm}, expected a pass along the "
+                             "wall's length (x changes, y does not)")
+        if p.top_z_mm > tol or p.top_z_mm - p.axial_depth_mm < -g.height_mm - tol:
+            raise ValueError(f"{where}.axial_depth_mm: got {p.axial_depth_mm} from top_z_mm {p.top_z_mm}, "
+                             f"expected an engagement within the wall's height (z from 0 down to -{g.height_mm} mm)")
+        if p.axial_depth_mm > max_depth_mm:
+            raise ValueError(f"{where}.axial_depth_mm: got {p.axial_depth_mm}, expected at most "
+                             f"max_axial_depth_mm ({max_depth_mm})")
+        if p.radial_depth_mm > tool_d:
+            raise ValueError(f"{where}.radial_depth_mm: got {p.radial_depth_mm}, expected at most the tool "
+                             f"diameter ({tool_d})")
+        face = faces[p.side]
+        left = abs(faces["+y"] - faces["-y"])
+        sign = 1 if p.side == "+y" else -1
+        new_face = face - sign * p.radial_depth_mm
+        if left - p.radial_depth_mm <= tol:
+            raise ValueError(f"{where}.radial_depth_mm: got {p.radial_depth_mm}, expected less than the "
+                             f"{left:.6g} mm the wall has left on this pass")
+        faces[p.side] = new_face
 
 
 # ---------------------------------------------------------------------------------- results

@@ -1227,6 +1227,76 @@ def in_process_modes(
     -------
     StateModes
     """
+    return in_process_basis(g, material, removed, contact, mesh, modes_kept, rotation).state
+
+
+@dataclass(frozen=True, eq=False)
+class StateBasis:
+    """A state's modes with the mode shapes over the whole part, to carry a vibration from one
+    state to the next (:func:`project_modal_state`).
+
+    Parameters
+    ----------
+    state : StateModes
+        The modes reduced at the contact.
+    dof_keys : ndarray of int64, shape (n_free, 4)
+        For each free degree of freedom: its node location in nanometres and its component, the
+        same in every state of one mesh.
+    vectors : ndarray, shape (n_free, n_kept)
+        Mass-normalised shapes of the modes of ``state.modes``, in their order.
+    mass : scipy.sparse.csc_matrix
+        Mass matrix on the free degrees of freedom [kg].
+    amplitude : ndarray, shape (n_kept,)
+        |phi_j(P)|, the mean modal displacement at the contact [m/sqrt(kg)]: the modal coordinate
+        of the reduced mode j is q_j = |phi_j(P)| eta_j with eta_j the mass-normalised one.
+    """
+
+    state: StateModes
+    dof_keys: np.ndarray
+    vectors: np.ndarray
+    mass: sp.csc_matrix
+    amplitude: np.ndarray
+
+
+def _location_keys(points: np.ndarray) -> np.ndarray:
+    """Integer keys of node locations (rounded to a nanometre), comparable between meshes."""
+    return np.round(np.asarray(points).T * 1e9).astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class SolvedState:
+    """The modes of one in-process state over the whole part, before any reduction.
+
+    Parameters
+    ----------
+    mesh : skfem.MeshHex
+        The state's mesh (the path mesh minus the removed elements).
+    basis : skfem.Basis
+        Its scalar quadratic basis (node numbering and locations).
+    free : ndarray of int
+        Vector degrees of freedom off the clamped face.
+    mass : scipy.sparse.csc_matrix
+        Mass matrix on them [kg].
+    omega : ndarray
+        The lowest natural angular frequencies [rad/s].
+    vectors : ndarray, shape (n_free, n)
+        Their mass-normalised shapes.
+    removed_volume : float
+        Volume of the removed elements [m^3].
+    """
+
+    mesh: object
+    basis: object
+    free: np.ndarray
+    mass: sp.csc_matrix
+    omega: np.ndarray
+    vectors: np.ndarray
+    removed_volume: float
+
+
+def solve_state(g: Wall, material: Material, removed: tuple[Box, ...], mesh=None, modes_kept: int = 8) -> SolvedState:
+    """The lowest modes of the wall with the material of ``removed`` cut away (element removal);
+    arguments as for :func:`in_process_modes`."""
     _check("workpiece.modes_kept", modes_kept, int(modes_kept) == modes_kept and 1 <= modes_kept <= 1000,
            "an integer in [1, 1000]")
     full = wall_mesh(g, removed) if mesh is None else mesh
@@ -1239,14 +1309,75 @@ def in_process_modes(
     state = full.remove_elements(np.nonzero(gone)[0]) if gone.any() else full
     sb, free, K, M = _state_matrices(g, material, state)
     omega, V = lowest_modes(K, M, int(modes_kept))
-    weights, centroid = _contact_weights(state, sb, contact)
+    return SolvedState(mesh=state, basis=sb, free=free, mass=M, omega=omega, vectors=V,
+                       removed_volume=float(vol[gone].sum()))
+
+
+def reduce_state(solved: SolvedState, material: Material, contact: Contact, rotation: float = 0.0) -> StateBasis:
+    """The modes of a solved state reduced at the tool's contact, with what carrying a vibration
+    to the next state needs."""
+    weights, centroid = _contact_weights(solved.mesh, solved.basis, contact)
     F = np.zeros((3 * weights.size, 3))
     for k in range(3):
         F[k::3, k] = weights
-    shape = (F[free].T @ V).T
-    modes, kept_omega, _ = modal_form(omega, shape, material, rotation)
-    return StateModes(
+    omega, free = solved.omega, solved.free
+    shape = (F[free].T @ solved.vectors).T
+    modes, kept_omega, kept_shape = modal_form(omega, shape, material, rotation)
+    kept = np.flatnonzero(np.isin(omega, kept_omega))
+    # vector dof 3 i + c sits at scalar node i (the numbering of _state_matrices)
+    locs = _location_keys(solved.basis.doflocs)
+    dof_keys = np.concatenate([np.repeat(locs, 3, axis=0), np.tile(np.arange(3), locs.shape[0])[:, None]], axis=1)
+    state = StateModes(
         modes=modes, freq=kept_omega / (2 * np.pi), all_freq=omega / (2 * np.pi),
-        contact_point=centroid, removed_volume=float(vol[gone].sum()),
-        elements=int(state.nelements), dofs=int(K.shape[0]),
+        contact_point=centroid, removed_volume=solved.removed_volume,
+        elements=int(solved.mesh.nelements), dofs=int(free.size),
     )
+    return StateBasis(
+        state=state, dof_keys=dof_keys[free], vectors=np.ascontiguousarray(solved.vectors[:, kept]),
+        mass=solved.mass, amplitude=np.sqrt(np.einsum("ij,ij->i", kept_shape, kept_shape)),
+    )
+
+
+def in_process_basis(
+    g: Wall,
+    material: Material,
+    removed: tuple[Box, ...],
+    contact: Contact,
+    mesh=None,
+    modes_kept: int = 8,
+    rotation: float = 0.0,
+) -> StateBasis:
+    """:func:`in_process_modes` with the mode shapes over the part (same arguments)."""
+    return reduce_state(solve_state(g, material, removed, mesh, modes_kept), material, contact, rotation)
+
+
+def project_modal_state(old: StateBasis, new: StateBasis, q: np.ndarray) -> np.ndarray:
+    """Carry a modal state from one in-process state of a part to the next.
+
+    The displacement (and velocity) field of the old state, u = sum_j phi_j q_j / |phi_j(P)|, is
+    taken over to the new state's degrees of freedom at the same node locations (the material
+    removed between the states takes its share with it), and projected onto the new state's
+    mass-normalised modes, eta_k = phi_k^T M u; the reduced coordinates are q_k = |phi_k(P')| eta_k
+    at the new contact P'. With the same state on both sides it returns ``q`` (to round-off);
+    the part of the field outside the modes kept is lost.
+
+    Parameters
+    ----------
+    old, new : StateBasis
+        The two states, of the same path mesh.
+    q : ndarray, shape (n_old, 2)
+        Displacement [m] and velocity [m/s] of each reduced mode of the old state.
+
+    Returns
+    -------
+    ndarray, shape (n_new, 2)
+    """
+    eta = np.asarray(q, dtype=float) / old.amplitude[:, None]
+    u_old = old.vectors @ eta
+    index = {tuple(k): i for i, k in enumerate(old.dof_keys.tolist())}
+    src = np.array([index.get(tuple(k), -1) for k in new.dof_keys.tolist()], dtype=np.int64)
+    u_new = np.zeros((new.dof_keys.shape[0], 2))
+    ok = src >= 0
+    u_new[ok] = u_old[src[ok]]
+    eta_new = new.vectors.T @ (new.mass @ u_new)
+    return np.ascontiguousarray(eta_new * new.amplitude[:, None])

@@ -3,11 +3,15 @@ workpiece modal dynamics, temperature-dependent force law, sensor model, chatter
 
 from .core import (
     DexelSurface,
+    Segment,
+    SegmentedResult,
+    SegmentVerdict,
     SimulationResult,
     SurfaceWall,
     ThermalModel,
     modal_step,
     simulate_cut,
+    simulate_segments,
 )
 from .indicators import GrowthIndicator, SpectrumPeak, find_peaks, growth_indicator
 from .sensor import DynamometerChain, SensorModel, apply_sensor, record_chain
@@ -16,6 +20,9 @@ __all__ = [
     "DexelSurface",
     "DynamometerChain",
     "GrowthIndicator",
+    "Segment",
+    "SegmentVerdict",
+    "SegmentedResult",
     "SensorModel",
     "SimulationResult",
     "SpectrumPeak",
@@ -27,4 +34,5 @@ __all__ = [
     "modal_step",
     "record_chain",
     "simulate_cut",
+    "simulate_segments",
 ]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -868,6 +869,167 @@ def assemble_result(grid: TimeGrid, mem: Memory, run: KernelRun, system: Milling
         note=note,
     )
 
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A stretch of a run over which the workpiece's modes hold.
+
+    Parameters
+    ----------
+    revolutions : int
+        Spindle revolutions of the stretch [-].
+    workpiece : ModalSet
+        Workpiece modes at the cut point over the stretch (the machine's stay those of the system).
+    enter : callable, optional
+        Maps the workpiece's modal state at the end of the previous stretch, an array (n_prev, 2)
+        of displacements [m] and velocities [m/s], to this stretch's modes (n, 2). None keeps
+        the state as it is (the same modes).
+    """
+
+    revolutions: int
+    workpiece: ModalSet
+    enter: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class SegmentVerdict:
+    """The chatter indicators of one stretch of a run.
+
+    Parameters
+    ----------
+    start_revolution, end_revolution : int
+        Revolutions of the run the stretch covers [-].
+    start_time, end_time : float
+        [s].
+    sims_ratio : float
+        Ratio criterion on the recorded force of the stretch (after the feed ramp) [-]; NaN when
+        fewer than :data:`MIN_SEGMENT_SAMPLES` samples were recorded.
+    chatter : bool
+        Ratio above 0.10.
+    force_chatter_freq : float
+        Largest non-forced peak of the stretch's force spectrum [Hz] (NaN without chatter).
+    vibration_rms : float
+        RMS of the relative tool-workpiece displacement (x, y) about its mean over the stretch [m].
+    """
+
+    start_revolution: int
+    end_revolution: int
+    start_time: float
+    end_time: float
+    sims_ratio: float
+    chatter: bool
+    force_chatter_freq: float
+    vibration_rms: float
+
+
+@dataclass(frozen=True)
+class SegmentedResult:
+    """A run in stretches: the whole run's result and each stretch's indicators."""
+
+    result: SimulationResult
+    segments: tuple[SegmentVerdict, ...]
+
+
+#: fewest output samples of a stretch after the feed ramp for its own ratio criterion
+MIN_SEGMENT_SAMPLES = 64
+
+
+def simulate_segments(
+    system: MillingSystem,
+    spindle_speed: float,
+    depth: float,
+    segments: list[Segment],
+    sample_rate: float = 50_000.0,
+    *,
+    surface: str = "dexel",
+    axial_slices: int | None = None,
+    steps_per_tooth: int | None = None,
+    ramp_revolutions: float | None = None,
+    sensor: SensorModel | None = None,
+    thermal: ThermalModel | None = None,
+    progress: Progress | None = None,
+) -> SegmentedResult:
+    """Simulate a cut whose workpiece modes change from one stretch of revolutions to the next.
+
+    One run (one time grid, one surface memory, one record) whose kernel is advanced stretch by
+    stretch: the surface memory (the chip's delay history), the dexel walls, the temperature,
+    the force and the machine's modal state carry over unchanged; the workpiece's modal state
+    is mapped onto the next stretch's modes by its ``enter``. The internal step resolves the
+    highest mode of any stretch. With the same modes in every stretch and no ``enter`` the run
+    is :func:`simulate_cut`'s to the bit.
+
+    Parameters
+    ----------
+    system : MillingSystem
+        Tool, law, machine modes and the cut; its workpiece modes are ignored (the stretches
+        carry theirs).
+    segments : list of Segment
+        The stretches, in order; the run lasts the sum of their revolutions.
+    spindle_speed, depth, sample_rate, surface, axial_slices, steps_per_tooth, ramp_revolutions, sensor, thermal, progress
+        As for :func:`simulate_cut`.
+
+    Returns
+    -------
+    SegmentedResult
+    """
+    t_start = time.perf_counter()
+    if not segments:
+        raise InvalidInputError("segments", [], "at least one stretch")
+    for k, seg in enumerate(segments):
+        _check(f"segments[{k}].revolutions", seg.revolutions,
+               int(seg.revolutions) == seg.revolutions and seg.revolutions >= 1, "an integer >= 1")
+    revolutions = int(sum(int(seg.revolutions) for seg in segments))
+    _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, axial_slices,
+              steps_per_tooth, ramp_revolutions, thermal)
+    law = force_law(system, spindle_speed, thermal)
+    parts = [structure(system.machine, seg.workpiece) for seg in segments]
+    grid = time_grid(system, spindle_speed, depth, revolutions, sample_rate,
+                     max(p.highest_freq for p in parts), steps_per_tooth, axial_slices, ramp_revolutions)
+    mem = memory(grid, system, parts[0].modes.count, surface)
+    n_machine = system.machine.count
+    run = None
+    bounds = np.concatenate([[0], np.cumsum([int(seg.revolutions) for seg in segments])])
+    for k, (seg, part) in enumerate(zip(segments, parts)):
+        if k > 0:
+            wp_state = mem.z[n_machine:]
+            if seg.enter is not None:
+                wp_state = np.asarray(seg.enter(np.ascontiguousarray(wp_state)), dtype=float)
+            _check(f"segments[{k}].enter", wp_state.shape, wp_state.shape == (seg.workpiece.count, 2),
+                   f"a state of shape ({seg.workpiece.count}, 2)")
+            mem.z = np.ascontiguousarray(np.concatenate([mem.z[:n_machine], wp_state]))
+        S = grid.steps_per_rev
+        run = run_kernel(grid, law, part, mem, int(bounds[k]) * S, int(bounds[k + 1]) * S, progress)
+        if run is not None:
+            break
+    if run is None:
+        run = KernelRun(n_fine=int(mem.out_idx[0]), once=mem.once, diverged_at=None)
+    result = assemble_result(grid, mem, run, system, depth, sensor, t_start, None)
+    verdicts = tuple(_segment_verdict(grid, result, int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]))
+    if progress is not None:
+        progress(1.0)
+    return SegmentedResult(result=result, segments=verdicts)
+
+
+def _segment_verdict(grid: TimeGrid, result: SimulationResult, rev0: int, rev1: int) -> SegmentVerdict:
+    """The ratio criterion and vibration of the record between two revolutions."""
+    rev = 2 * np.pi / grid.omega
+    t0, t1 = rev0 * rev, rev1 * rev
+    fs = grid.sample_rate
+    a = max(int(math.ceil(t0 * fs)), int(math.ceil(grid.ramp_time * fs)))
+    b = min(int(math.floor(t1 * fs)) + 1, result.force.shape[0])
+    ratio, freq, rms = float("nan"), float("nan"), float("nan")
+    if b - a >= 2:
+        rel = result.tool_displacement[a:b, :2] - result.workpiece_displacement[a:b, :2]
+        rms = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
+    if b - a >= MIN_SEGMENT_SAMPLES:
+        forcing = grid.spindle_freq if not grid.uniform else grid.tooth_freq
+        ind = spectrum_indicators(result.force[a:b, :2], fs, grid.tooth_freq, forcing)
+        ratio, freq = ind.ratio, ind.chatter_freq
+    chatter = bool(ratio > 0.10)
+    return SegmentVerdict(start_revolution=rev0, end_revolution=rev1, start_time=t0, end_time=t1,
+                          sims_ratio=ratio, chatter=chatter,
+                          force_chatter_freq=freq if chatter else float("nan"), vibration_rms=rms)
 
 
 def _first_unbounded(rel: np.ndarray, bound: float) -> int | None:
