@@ -1,0 +1,159 @@
+"""Simulation along a pass: a wall that thins as the tool advances, its modes updated between
+stretches of the run (solver.simulate.path, solver.simulate.core.simulate_segments)."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from solver import spec
+from solver.api import solve_simulation
+from solver.dynamics import fe_workpiece as fe
+from solver.simulate import Segment, simulate_cut, simulate_segments
+
+from _simulate_kit import benchmark_system, modes, rpm
+
+#: a 80 x 25 x 3 mm wall, cut 0.5 mm deep on its +y face from its middle towards its free end,
+#: 8 mm down from the top; at 23400 rpm the atlas limit there falls from beyond 40 mm at x = 0 to
+#: 14 mm at x = 10 and 5.5 mm at x = 20 (sdm, this wall's modes): the cut starts stable and ends
+#: chattering
+PASS_REQUEST = {
+    "system": {
+        "tool": {"diameter_mm": 10.0, "flutes": 2, "helix_angle_deg": 0.0},
+        "cutting": {"kt_n_per_mm2": 796.0, "kr_n_per_mm2": 168.0},
+        "machine": {"modes": [
+            {"frequency_hz": 2834.0, "damping_ratio": 0.03, "stiffness_n_per_m": 5.0e8, "direction": "x"},
+            {"frequency_hz": 2834.0, "damping_ratio": 0.03, "stiffness_n_per_m": 5.0e8, "direction": "y"}]},
+    },
+    "operation": {"radial_depth_mm": 0.5, "feed_per_tooth_mm": 0.05, "milling": "down"},
+    "spindle_speed_rpm": 23400, "axial_depth_mm": 8, "revolutions": 240, "ramp_revolutions": 2,
+    "record": ["Fx_N", "Fy_N"],
+    "toolpath": {
+        "workpiece": {"geometry": {"kind": "wall", "length_mm": 80, "height_mm": 25, "thickness_mm": 3.0},
+                      "material": {"youngs_modulus_gpa": 71.7, "poisson_ratio": 0.33, "density_kg_per_m3": 2810},
+                      "modes_kept": 3},
+        "passes": [{"side": "+y", "from_mm": [0, 0], "to_mm": [30, 0], "top_z_mm": 0, "axial_depth_mm": 8,
+                    "radial_depth_mm": 0.5}],
+        "update_every_revolutions": 20,
+    },
+}
+
+
+def _request(**changes) -> dict:
+    req = copy.deepcopy(PASS_REQUEST)
+    for path, value in changes.items():
+        node = req
+        keys = path.split(".")
+        for k in keys[:-1]:
+            node = node[int(k)] if isinstance(node, list) else node[k]
+        node[keys[-1]] = value
+    return req
+
+
+@pytest.fixture(scope="module")
+def along_pass() -> spec.SimulationResult:
+    return solve_simulation(spec.SimulationRequest.model_validate(PASS_REQUEST))
+
+
+def test_pass_starts_stable_and_ends_chattering(along_pass):
+    segs = along_pass.path_segments
+    assert len(segs) == 12
+    # the tool advances 0.1 mm per revolution, 2 mm per stretch, from x = 0
+    x = np.array([s.position_mm[0] for s in segs])
+    assert np.all(np.diff(x) > 0) and x[-1] == pytest.approx(22.9, abs=0.05)
+    assert all(s.wall_thickness_mm == pytest.approx(2.5) for s in segs)
+    # the wall's first mode moves as the material goes and the contact nears the free end
+    first = np.array([s.workpiece_modes[0].frequency_hz for s in segs])
+    assert first[-1] > first[0]
+    assert segs[0].sims_ratio < 0.10 and not segs[0].chatter
+    assert segs[-1].sims_ratio > 0.10 and segs[-1].chatter
+    assert segs[-1].force_chatter_frequency_hz is not None
+    # the vibration (the surface's waviness) grows once the cut chatters
+    assert segs[-1].vibration_rms_um > 1.3 * segs[0].vibration_rms_um
+    assert not along_pass.stable
+
+
+def test_pass_surface_is_the_whole_run(along_pass):
+    assert along_pass.surface is not None and along_pass.surface.walls
+    assert along_pass.surface.x_mm[-1] > 20.0
+
+
+def test_segmented_run_equals_one_run_with_the_same_modes():
+    wp = modes((1500.0, 0.02, 3e6, (0, 1, 0)))
+    system = dataclasses.replace(benchmark_system(), workpiece=wp)
+    one = simulate_cut(system, rpm(5000), 1e-3, revolutions=60)
+    many = simulate_segments(system, rpm(5000), 1e-3, [Segment(7, wp), Segment(23, wp), Segment(30, wp)])
+    for f in dataclasses.fields(one):
+        a, b = getattr(one, f.name), getattr(many.result, f.name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b), f.name
+    assert [s.end_revolution for s in many.segments] == [7, 30, 60]
+
+
+def test_segmented_run_on_a_rigid_workpiece_equals_one_run():
+    system = benchmark_system()
+    empty = modes()
+    one = simulate_cut(system, rpm(5000), 1e-3, revolutions=40, surface="dexel")
+    many = simulate_segments(system, rpm(5000), 1e-3, [Segment(10, empty, enter=lambda q: q) for _ in range(4)])
+    assert np.array_equal(one.force, many.result.force)
+    assert np.array_equal(one.tool_displacement, many.result.tool_displacement)
+    for a, b in zip(one.surface.walls, many.result.surface.walls):
+        assert np.array_equal(a.deviation, b.deviation)
+
+
+def test_projection_onto_the_same_state_is_the_identity():
+    wall = fe.Wall(length=0.08, height=0.025, thickness=0.003)
+    mat = fe.Material(youngs_modulus=71.7e9, poisson_ratio=0.33, density=2810.0, rayleigh_alpha=90.0,
+                      rayleigh_beta=1.5e-6)
+    removed = (fe.Box((0.0, 0.001, -0.008), (0.01, 0.0015, 0.0)),)
+    mesh = fe.wall_mesh(wall, removed)
+    solved = fe.solve_state(wall, mat, removed, mesh=mesh, modes_kept=4)
+    contact = fe.Contact(normal_axis=1, normal_sign=1, center=(0.01, 0.0, 0.0), radius=0.005, z_range=(-0.008, 0.0))
+    basis = fe.reduce_state(solved, mat, contact)
+    q = np.array([[1e-6, 2e-3], [-3e-7, 5e-4], [2e-7, -1e-3], [4e-8, 1e-4]])[: basis.state.modes.count]
+    assert np.allclose(fe.project_modal_state(basis, basis, q), q, rtol=1e-9, atol=0)
+
+
+def test_projection_to_another_contact_keeps_the_field():
+    # same state, contact moved: the mass-normalised coordinates are unchanged, the reduced ones
+    # scale by the ratio of the modal amplitudes at the two contacts
+    wall = fe.Wall(length=0.08, height=0.025, thickness=0.003)
+    mat = fe.Material(youngs_modulus=71.7e9, poisson_ratio=0.33, density=2810.0, rayleigh_alpha=90.0,
+                      rayleigh_beta=1.5e-6)
+    solved = fe.solve_state(wall, mat, (), mesh=fe.wall_mesh(wall), modes_kept=3)
+    at = [fe.reduce_state(solved, mat, fe.Contact(1, 1, (x, 0.0, 0.0), 0.005, (-0.008, 0.0))) for x in (0.0, 0.03)]
+    n = min(b.state.modes.count for b in at)
+    assert n == at[0].state.modes.count == at[1].state.modes.count
+    q = np.linspace(1.0, 2.0, 2 * n).reshape(n, 2) * 1e-6
+    moved = fe.project_modal_state(at[0], at[1], q)
+    assert np.allclose(moved, q / at[0].amplitude[:, None] * at[1].amplitude[:, None], rtol=1e-9)
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"revolutions": 400}, "revolutions"),
+    ({"toolpath.passes.0.radial_depth_mm": 0.6}, "toolpath.passes[0].radial_depth_mm"),
+    ({"toolpath.passes.0.axial_depth_mm": 6}, "toolpath.passes[0].axial_depth_mm"),
+    ({"toolpath.passes.0.to_mm": [50, 0]}, "toolpath.passes[0].to_mm"),
+    ({"toolpath.passes": []}, "toolpath.passes"),
+    ({"toolpath.update_every_revolutions": 0}, "toolpath.update_every_revolutions"),
+    ({"system.workpiece": {"modes": []}}, "system.workpiece"),
+])
+def test_bad_paths_name_the_field(changes, field):
+    with pytest.raises(ValidationError) as err:
+        spec.SimulationRequest.model_validate(_request(**changes))
+    assert field in str(err.value)
+
+
+@pytest.mark.parametrize("stretch, stable", [(0, True), (-1, False)])
+def test_each_end_of_the_pass_alone_agrees(along_pass, stretch, stable):
+    # the same cut on a fixed workpiece with the modes of the first or the last stretch: the
+    # verdict of the stretch is the verdict of a plain run on its modes
+    req = _request(revolutions=120, ramp_revolutions=12)
+    del req["toolpath"]
+    modes_ = [m.model_dump() for m in along_pass.path_segments[stretch].workpiece_modes]
+    req["system"]["workpiece"] = {"modes": modes_}
+    assert solve_simulation(spec.SimulationRequest.model_validate(req)).stable is stable
