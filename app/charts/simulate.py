@@ -1,5 +1,6 @@
 """Charts of a simulation result: force versus time, force spectrum with tooth harmonics and
-chatter peaks marked, chip thickness evolution, and the dexel surface map."""
+chatter peaks marked, chip thickness evolution, the dexel surface map, and along a pass the
+chatter indicator and the wall's first mode over the tool's position."""
 
 from __future__ import annotations
 
@@ -125,6 +126,27 @@ def surface_figure(result: spec.SimulationResult) -> go.Figure:
     return fig
 
 
+def path_figure(result: spec.SimulationResult) -> go.Figure:
+    """Along a pass: each stretch's ratio criterion (chatter above 0.10) and the wall's first
+    mode at the tool, over the tool's position."""
+    segs = result.path_segments or []
+    x = [s.position_mm[0] for s in segs]
+    fig = make_subplots(specs=[[{"secondary_y": True}]])
+    ratio = [s.sims_ratio for s in segs]
+    fig.add_trace(go.Scatter(x=x, y=ratio, mode="lines+markers", name="force ratio",
+                             marker=dict(color=["#d62728" if s.chatter else "#2ca02c" for s in segs])),
+                  secondary_y=False)
+    fig.add_hline(y=0.10, line_dash="dot", annotation_text="chatter threshold 0.10")
+    first = [s.workpiece_modes[0].frequency_hz if s.workpiece_modes else None for s in segs]
+    fig.add_trace(go.Scatter(x=x, y=first, mode="lines", name="wall's first mode", line=dict(dash="dash")),
+                  secondary_y=True)
+    fig.update_xaxes(title_text="tool position x [mm] (workpiece frame)")
+    fig.update_yaxes(title_text="force ratio [-]", secondary_y=False)
+    fig.update_yaxes(title_text="first mode at the tool [Hz]", secondary_y=True)
+    fig.update_layout(title="Along the pass: chatter indicator per update of the wall's modes")
+    return fig
+
+
 def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
     """All charts of a simulation result, by name."""
     figs = {
@@ -134,6 +156,8 @@ def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
     }
     if result.surface is not None:
         figs["surface"] = surface_figure(result)
+    if result.path_segments:
+        figs["path"] = path_figure(result)
     return figs
 
 

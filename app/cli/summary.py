@@ -31,11 +31,18 @@ def simulation_summary(result: dict) -> str:
     if result.get("spindle_speed_rpm") is not None and result.get("axial_depth_mm") is not None:
         where = f" at {result['spindle_speed_rpm']:.0f} rpm, {_num(result['axial_depth_mm'])} mm deep"
     ratio = result["indicators"]["sims_ratio"]
+    along = ""
+    segs = result.get("path_segments") or []
+    if segs:
+        first = next((s for s in segs if s["chatter"]), None)
+        along = (f"; along the pass stable over all {len(segs)} updates" if first is None else
+                 f"; along the pass chatter from x = {first['position_mm'][0]:.1f} mm "
+                 f"({sum(s['chatter'] for s in segs)} of {len(segs)} updates)")
     if result["stable"]:
-        return f"simulate{where}: stable (force ratio {ratio:.2f})"
+        return f"simulate{where}: stable (force ratio {ratio:.2f}){along}"
     freq = result.get("chatter_frequency_hz")
     at = f" at {freq:.0f} Hz" if freq is not None else ""
-    return f"simulate{where}: chatter{at} (force ratio {ratio:.2f})"
+    return f"simulate{where}: chatter{at} (force ratio {ratio:.2f}){along}"
 
 
 def identification_summary(report: dict) -> str:

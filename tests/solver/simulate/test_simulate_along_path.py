@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -15,32 +16,13 @@ from solver.api import solve_simulation
 from solver.dynamics import fe_workpiece as fe
 from solver.simulate import Segment, simulate_cut, simulate_segments
 
-from _simulate_kit import benchmark_system, modes, rpm
+from _simulate_kit import EXAMPLES, benchmark_system, modes, rpm
 
-#: a 80 x 25 x 3 mm wall, cut 0.5 mm deep on its +y face from its middle towards its free end,
-#: 8 mm down from the top; at 23400 rpm the atlas limit there falls from beyond 40 mm at x = 0 to
-#: 14 mm at x = 10 and 5.5 mm at x = 20 (sdm, this wall's modes): the cut starts stable and ends
-#: chattering
-PASS_REQUEST = {
-    "system": {
-        "tool": {"diameter_mm": 10.0, "flutes": 2, "helix_angle_deg": 0.0},
-        "cutting": {"kt_n_per_mm2": 796.0, "kr_n_per_mm2": 168.0},
-        "machine": {"modes": [
-            {"frequency_hz": 2834.0, "damping_ratio": 0.03, "stiffness_n_per_m": 5.0e8, "direction": "x"},
-            {"frequency_hz": 2834.0, "damping_ratio": 0.03, "stiffness_n_per_m": 5.0e8, "direction": "y"}]},
-    },
-    "operation": {"radial_depth_mm": 0.5, "feed_per_tooth_mm": 0.05, "milling": "down"},
-    "spindle_speed_rpm": 23400, "axial_depth_mm": 8, "revolutions": 240, "ramp_revolutions": 2,
-    "record": ["Fx_N", "Fy_N"],
-    "toolpath": {
-        "workpiece": {"geometry": {"kind": "wall", "length_mm": 80, "height_mm": 25, "thickness_mm": 3.0},
-                      "material": {"youngs_modulus_gpa": 71.7, "poisson_ratio": 0.33, "density_kg_per_m3": 2810},
-                      "modes_kept": 3},
-        "passes": [{"side": "+y", "from_mm": [0, 0], "to_mm": [30, 0], "top_z_mm": 0, "axial_depth_mm": 8,
-                    "radial_depth_mm": 0.5}],
-        "update_every_revolutions": 20,
-    },
-}
+#: app/examples/simulate_wall_pass.json: a 80 x 25 x 3 mm wall, cut 0.5 mm deep on its +y face
+#: from its middle towards its free end, 8 mm down from the top; at 23400 rpm the atlas limit
+#: there falls from beyond 40 mm at x = 0 to 14 mm at x = 10 and 5.5 mm at x = 20 (sdm, this
+#: wall's modes): the cut starts stable and ends chattering. Shortened here to 240 revolutions.
+PASS_REQUEST = {**json.loads((EXAMPLES / "simulate_wall_pass.json").read_text(encoding="utf-8")), "revolutions": 240}
 
 
 def _request(**changes) -> dict:
