@@ -141,6 +141,10 @@ def plan_stations(data: dict, path: Path, depth_mm: float | None, method: str, m
              EXIT_INVALID)
     if depth_mm is not None:
         fail("--axial-depth-mm: a simulation request plans its own depth (axial_depth_mm)", EXIT_INVALID)
+    if sim.toolpath is not None:
+        # its workpiece changes along the pass: one lobe request at one state would not check it
+        fail("toolpath: a simulation along a pass has no single set of modes to check; run "
+             "`millstab atlas` on its wall and passes (docs/spec/atlas.md) instead", EXIT_INVALID)
     lobe_request = _lobe_request_for(sim.model_dump(mode="json"), method, margin)
     result = _solve(lobe_request, server)
     return stations_from_lobes(result, sim.axial_depth_mm, lobe_request["max_axial_depth_mm"])

@@ -45,3 +45,10 @@ def test_bad_paths_exit_2_naming_the_field(tmp_path):
     src.write_text(json.dumps(_request(revolutions=1000)), encoding="utf-8")
     res = CliRunner().invoke(cli, ["simulate", str(src)])
     assert res.exit_code == 2 and "revolutions" in res.output
+
+
+def test_check_refuses_a_simulation_along_a_pass(tmp_path):
+    src = tmp_path / "req.json"
+    src.write_text(EXAMPLE.read_text(encoding="utf-8"), encoding="utf-8")
+    res = CliRunner().invoke(cli, ["check", str(src)])
+    assert res.exit_code == 2 and "millstab atlas" in res.output

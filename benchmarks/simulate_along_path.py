@@ -1,0 +1,75 @@
+"""Cost of a simulation along a pass against the same run on a fixed workpiece.
+
+The example ``app/examples/simulate_wall_pass.json`` (an 80 x 25 x 3 mm wall, 290 revolutions at
+23400 rpm, the wall's modes updated every 20 revolutions: 15 updates, 6 removal fronts) run
+along its pass, then the same request on a fixed workpiece with the first update's modes (the
+baseline: one plain ``simulate_cut``). Printed: the time of each (in this process, after a
+warm-up that compiles the kernels and integrates the element shapes), the shares of the
+finite-element states and of the kernel, and the ratio. Also with updates every 10 and 40
+revolutions.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/simulate_along_path.py
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import copy  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from solver import spec  # noqa: E402
+from solver.api import solve_simulation  # noqa: E402
+from solver.dynamics import fe_workpiece as fe  # noqa: E402
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "app" / "examples" / "simulate_wall_pass.json"
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def main() -> None:
+    body = json.loads(EXAMPLE.read_text(encoding="utf-8"))
+    solve_simulation(spec.SimulationRequest.model_validate(body))  # kernels, the mesh's element shapes
+
+    fe_time = [0.0]
+    solve = fe.solve_state
+
+    def counted(*a, **k):
+        out, dt = timed(lambda: solve(*a, **k))
+        fe_time[0] += dt
+        return out
+
+    fe.solve_state = counted
+    try:
+        for every in (10, 20, 40):
+            req = copy.deepcopy(body)
+            req["toolpath"]["update_every_revolutions"] = every
+            fe_time[0] = 0.0
+            res, t_path = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(req)))
+            n = len(res.path_segments)
+            chatter_from = next((s.position_mm[0] for s in res.path_segments if s.chatter), None)
+            print(f"along the pass, update every {every:3d} rev: {t_path:6.2f} s  ({n} updates, "
+                  f"finite-element states {fe_time[0]:5.2f} s, kernel and the rest {t_path - fe_time[0]:5.2f} s; "
+                  f"chatter from x = {chatter_from} mm)")
+            if every == 20:
+                first = res.path_segments[0].workpiece_modes
+                fixed = copy.deepcopy(body)
+                del fixed["toolpath"]
+                fixed["system"]["workpiece"] = {"modes": [m.model_dump() for m in first]}
+                base, t_base = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(fixed)))
+                print(f"fixed workpiece (the first update's modes): {t_base:6.2f} s  (stable: {base.stable})")
+                print(f"ratio along the pass / fixed workpiece: {t_path / t_base:.1f}")
+    finally:
+        fe.solve_state = solve
+
+
+if __name__ == "__main__":
+    main()
