@@ -269,3 +269,138 @@ def lumped_thermal_model(
         tau = duration / -math.log1p(-frac)
     return ThermalModel(heat_fraction=float(heat_fraction), heat_capacity=tau / r.resistance,
                         conductance=1.0 / r.resistance)
+
+
+# ------------------------------------------------------------------ in-process states (the wall)
+@dataclass(frozen=True, eq=False)
+class StateHeat:
+    """Heat conduction and thermal expansion of one in-process state of a wall.
+
+    Parameters
+    ----------
+    solved : SolvedState
+        The state (mesh, basis, elastic matrices) of :func:`~solver.dynamics.fe_workpiece.solve_state`.
+    free : ndarray of int
+        Scalar nodes off the clamped face (Theta = 0 there, eq. 7).
+    K, C : scipy.sparse.csc_matrix
+        Conductance [W/K] and heat capacity [J/K] matrices on them.
+    node_keys : ndarray of int64, shape (n_free, 3)
+        Their locations in nanometres (the same in every state of one mesh).
+    expansion : scipy.sparse.csr_matrix or None
+        Load of the thermal stress 3 K alpha Theta I of eq. (3) per unit temperature rise: rows the
+        free displacement dofs, columns the free nodes [N/K]; None without an expansion
+        coefficient.
+    """
+
+    solved: object
+    free: np.ndarray
+    K: sp.csc_matrix
+    C: sp.csc_matrix
+    node_keys: np.ndarray
+    expansion: sp.csr_matrix | None
+
+
+#: coupling element matrices by (coefficient, element shape)
+_COUPLING_CACHE: dict = {}
+
+
+def _local_coupling(corners: np.ndarray, coef: float) -> np.ndarray:
+    """Element matrix of coef * Theta div(v) on one hexahedron: rows vector dof 3 i + c, columns
+    scalar node j."""
+    from skfem import Basis, BilinearForm, ElementHex2, ElementVector, MeshHex, asm
+    from skfem.helpers import div
+
+    one = MeshHex(corners, np.arange(8, dtype=np.int64)[:, None])
+    sb = Basis(one, ElementHex2())
+    vb = Basis(one, ElementVector(ElementHex2()))
+    A = asm(BilinearForm(lambda u, v, w: coef * u * div(v)), sb, vb).toarray()
+    return A[np.ix_(vb.element_dofs[:, 0], sb.element_dofs[:, 0])]
+
+
+def _coupling_matrix(mesh, sb, coef: float) -> sp.csr_matrix:
+    """Global coef * Theta div(v) (vector dof 3 k + c by scalar node), element shapes integrated once."""
+    corners = mesh.p[:, mesh.t]
+    rel = corners - corners[:, :1, :]
+    scale = float(np.abs(rel).max())
+    codes = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
+    shapes, which = np.unique(codes, axis=0, return_inverse=True)
+    which = np.asarray(which).ravel()
+    local = []
+    for k in range(shapes.shape[0]):
+        c = rel[:, :, int(np.argmax(which == k))]
+        key = (coef, c.round(12).tobytes())
+        if key not in _COUPLING_CACHE:
+            if len(_COUPLING_CACHE) >= 256:
+                _COUPLING_CACHE.pop(next(iter(_COUPLING_CACHE)))
+            _COUPLING_CACHE[key] = _local_coupling(c, coef)
+        local.append(_COUPLING_CACHE[key])
+    sd = sb.element_dofs  # (27, nel)
+    vd = (3 * sd[:, None, :] + np.arange(3)[None, :, None]).reshape(81, -1)
+    rows = np.broadcast_to(vd[:, None, :], (81, 27, sd.shape[1])).ravel()
+    cols = np.broadcast_to(sd[None, :, :], (81, 27, sd.shape[1])).ravel()
+    Ae = np.stack(local)[which]  # (nel, 81, 27)
+    return sp.coo_matrix((Ae.transpose(1, 2, 0).ravel(), (rows, cols)), shape=(3 * sb.N, sb.N)).tocsr()
+
+
+def state_heat(solved, geometry, material: Material, expansion_coefficient: float | None = None) -> StateHeat:
+    """Heat conduction (eqs. 5, 7 without the thermo-elastic term) and, given an expansion
+    coefficient alpha [1/K], the thermal-stress load of eq. (3) on a solved wall state."""
+    from skfem.helpers import dot, grad
+    from skfem import BilinearForm
+
+    from .fe_workpiece import location_keys
+
+    validate_material(material)
+    kappa = material.conductivity
+    rho_c = material.density * material.specific_heat
+
+    @BilinearForm
+    def conduction(u, v, w):
+        return kappa * dot(grad(u), grad(v))
+
+    @BilinearForm
+    def capacity(u, v, w):
+        return rho_c * u * v
+
+    sb = solved.basis
+    K, C = assemble(solved.mesh, sb, (conduction, capacity), vector=False, key=("heat", kappa, rho_c))
+    tol = 1e-9 * max(geometry.height, geometry.length)
+    free = np.flatnonzero(np.abs(sb.doflocs[2] - geometry.clamp_z) >= tol)
+    coupling = None
+    if expansion_coefficient is not None:
+        E, nu = material.youngs_modulus, material.poisson_ratio
+        bulk3 = E / (1 - 2 * nu)  # 3 K = 3 lambda + 2 mu
+        coupling = _coupling_matrix(solved.mesh, sb, bulk3 * float(expansion_coefficient))[solved.free][:, free]
+    return StateHeat(solved=solved, free=free, K=K[free][:, free].tocsc(), C=C[free][:, free].tocsc(),
+                     node_keys=location_keys(sb.doflocs)[free], expansion=coupling)
+
+
+def carry_temperature(old: StateHeat, new: StateHeat, theta: np.ndarray) -> np.ndarray:
+    """A temperature field of one state on the next one's free nodes (same locations; the heat
+    of the removed material leaves with the chips)."""
+    index = {tuple(k): i for i, k in enumerate(old.node_keys.tolist())}
+    src = np.array([index.get(tuple(k), -1) for k in new.node_keys.tolist()], dtype=np.int64)
+    out = np.zeros(new.free.size)
+    out[src >= 0] = theta[src[src >= 0]]
+    return out
+
+
+def advance_temperature(heat: StateHeat, theta: np.ndarray, weights: np.ndarray, heat_rate: float,
+                        duration: float, steps: int = 4) -> np.ndarray:
+    """Advance C Theta' + K Theta = w Q over ``duration`` [s] with ``heat_rate`` Q [W] entering
+    with the nodal ``weights`` (backward Euler, ``steps`` steps)."""
+    dt = duration / steps
+    lu = spla.splu((heat.C / dt + heat.K).tocsc())
+    q = weights[heat.free] * heat_rate
+    for _ in range(steps):
+        theta = lu.solve(heat.C @ theta / dt + q)
+    return theta
+
+
+def expansion_displacement(heat: StateHeat, theta: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Mean quasi-static thermal displacement of the contact (workpiece frame) [m]: K u = B Theta."""
+    solved = heat.solved
+    u = spla.spsolve(solved.stiffness.tocsc(), heat.expansion @ theta)
+    full = np.zeros(3 * solved.basis.N)
+    full[solved.free] = u
+    return np.array([weights @ full[c::3] for c in range(3)])

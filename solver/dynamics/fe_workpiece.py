@@ -1258,7 +1258,7 @@ class StateBasis:
     amplitude: np.ndarray
 
 
-def _location_keys(points: np.ndarray) -> np.ndarray:
+def location_keys(points: np.ndarray) -> np.ndarray:
     """Integer keys of node locations (rounded to a nanometre), comparable between meshes."""
     return np.round(np.asarray(points).T * 1e9).astype(np.int64)
 
@@ -1275,8 +1275,8 @@ class SolvedState:
         Its scalar quadratic basis (node numbering and locations).
     free : ndarray of int
         Vector degrees of freedom off the clamped face.
-    mass : scipy.sparse.csc_matrix
-        Mass matrix on them [kg].
+    mass, stiffness : scipy.sparse.csc_matrix
+        Mass [kg] and stiffness [N/m] matrices on them.
     omega : ndarray
         The lowest natural angular frequencies [rad/s].
     vectors : ndarray, shape (n_free, n)
@@ -1289,6 +1289,7 @@ class SolvedState:
     basis: object
     free: np.ndarray
     mass: sp.csc_matrix
+    stiffness: sp.csc_matrix
     omega: np.ndarray
     vectors: np.ndarray
     removed_volume: float
@@ -1309,8 +1310,14 @@ def solve_state(g: Wall, material: Material, removed: tuple[Box, ...], mesh=None
     state = full.remove_elements(np.nonzero(gone)[0]) if gone.any() else full
     sb, free, K, M = _state_matrices(g, material, state)
     omega, V = lowest_modes(K, M, int(modes_kept))
-    return SolvedState(mesh=state, basis=sb, free=free, mass=M, omega=omega, vectors=V,
+    return SolvedState(mesh=state, basis=sb, free=free, mass=M, stiffness=K, omega=omega, vectors=V,
                        removed_volume=float(vol[gone].sum()))
+
+
+def contact_weights(solved: SolvedState, contact: Contact) -> np.ndarray:
+    """Nodal weights (scalar nodes of the state, summing to 1) of a uniform load over the
+    contact: the mean of a nodal field over the contact is ``weights @ field``."""
+    return _contact_weights(solved.mesh, solved.basis, contact)[0]
 
 
 def reduce_state(solved: SolvedState, material: Material, contact: Contact, rotation: float = 0.0) -> StateBasis:
@@ -1325,7 +1332,7 @@ def reduce_state(solved: SolvedState, material: Material, contact: Contact, rota
     modes, kept_omega, kept_shape = modal_form(omega, shape, material, rotation)
     kept = np.flatnonzero(np.isin(omega, kept_omega))
     # vector dof 3 i + c sits at scalar node i (the numbering of _state_matrices)
-    locs = _location_keys(solved.basis.doflocs)
+    locs = location_keys(solved.basis.doflocs)
     dof_keys = np.concatenate([np.repeat(locs, 3, axis=0), np.tile(np.arange(3), locs.shape[0])[:, None]], axis=1)
     state = StateModes(
         modes=modes, freq=kept_omega / (2 * np.pi), all_freq=omega / (2 * np.pi),

@@ -138,7 +138,7 @@ def feed_position(t, feed_v, ramp_t):
 
 
 @jit
-def _relative(z, mdir, side, u, v, ut, uw):
+def _relative(z, mdir, side, wp_offset, u, v, ut, uw):
     for i in range(3):
         u[i] = 0.0
         v[i] = 0.0
@@ -153,6 +153,11 @@ def _relative(z, mdir, side, u, v, ut, uw):
                 uw[i] += d * z[m, 0]
             u[i] += side[m] * d * z[m, 0]
             v[i] += side[m] * d * z[m, 1]
+    for i in range(3):
+        # a quasi-static workpiece displacement (thermal expansion) held over the call
+        if wp_offset[i] != 0.0:
+            uw[i] += wp_offset[i]
+            u[i] -= wp_offset[i]
 
 
 @jit
@@ -161,7 +166,7 @@ def simulate_steps(
     temp_c, temp_b, pd_coef, v_cut, feed_v, ramp_t,
     Phi, G0, G1, mdir, side,
     T0, heat_fraction, heat_capacity, conductance,
-    z, state,
+    z, state, wp_offset, energy,
     dexel_on, dexel_x0, dexel_dx, ymin, ymax, tipx, tipy,
     out_dt, out_force, out_tool, out_wp, out_chip, out_temp, out_idx,
     period_steps, once,
@@ -181,7 +186,12 @@ def simulate_steps(
         Mode directions; +1 for a tool mode, -1 for a workpiece mode.
     T0, heat_fraction, heat_capacity, conductance : float
         Preheat temperature [degC]; lumped heat balance C dT/dt = eta P - G (T - T0); a zero
-        heat fraction keeps the workpiece at T0.
+        heat fraction keeps the temperature at ``state[0]``.
+    wp_offset : float64[3]
+        Quasi-static workpiece displacement at the cut point added to the modal one (thermal
+        expansion), held over the call [m].
+    energy : float64[1]
+        Cutting energy: the integral of the cutting power Ft V is added to ``energy[0]`` [J].
     dexel_on : bool
         Keep the dexel walls: ``ymin``/``ymax`` [nz, nd] hold the lowest/highest y swept by an
         edge over each x dexel (spacing ``dexel_dx`` from ``dexel_x0``) [m].
@@ -213,7 +223,7 @@ def simulate_steps(
 
     T = state[0]
     if n0 == 0:
-        _relative(z, mdir, side, u, v, ut, uw)
+        _relative(z, mdir, side, wp_offset, u, v, ut, uw)
         factor = (temp_c * T) ** (-temp_b) if law else 1.0
         cut_forces(0, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
                    factor, pd_coef, v_cut, feed_position(0.0, feed_v, ramp_t), u[0], u[1], v[0],
@@ -256,7 +266,7 @@ def simulate_steps(
             for r in range(2):
                 zp[m, r] = (Phi[m, r, 0] * z[m, 0] + Phi[m, r, 1] * z[m, 1]
                             + (G0[m, r] + G1[m, r]) * f0[m])
-        _relative(zp, mdir, side, u, v, ut, uw)
+        _relative(zp, mdir, side, wp_offset, u, v, ut, uw)
         factor = (temp_c * T) ** (-temp_b) if law else 1.0
         cx1 = feed_position(t1, feed_v, ramp_t)
         cut_forces(n + 1, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
@@ -270,13 +280,14 @@ def simulate_steps(
                 zp[m, r] = Phi[m, r, 0] * z0 + Phi[m, r, 1] * z1 + G0[m, r] * f0[m] + G1[m, r] * f1
             z[m, 0] = zp[m, 0]
             z[m, 1] = zp[m, 1]
-        _relative(z, mdir, side, u, v, ut, uw)
+        _relative(z, mdir, side, wp_offset, u, v, ut, uw)
         cut_forces(n + 1, S, flute_offset, flute_radius, sinphi, cosphi, window, surf, db, coef,
                    factor, pd_coef, v_cut, cx1, u[0], u[1], v[0], v[1], True, chips, force)
         if not (math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(u[0])):
             return NON_FINITE
         for i in range(4):
             state[1 + i] = force[i]
+        energy[0] += 0.5 * (p0 + force[3]) * dt
 
         # lumped heat balance, exact for the mean power over the step
         if heat_fraction > 0.0:

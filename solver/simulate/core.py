@@ -406,12 +406,16 @@ class Memory:
 
     ``surf`` is the angular surface memory (the delay history of the chip), ``z`` the modal
     displacements and velocities, ``state`` the temperature, the current force and the last
-    output values, ``ymin``/``ymax``/``tipx``/``tipy`` the dexel walls and the edge tips.
+    output values, ``ymin``/``ymax``/``tipx``/``tipy`` the dexel walls and the edge tips;
+    ``wp_offset`` a quasi-static workpiece displacement (thermal expansion) [m] and ``energy``
+    the cutting energy so far [J].
     """
 
     surf: np.ndarray
     z: np.ndarray
     state: np.ndarray
+    wp_offset: np.ndarray
+    energy: np.ndarray
     dexel_on: bool
     x0: float
     dx: float
@@ -602,7 +606,8 @@ def memory(grid: TimeGrid, system: MillingSystem, n_modes: int, surface: str) ->
     state[0] = float(system.cut.temperature)
     n_fine = grid.n_fine
     return Memory(
-        surf=surf, z=np.zeros((n_modes, 2)), state=state, dexel_on=dexel_on, x0=x0, dx=dx,
+        surf=surf, z=np.zeros((n_modes, 2)), state=state, wp_offset=np.zeros(3), energy=np.zeros(1),
+        dexel_on=dexel_on, x0=x0, dx=dx,
         ymin=np.full((nz, nd), np.inf), ymax=np.full((nz, nd), -np.inf),
         tipx=np.zeros((nz, nf)), tipy=np.zeros((nz, nf)),
         out_force=np.zeros((n_fine, 3)), out_tool=np.zeros((n_fine, 3)), out_wp=np.zeros((n_fine, 3)),
@@ -643,7 +648,7 @@ def run_kernel(
             law.temp_c, law.temp_b, law.process_damping, law.cutting_speed, grid.feed_speed, grid.ramp_time,
             Phi, G0, G1, mdir, side,
             law.preheat, law.heat_fraction, law.heat_capacity, law.conductance,
-            mem.z, mem.state,
+            mem.z, mem.state, mem.wp_offset, mem.energy,
             mem.dexel_on, mem.x0, mem.dx, mem.ymin, mem.ymax, mem.tipx, mem.tipy,
             out_dt, mem.out_force, mem.out_tool, mem.out_wp, mem.out_chip, mem.out_temp, mem.out_idx,
             grid.period_steps, mem.once,
