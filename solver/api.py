@@ -62,9 +62,9 @@ def solve_simulation(
             resonance=s.resonance_hz, damping_ratio=s.damping_ratio, noise=s.noise_n,
             full_scale=s.full_scale_n, bits=s.bits, seed=s.seed,
         )
-    thermal = spec.thermal_to_si(request)
     if request.toolpath is not None:
-        return _simulate_along_path(request, system, sensor, thermal, progress)
+        return _simulate_along_path(request, system, sensor, progress)
+    thermal = spec.thermal_to_si(request)
     result = simulate_cut(
         system,
         request.spindle_speed_rpm * 2 * np.pi / 60.0,
@@ -82,20 +82,34 @@ def solve_simulation(
     return spec.simulation_result_from(result, list(request.record))
 
 
-def _simulate_along_path(request, system, sensor, thermal, progress) -> spec.SimulationResult:
-    """A simulation request with a toolpath: the wall's modes updated as the tool advances."""
-    from .atlas.spec import SimulationPathSegment
+def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationResult:
+    """A simulation request with a toolpath: the wall's modes updated as the tool advances, and
+    with a thermal spec without a capacity the finite-element heat field under the moving heat."""
     from .atlas.core import wire_modes
-    from .simulate.path import simulate_along_path
+    from .atlas.spec import SimulationPathSegment
+    from .simulate.path import FieldHeat, simulate_along_path
+
+    t = request.thermal
+    thermal, field = None, None
+    if t is not None and t.heat_capacity_j_per_k is None:
+        field = FieldHeat(heat_fraction=t.heat_fraction, expansion_coefficient=(
+            request.toolpath.workpiece.material.expansion_coefficient_per_k if t.expansion else None))
+    elif t is not None:
+        thermal = spec.thermal_to_si(request)
 
     sim = simulate_along_path(
         request.toolpath, system, request.spindle_speed_rpm * 2 * np.pi / 60.0, request.axial_depth_mm * 1e-3,
         request.revolutions, request.sample_rate_hz, surface=request.surface_model,
         axial_slices=request.axial_slices, steps_per_tooth=request.steps_per_tooth,
-        ramp_revolutions=request.ramp_revolutions, sensor=sensor, thermal=thermal, progress=progress,
+        ramp_revolutions=request.ramp_revolutions, sensor=sensor, thermal=thermal, field_heat=field,
+        progress=progress,
     )
     segments = []
-    for st, v in zip(sim.stretches, sim.run.segments):
+    for k, (st, v) in enumerate(zip(sim.stretches, sim.run.segments)):
+        edge = None if sim.edge_temperature is None or k >= len(sim.edge_temperature) else sim.edge_temperature[k]
+        offset = None
+        if field is not None and field.expansion_coefficient is not None and edge is not None:
+            offset = [float(c * 1e6) for c in sim.thermal_displacement[k]]
         segments.append(SimulationPathSegment(
             start_revolution=v.start_revolution, end_revolution=v.end_revolution,
             start_time_s=v.start_time, end_time_s=v.end_time, position_mm=list(st.position_mm),
@@ -104,6 +118,7 @@ def _simulate_along_path(request, system, sensor, thermal, progress) -> spec.Sim
             sims_ratio=None if not np.isfinite(v.sims_ratio) else float(v.sims_ratio), chatter=v.chatter,
             force_chatter_frequency_hz=None if not np.isfinite(v.force_chatter_freq) else float(v.force_chatter_freq),
             vibration_rms_um=None if not np.isfinite(v.vibration_rms) else float(v.vibration_rms * 1e6),
+            edge_temperature_degc=None if edge is None else float(edge), thermal_displacement_um=offset,
         ))
     out = spec.simulation_result_from(sim.run.result, list(request.record))
     return out.model_copy(update={"path_segments": segments})

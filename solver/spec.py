@@ -331,6 +331,9 @@ class WorkpieceMaterial(_Model):
     )
     conductivity_w_per_m_k: Positive = Field(130.0, description="Heat conductivity [W/(m K)].")
     specific_heat_j_per_kg_k: Positive = Field(960.0, description="Specific heat [J/(kg K)].")
+    expansion_coefficient_per_k: Annotated[float, Field(gt=0, le=1e-3, allow_inf_nan=False)] | None = Field(
+        None, description="Linear thermal expansion coefficient alpha [1/K] (eq. 3; aluminium about "
+        "2.3e-5); needed by thermal.expansion.")
 
 
 class Workpiece(_Model):
@@ -714,6 +717,9 @@ class ThermalSpec(_Model):
         None,
         description="Heat conductance to the surroundings [W/K]; null: see heat_capacity_j_per_k."
     )
+    expansion: bool = Field(
+        False, description="Along a pass with the finite-element field (null capacity): the wall's "
+        "thermal expansion adds to the workpiece displacement at the tool.")
 
     @model_validator(mode="after")
     def _both(self) -> "ThermalSpec":
@@ -757,7 +763,10 @@ class SimulationRequest(_Model):
         _check_pair(self.system, self.operation)
         if self.toolpath is not None:
             check_simulation_path(self)
-        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and (
+        elif self.thermal is not None and self.thermal.expansion:
+            raise ValueError("thermal.expansion: got true, expected false without a toolpath (the expansion "
+                             "follows the finite-element field of a pass)")
+        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and self.toolpath is None and (
             self.system.workpiece is None or self.system.workpiece.geometry is None
         ):
             raise ValueError(

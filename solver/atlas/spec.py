@@ -243,6 +243,12 @@ class SimulationPathSegment(_Model):
     force_chatter_frequency_hz: float | None = None
     vibration_rms_um: float | None = Field(description="RMS of the relative tool-workpiece displacement "
                                            "(x, y) about its mean over the stretch [um].")
+    edge_temperature_degc: float | None = Field(
+        None, description="With the finite-element heat field: the mean temperature over the contact that "
+        "K(T) uses over the stretch [degC].")
+    thermal_displacement_um: list[float] | None = Field(
+        None, description="With thermal.expansion: the wall's quasi-static thermal displacement at the "
+        "contact over the stretch, tool frame [um].")
 
 
 #: most segments (updates of the workpiece's modes) of one simulation along a pass
@@ -277,8 +283,14 @@ def check_simulation_path(req) -> None:
     if n_seg > MAX_SEGMENTS:
         raise ValueError(f"toolpath.update_every_revolutions: got {tp.update_every_revolutions}, expected at "
                          f"least {-(-req.revolutions // MAX_SEGMENTS)} (at most {MAX_SEGMENTS} updates per run)")
-    if req.thermal is not None and req.thermal.heat_capacity_j_per_k is None:
-        raise ValueError("thermal.heat_capacity_j_per_k: got null, expected a value with a toolpath")
+    t = req.thermal
+    if t is not None and t.expansion:
+        if t.heat_capacity_j_per_k is not None:
+            raise ValueError("thermal.expansion: got true, expected the finite-element field (null "
+                             "heat_capacity_j_per_k and conductance_w_per_k), not a lumped balance")
+        if tp.workpiece.material.expansion_coefficient_per_k is None:
+            raise ValueError("toolpath.workpiece.material.expansion_coefficient_per_k: got null, expected "
+                             "the expansion coefficient [1/K] with thermal.expansion")
 
 
 class AtlasRequest(_Model):

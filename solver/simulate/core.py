@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy import signal as sps
@@ -940,6 +941,17 @@ class SegmentedResult:
 MIN_SEGMENT_SAMPLES = 64
 
 
+class StretchHeat(Protocol):
+    """A heat model advanced stretch by stretch (the finite-element field of a pass)."""
+
+    def state(self, k: int) -> tuple[float, np.ndarray]:
+        """Edge temperature [degC] and quasi-static workpiece displacement at the cut point
+        (tool frame, shape (3,)) [m] held over stretch ``k``."""
+
+    def advance(self, k: int, energy: float, duration: float) -> None:
+        """Take in the cutting energy [J] of stretch ``k``, which lasted ``duration`` [s]."""
+
+
 def simulate_segments(
     system: MillingSystem,
     spindle_speed: float,
@@ -953,6 +965,7 @@ def simulate_segments(
     ramp_revolutions: float | None = None,
     sensor: SensorModel | None = None,
     thermal: ThermalModel | None = None,
+    heat: StretchHeat | None = None,
     progress: Progress | None = None,
 ) -> SegmentedResult:
     """Simulate a cut whose workpiece modes change from one stretch of revolutions to the next.
@@ -973,6 +986,9 @@ def simulate_segments(
         The stretches, in order; the run lasts the sum of their revolutions.
     spindle_speed, depth, sample_rate, surface, axial_slices, steps_per_tooth, ramp_revolutions, sensor, thermal, progress
         As for :func:`simulate_cut`.
+    heat : StretchHeat, optional
+        Sets the edge temperature (which K(T) uses) and a quasi-static workpiece displacement
+        before each stretch and takes in its cutting energy after it; excludes ``thermal``.
 
     Returns
     -------
@@ -985,6 +1001,8 @@ def simulate_segments(
         _check(f"segments[{k}].revolutions", seg.revolutions,
                int(seg.revolutions) == seg.revolutions and seg.revolutions >= 1, "an integer >= 1")
     revolutions = int(sum(int(seg.revolutions) for seg in segments))
+    if heat is not None and thermal is not None:
+        raise InvalidInputError("thermal", thermal, "no lumped heat balance with a stretch-wise heat model")
     _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, axial_slices,
               steps_per_tooth, ramp_revolutions, thermal)
     law = force_law(system, spindle_speed, thermal)
@@ -1004,9 +1022,16 @@ def simulate_segments(
                    f"a state of shape ({seg.workpiece.count}, 2)")
             mem.z = np.ascontiguousarray(np.concatenate([mem.z[:n_machine], wp_state]))
         S = grid.steps_per_rev
+        if heat is not None:
+            edge, offset = heat.state(k)
+            mem.state[0] = float(edge)
+            mem.wp_offset[:] = offset
+        e0 = float(mem.energy[0])
         run = run_kernel(grid, law, part, mem, int(bounds[k]) * S, int(bounds[k + 1]) * S, progress)
         if run is not None:
             break
+        if heat is not None:
+            heat.advance(k, float(mem.energy[0]) - e0, int(seg.revolutions) * S * grid.dt)
     if run is None:
         run = KernelRun(n_fine=int(mem.out_idx[0]), once=mem.once, diverged_at=None)
     result = assemble_result(grid, mem, run, system, depth, sensor, t_start, None)

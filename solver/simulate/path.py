@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..atlas.core import pass_slabs, slab_box, wall_of
+from ..dynamics import fe_thermal as th
 from ..dynamics import fe_workpiece as fe
 from ..kernels.simulate import feed_position
 from ..model import MillingSystem
@@ -45,14 +46,85 @@ class PathStretch:
     removed: tuple[fe.Box, ...]
     wall_thickness_mm: float
     basis: fe.StateBasis
+    contact: fe.Contact
 
 
 @dataclass(frozen=True)
 class PathSimulation:
-    """A simulation along a pass: the run and its stretches."""
+    """A simulation along a pass: the run, its stretches, and with the finite-element heat
+    field the edge temperature [degC] and thermal displacement (tool frame) [m] of each."""
 
     run: SegmentedResult
     stretches: tuple[PathStretch, ...]
+    edge_temperature: tuple[float, ...] | None = None
+    thermal_displacement: tuple[np.ndarray, ...] | None = None
+
+
+@dataclass(frozen=True)
+class FieldHeat:
+    """The finite-element heat of a pass: a ``heat_fraction`` of the cutting power enters the
+    wall over the contact; with an ``expansion_coefficient`` [1/K] its thermal expansion adds to
+    the workpiece's displacement."""
+
+    heat_fraction: float
+    expansion_coefficient: float | None = None
+
+
+class PathHeat:
+    """The temperature field of the wall under the moving heat input, stretch by stretch.
+
+    Before stretch k the edge temperature is the mean of the field over that stretch's contact
+    (the region that carries the force), and the thermal displacement the mean of the
+    quasi-static expansion K u = B Theta over it; after the stretch its cutting energy, times the
+    heat fraction, enters over its contact as a constant rate while the field advances by backward
+    Euler. The coupling is explicit by one stretch: a stretch's heat warms the next ones. When the
+    removal front moves, the field is carried to the new state's nodes (the removed material's
+    heat leaves with the chips).
+    """
+
+    def __init__(self, stretches, solved: dict, wall, material, preheat: float, field: FieldHeat,
+                 rotation: float):
+        alpha = field.expansion_coefficient
+        self._heat = {f: th.state_heat(sv, wall, material, alpha) for f, sv in solved.items()}
+        self._stretches = stretches
+        self._weights = [fe.contact_weights(solved[st.front_mm], st.contact) for st in stretches]
+        self._fraction = float(field.heat_fraction)
+        self._preheat = float(preheat)
+        self._expansion = alpha is not None
+        c, s_ = math.cos(rotation), math.sin(rotation)
+        self._to_tool = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        self._front = stretches[0].front_mm
+        self._theta = np.zeros(self._heat[self._front].free.size)
+        self.edge: list[float] = []
+        self.offset: list[np.ndarray] = []
+
+    def _on(self, k: int):
+        front = self._stretches[k].front_mm
+        if front != self._front:
+            self._theta = th.carry_temperature(self._heat[self._front], self._heat[front], self._theta)
+            self._front = front
+        return self._heat[front]
+
+    def state(self, k: int) -> tuple[float, np.ndarray]:
+        heat = self._on(k)
+        w = self._weights[k]
+        edge = self._preheat + float(w[heat.free] @ self._theta)
+        offset = np.zeros(3)
+        if self._expansion:
+            offset = self._to_tool @ th.expansion_displacement(heat, self._theta, w)
+        self.edge.append(edge)
+        self.offset.append(offset)
+        return edge, offset
+
+    def heat_content(self) -> float:
+        """The heat the field holds, integral of rho c Theta over the current state [J]."""
+        heat = self._heat[self._front]
+        return float(np.sum(heat.C @ self._theta))
+
+    def advance(self, k: int, energy: float, duration: float) -> None:
+        heat = self._on(k)
+        self._theta = th.advance_temperature(heat, self._theta, self._weights[k],
+                                             self._fraction * energy / duration, duration)
 
 
 def _fronts(mids: list[float], start: float, direction: int, spacing: float) -> list[float]:
@@ -76,6 +148,7 @@ def simulate_along_path(
     ramp_revolutions: float | None = None,
     sensor: SensorModel | None = None,
     thermal: ThermalModel | None = None,
+    field_heat: FieldHeat | None = None,
     progress: Progress | None = None,
 ) -> PathSimulation:
     """Simulate the last pass of ``toolpath`` (a validated ``SimulationToolpath``) over its wall.
@@ -88,6 +161,9 @@ def simulate_along_path(
         Tool, law, machine modes and the cut (its workpiece is ignored).
     spindle_speed, depth, revolutions, sample_rate, surface, axial_slices, steps_per_tooth, ramp_revolutions, sensor, thermal, progress
         As for :func:`~solver.simulate.simulate_cut`.
+    field_heat : FieldHeat, optional
+        The finite-element temperature field under the moving heat input (:class:`PathHeat`)
+        instead of a lumped ``thermal`` balance.
 
     Returns
     -------
@@ -143,7 +219,7 @@ def simulate_along_path(
                 left -= q.radial_depth_mm
         stretches.append(PathStretch(
             start_revolution=bounds[k], end_revolution=bounds[k + 1], position_mm=(x, y, p.top_z_mm),
-            front_mm=front, removed=removed, wall_thickness_mm=left, basis=basis,
+            front_mm=front, removed=removed, wall_thickness_mm=left, basis=basis, contact=contact,
         ))
         if progress is not None:
             progress(0.2 * (k + 1) / len(mids))
@@ -156,9 +232,15 @@ def simulate_along_path(
             enter = (lambda q, old=old, new=st.basis: fe.project_modal_state(old, new, q))
         segments.append(Segment(revolutions=st.end_revolution - st.start_revolution,
                                 workpiece=st.basis.state.modes, enter=enter))
+    heat = None
+    if field_heat is not None:
+        heat = PathHeat(stretches, solved, wall, material, system.cut.temperature, field_heat, rotation)
     run = simulate_segments(
         system, spindle_speed, depth, segments, sample_rate, surface=surface, axial_slices=axial_slices,
         steps_per_tooth=steps_per_tooth, ramp_revolutions=ramp_revolutions, sensor=sensor, thermal=thermal,
-        progress=None if progress is None else (lambda f: progress(0.2 + 0.8 * f)),
+        heat=heat, progress=None if progress is None else (lambda f: progress(0.2 + 0.8 * f)),
     )
-    return PathSimulation(run=run, stretches=tuple(stretches))
+    if heat is None:
+        return PathSimulation(run=run, stretches=tuple(stretches))
+    return PathSimulation(run=run, stretches=tuple(stretches), edge_temperature=tuple(heat.edge),
+                          thermal_displacement=tuple(heat.offset))

@@ -72,3 +72,55 @@ def test_temperature_carried_to_a_state_without_material_keeps_the_rest():
     moved = th.carry_temperature(a, b, theta)
     assert b.free.size < a.free.size
     assert np.allclose(moved, 1.0 + b.node_keys[:, 2] * 1e-9)
+
+
+def _stretches(contacts, front=0.0):
+    from solver.simulate.path import PathStretch
+
+    return [PathStretch(start_revolution=k, end_revolution=k + 1, position_mm=(0.0, 0.0, 0.0), front_mm=front,
+                        removed=(), wall_thickness_mm=0.0, basis=None, contact=c) for k, c in enumerate(contacts)]
+
+
+def test_the_path_heat_reaches_the_rod_limit():
+    # PathHeat fed a constant cutting power over the whole face of the column: its edge
+    # temperature tends to the preheat plus the rod's steady rise (first test)
+    from solver.simulate.path import FieldHeat, PathHeat
+
+    L, H, t, Q, eta = 0.01, 0.2, 0.01, 10.0, 0.25
+    wall = fe.Wall(length=L, height=H, thickness=t, element_size=0.005)
+    contact = fe.Contact(1, 1, (0.0, 0.0, 0.0), 1.0, (-H, 0.0))
+    n = 25
+    stretches = _stretches([contact] * (n + 1))
+    heat = PathHeat(stretches, {0.0: _state(wall)}, wall, ALU, 20.0, FieldHeat(heat_fraction=eta), 0.0)
+    for k in range(n):
+        heat.state(k)
+        heat.advance(k, Q / eta * 200.0, 200.0)
+    edge, offset = heat.state(n)
+    k_ = ALU.conductivity
+    want = 20.0 + Q * H / (3 * k_ * L * t) + (Q / (L * H)) * t / (3 * k_)
+    assert edge == pytest.approx(want, rel=1e-3)  # -2e-5 measured
+    assert heat.edge[0] == 20.0 and np.all(offset == 0.0)
+
+
+def test_a_moving_heat_input_keeps_the_heat_it_was_given():
+    # over half a second the heat diffuses about sqrt(a t) = 5 mm, far from the clamped foot 17 mm
+    # below the engaged band: all the heat entered along the moving contact is still in the wall,
+    # and the edge under the moving contact stays cooler than under a standing one
+    from solver.simulate.path import FieldHeat, PathHeat
+
+    wall = fe.Wall(length=0.08, height=0.025, thickness=0.003)
+    xs = np.linspace(-0.03, 0.03, 10)
+    moving = [fe.Contact(1, 1, (x, 0.0, 0.0), 0.005, (-0.008, 0.0)) for x in xs]
+    standing = [moving[0]] * 10
+    solved = {0.0: _state(wall)}
+    out = {}
+    for name, contacts in (("moving", moving), ("standing", standing)):
+        heat = PathHeat(_stretches(contacts + contacts[-1:]), solved, wall, ALU, 25.0, FieldHeat(heat_fraction=0.5), 0.0)
+        for k in range(10):
+            heat.state(k)
+            heat.advance(k, 100.0 * 0.05, 0.05)  # 50 W into the wall for 0.05 s
+        out[name] = (heat.state(10)[0], heat.heat_content())
+    # (24.98 J measured: the coarse quadratic elements leak a trace towards the clamp)
+    assert out["moving"][1] == pytest.approx(25.0, rel=3e-3)
+    assert out["standing"][1] == pytest.approx(25.0, rel=3e-3)
+    assert out["moving"][0] < out["standing"][0]

@@ -139,3 +139,55 @@ def test_each_end_of_the_pass_alone_agrees(along_pass, stretch, stable):
     modes_ = [m.model_dump() for m in along_pass.path_segments[stretch].workpiece_modes]
     req["system"]["workpiece"] = {"modes": modes_}
     assert solve_simulation(spec.SimulationRequest.model_validate(req)).stable is stable
+
+
+class _FixedHeat:
+    """A stretch-wise heat model with a given edge temperature and workpiece offset; it records
+    the energies it is handed."""
+
+    def __init__(self, edge, offset):
+        self.edge, self.offset, self.energies, self.durations = edge, np.asarray(offset, float), [], []
+
+    def state(self, k):
+        return self.edge, self.offset
+
+    def advance(self, k, energy, duration):
+        self.energies.append(energy)
+        self.durations.append(duration)
+
+
+def test_cutting_energy_handed_to_the_heat_model_is_the_lumped_balance_s():
+    # the kernel's lumped balance with all the power into a capacity C and no conductance rises
+    # by E / C: the energy summed stretch by stretch must be that rise times C
+    from solver.simulate import ThermalModel
+
+    system = benchmark_system()
+    lumped = simulate_cut(system, rpm(5000), 1e-3, revolutions=40, thermal=ThermalModel(1.0, 2.0, 0.0))
+    heat = _FixedHeat(system.cut.temperature, np.zeros(3))
+    simulate_segments(system, rpm(5000), 1e-3, [Segment(10, modes()) for _ in range(4)], heat=heat)
+    rise = lumped.temperature[-1] - system.cut.temperature
+    # the record's last sample lies within one step of the end of the run
+    assert sum(heat.energies) == pytest.approx(2.0 * rise, rel=2e-3)
+    assert heat.durations == pytest.approx([10 * 2 * np.pi / rpm(5000)] * 4)
+
+
+def test_a_workpiece_offset_moves_the_machined_wall_and_nothing_else():
+    # a rigid cut: a constant quasi-static workpiece displacement d (towards +y) from the start
+    # is the part standing d further: the forces after the first revolutions are the same, the
+    # recorded workpiece displacement is d, and the finished wall lies d further (less material
+    # left on the y = -R wall of down milling)
+    system = benchmark_system()
+    d = 5e-6
+    plain = simulate_segments(system, rpm(5000), 1e-3, [Segment(20, modes()), Segment(20, modes())])
+    heat = _FixedHeat(system.cut.temperature, [0.0, d, 0.0])
+    moved = simulate_segments(system, rpm(5000), 1e-3, [Segment(20, modes()), Segment(20, modes())], heat=heat)
+    a, b = plain.result, moved.result
+    late = a.time > 0.5 * a.time[-1]
+    # (1e-6 of the peak measured: the entry transient's trace in the surface memory)
+    assert np.allclose(a.force_true[late], b.force_true[late], rtol=0, atol=1e-5 * np.abs(a.force_true).max())
+    assert np.allclose(b.workpiece_displacement[:, 1], d)
+    wa, wb = a.surface.walls[0], b.surface.walls[0]
+    assert wa.name == wb.name == "y_minus"
+    shift = wb.deviation - wa.deviation
+    assert np.mean(shift) == pytest.approx(-d, rel=0.01)
+    assert np.allclose(shift, -d, atol=0.05 * d)
