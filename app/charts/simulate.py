@@ -147,6 +147,25 @@ def path_figure(result: spec.SimulationResult) -> go.Figure:
     return fig
 
 
+def path_heat_figure(result: spec.SimulationResult) -> go.Figure:
+    """Along a pass with the finite-element heat field: the edge temperature K(T) uses and the
+    wall's thermal displacement at the tool (normal to the wall), over the tool's position."""
+    segs = [s for s in (result.path_segments or []) if s.edge_temperature_degc is not None]
+    x = [s.position_mm[0] for s in segs]
+    fig = make_subplots(specs=[[{"secondary_y": True}]])
+    fig.add_trace(go.Scatter(x=x, y=[s.edge_temperature_degc for s in segs], mode="lines+markers",
+                             name="edge temperature", line=dict(shape="hv")), secondary_y=False)
+    if any(s.thermal_displacement_um is not None for s in segs):
+        fig.add_trace(go.Scatter(x=x, y=[None if s.thermal_displacement_um is None else s.thermal_displacement_um[1]
+                                         for s in segs], mode="lines", name="thermal displacement y",
+                                 line=dict(dash="dash", shape="hv")), secondary_y=True)
+    fig.update_xaxes(title_text="tool position x [mm] (workpiece frame)")
+    fig.update_yaxes(title_text="edge temperature [degC]", secondary_y=False)
+    fig.update_yaxes(title_text="thermal displacement [um]", secondary_y=True)
+    fig.update_layout(title="Along the pass: the wall's temperature and thermal expansion at the tool")
+    return fig
+
+
 def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
     """All charts of a simulation result, by name."""
     figs = {
@@ -158,6 +177,8 @@ def simulation_figures(result: spec.SimulationResult) -> dict[str, go.Figure]:
         figs["surface"] = surface_figure(result)
     if result.path_segments:
         figs["path"] = path_figure(result)
+        if any(s.edge_temperature_degc is not None for s in result.path_segments):
+            figs["path_heat"] = path_heat_figure(result)
     return figs
 
 

@@ -300,46 +300,20 @@ class StateHeat:
     expansion: sp.csr_matrix | None
 
 
-#: coupling element matrices by (coefficient, element shape)
-_COUPLING_CACHE: dict = {}
+def _coupling_matrix(mesh, coef: float) -> sp.csr_matrix:
+    """Global coef * integral Theta div(v) (rows vector dof 3 k + c, columns scalar node k) of
+    quadratic hexahedra: Theta and v quadratic, so 3 Gauss points per direction are exact on
+    straight-edged elements."""
+    from skfem import Basis, ElementHex2
 
-
-def _local_coupling(corners: np.ndarray, coef: float) -> np.ndarray:
-    """Element matrix of coef * Theta div(v) on one hexahedron: rows vector dof 3 i + c, columns
-    scalar node j."""
-    from skfem import Basis, BilinearForm, ElementHex2, ElementVector, MeshHex, asm
-    from skfem.helpers import div
-
-    one = MeshHex(corners, np.arange(8, dtype=np.int64)[:, None])
-    sb = Basis(one, ElementHex2())
-    vb = Basis(one, ElementVector(ElementHex2()))
-    A = asm(BilinearForm(lambda u, v, w: coef * u * div(v)), sb, vb).toarray()
-    return A[np.ix_(vb.element_dofs[:, 0], sb.element_dofs[:, 0])]
-
-
-def _coupling_matrix(mesh, sb, coef: float) -> sp.csr_matrix:
-    """Global coef * Theta div(v) (vector dof 3 k + c by scalar node), element shapes integrated once."""
-    corners = mesh.p[:, mesh.t]
-    rel = corners - corners[:, :1, :]
-    scale = float(np.abs(rel).max())
-    codes = np.round(rel / scale * 1e9).astype(np.int64).reshape(24, -1).T
-    shapes, which = np.unique(codes, axis=0, return_inverse=True)
-    which = np.asarray(which).ravel()
-    local = []
-    for k in range(shapes.shape[0]):
-        c = rel[:, :, int(np.argmax(which == k))]
-        key = (coef, c.round(12).tobytes())
-        if key not in _COUPLING_CACHE:
-            if len(_COUPLING_CACHE) >= 256:
-                _COUPLING_CACHE.pop(next(iter(_COUPLING_CACHE)))
-            _COUPLING_CACHE[key] = _local_coupling(c, coef)
-        local.append(_COUPLING_CACHE[key])
-    sd = sb.element_dofs  # (27, nel)
-    vd = (3 * sd[:, None, :] + np.arange(3)[None, :, None]).reshape(81, -1)
-    rows = np.broadcast_to(vd[:, None, :], (81, 27, sd.shape[1])).ravel()
-    cols = np.broadcast_to(sd[None, :, :], (81, 27, sd.shape[1])).ravel()
-    Ae = np.stack(local)[which]  # (nel, 81, 27)
-    return sp.coo_matrix((Ae.transpose(1, 2, 0).ravel(), (rows, cols)), shape=(3 * sb.N, sb.N)).tocsr()
+    b = Basis(mesh, ElementHex2(), intorder=4)
+    val = np.stack([np.asarray(phi[0]) for phi in b.basis])  # (27, nel, nq)
+    grad = np.stack([phi[0].grad for phi in b.basis])  # (27, 3, nel, nq)
+    Ae = coef * np.einsum("icen,jen,en->eicj", grad, val, b.dx)  # (nel, 27, 3, 27)
+    sd = b.element_dofs  # (27, nel)
+    rows = np.broadcast_to((3 * sd.T[:, :, None] + np.arange(3))[:, :, :, None], Ae.shape).ravel()
+    cols = np.broadcast_to(sd.T[:, None, None, :], Ae.shape).ravel()
+    return sp.coo_matrix((Ae.ravel(), (rows, cols)), shape=(3 * b.N, b.N)).tocsr()
 
 
 def state_heat(solved, geometry, material: Material, expansion_coefficient: float | None = None) -> StateHeat:
@@ -370,7 +344,7 @@ def state_heat(solved, geometry, material: Material, expansion_coefficient: floa
     if expansion_coefficient is not None:
         E, nu = material.youngs_modulus, material.poisson_ratio
         bulk3 = E / (1 - 2 * nu)  # 3 K = 3 lambda + 2 mu
-        coupling = _coupling_matrix(solved.mesh, sb, bulk3 * float(expansion_coefficient))[solved.free][:, free]
+        coupling = _coupling_matrix(solved.mesh, bulk3 * float(expansion_coefficient))[solved.free][:, free]
     return StateHeat(solved=solved, free=free, K=K[free][:, free].tocsc(), C=C[free][:, free].tocsc(),
                      node_keys=location_keys(sb.doflocs)[free], expansion=coupling)
 

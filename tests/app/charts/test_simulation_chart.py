@@ -74,3 +74,33 @@ def test_a_long_force_record_opens_on_its_last_revolutions_with_a_slider():
     # every sample (thinned as before) is still in the figure, for the slider
     fx = next(t for t in fig.data if t.name == "Fx")
     assert len(fx.y) == len(result.signals["Fx_N"][::-(-len(result.signals["Fx_N"]) // 20_000)])
+
+
+def _segment(k: int, chatter: bool, edge: float | None) -> dict:
+    return {"start_revolution": 20 * k, "end_revolution": 20 * k + 20, "start_time_s": 0.05 * k,
+            "end_time_s": 0.05 * k + 0.05, "position_mm": [2.0 * k + 1, 0.0, 0.0], "removal_front_x_mm": 0.0,
+            "removed_volume_mm3": 0.0, "wall_thickness_mm": 2.5,
+            "workpiece_modes": [{"frequency_hz": 4000.0 + k, "damping_ratio": 0.02, "stiffness_n_per_m": 5e6,
+                                 "direction": "y"}],
+            "sims_ratio": 0.3 if chatter else 0.03, "chatter": chatter, "force_chatter_frequency_hz": None,
+            "vibration_rms_um": 1.0, "edge_temperature_degc": edge,
+            "thermal_displacement_um": None if edge is None else [0.0, 0.1 * k, 0.0]}
+
+
+def test_path_charts_carry_the_segments():
+    base = {"stable": False, "chatter_frequency_hz": None, "sample_rate_hz": 1000.0, "signals": {},
+            "elapsed_s": 0.0, "indicators": {"sims_ratio": 0.3, "once_per_tooth_growth": 1.0,
+                                             "once_per_tooth_multiplier": 1.0}}
+    plain = spec.SimulationResult.model_validate(
+        {**base, "path_segments": [_segment(k, k >= 2, None) for k in range(4)]})
+    figs = simulation_figures(plain)
+    assert "path" in figs and "path_heat" not in figs
+    ratio = next(t for t in figs["path"].data if t.name == "force ratio")
+    assert list(ratio.x) == [1.0, 3.0, 5.0, 7.0] and list(ratio.y) == [0.03, 0.03, 0.3, 0.3]
+    first = next(t for t in figs["path"].data if t.name == "wall's first mode")
+    assert list(first.y) == [4000.0, 4001.0, 4002.0, 4003.0]
+    heated = spec.SimulationResult.model_validate(
+        {**base, "path_segments": [_segment(k, False, 25.0 + k) for k in range(3)]})
+    heat = simulation_figures(heated)["path_heat"]
+    assert list(heat.data[0].y) == [25.0, 26.0, 27.0]
+    assert list(heat.data[1].y) == [0.0, 0.1, 0.2]

@@ -191,3 +191,55 @@ def test_a_workpiece_offset_moves_the_machined_wall_and_nothing_else():
     shift = wb.deviation - wa.deviation
     assert np.mean(shift) == pytest.approx(-d, rel=0.01)
     assert np.allclose(shift, -d, atol=0.05 * d)
+
+
+def _heated(**thermal) -> dict:
+    req = _request(revolutions=80)
+    req["thermal"] = {"heat_fraction": 0.3, **thermal}
+    req["record"] = ["Fx_N", "Fy_N", "temperature_degc", "workpiece_y_m"]
+    req["toolpath"]["workpiece"]["material"]["expansion_coefficient_per_k"] = 2.3e-5
+    return req
+
+
+def test_heat_field_along_the_pass_sets_the_recorded_edge_temperature():
+    res = solve_simulation(spec.SimulationRequest.model_validate(_heated(expansion=True)))
+    segs = res.path_segments
+    edge = [s.edge_temperature_degc for s in segs]
+    assert edge[0] == 25.0 and all(b > 25.0 for b in edge[1:])
+    # the recorded temperature is the stretch's edge temperature, held over the stretch
+    temp = np.asarray(res.signals["temperature_degc"])
+    t = np.arange(temp.size) / res.sample_rate_hz
+    for s in segs:
+        inside = (t > s.start_time_s + 1e-4) & (t < s.end_time_s - 1e-4)
+        assert np.allclose(temp[inside], s.edge_temperature_degc)
+    assert segs[0].thermal_displacement_um == [0.0, 0.0, 0.0]
+    assert 0.01 < abs(segs[-1].thermal_displacement_um[1]) < 50.0
+
+
+@pytest.mark.parametrize("thermal, changes, field", [
+    ({"expansion": True}, {"toolpath.workpiece.material.expansion_coefficient_per_k": None},
+     "toolpath.workpiece.material.expansion_coefficient_per_k"),
+    ({"expansion": True, "heat_capacity_j_per_k": 5.0, "conductance_w_per_k": 0.1}, {}, "thermal.expansion"),
+])
+def test_bad_heat_requests_name_the_field(thermal, changes, field):
+    req = _heated(**thermal)
+    for path, value in changes.items():
+        node = req
+        keys = path.split(".")
+        for k in keys[:-1]:
+            node = node[k]
+        node[keys[-1]] = value
+    with pytest.raises(ValidationError) as err:
+        spec.SimulationRequest.model_validate(req)
+    assert field in str(err.value)
+
+
+def test_expansion_needs_a_pass():
+    req = _heated(expansion=True)
+    del req["toolpath"]
+    req["system"]["workpiece"] = {"modes": [{"frequency_hz": 1000.0, "damping_ratio": 0.02,
+                                             "stiffness_n_per_m": 1e7, "direction": "y"}]}
+    req["thermal"].update(heat_capacity_j_per_k=5.0, conductance_w_per_k=0.1)
+    with pytest.raises(ValidationError) as err:
+        spec.SimulationRequest.model_validate(req)
+    assert "thermal.expansion" in str(err.value)
