@@ -67,6 +67,17 @@ def main() -> None:
                 base, t_base = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(fixed)))
                 print(f"fixed workpiece (the first update's modes): {t_base:6.2f} s  (stable: {base.stable})")
                 print(f"ratio along the pass / fixed workpiece: {t_path / t_base:.1f}")
+        req = copy.deepcopy(body)
+        req["thermal"] = {"heat_fraction": 0.3, "expansion": True}
+        req["toolpath"]["workpiece"]["material"]["expansion_coefficient_per_k"] = 2.3e-5
+        solve_simulation(spec.SimulationRequest.model_validate(req))  # the heat matrices' element shapes
+        plain, t_plain = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(body)))
+        res, t_heat = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(req)))
+        edge = [s.edge_temperature_degc for s in res.path_segments]
+        disp = [s.thermal_displacement_um[1] for s in res.path_segments]
+        print(f"with the heat field and expansion: {t_heat:6.2f} s against {t_plain:6.2f} s without "
+              f"(ratio {t_heat / t_plain:.2f}); edge temperature {min(edge):.1f}-{max(edge):.1f} degC, "
+              f"thermal displacement y {min(disp):.2f}-{max(disp):.2f} um")
     finally:
         fe.solve_state = solve
 

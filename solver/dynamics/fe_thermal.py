@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -298,6 +298,13 @@ class StateHeat:
     C: sp.csc_matrix
     node_keys: np.ndarray
     expansion: sp.csr_matrix | None
+    factors: dict = field(default_factory=dict, repr=False)  # sparse LU factors by use, reused
+
+    def factor(self, key, matrix) -> spla.SuperLU:
+        """The LU factors of ``matrix`` under ``key`` (computed once per state)."""
+        if key not in self.factors:
+            self.factors[key] = spla.splu(sp.csc_matrix(matrix))
+        return self.factors[key]
 
 
 def _coupling_matrix(mesh, coef: float) -> sp.csr_matrix:
@@ -364,7 +371,7 @@ def advance_temperature(heat: StateHeat, theta: np.ndarray, weights: np.ndarray,
     """Advance C Theta' + K Theta = w Q over ``duration`` [s] with ``heat_rate`` Q [W] entering
     with the nodal ``weights`` (backward Euler, ``steps`` steps)."""
     dt = duration / steps
-    lu = spla.splu((heat.C / dt + heat.K).tocsc())
+    lu = heat.factor(("euler", round(dt, 15)), heat.C / dt + heat.K)
     q = weights[heat.free] * heat_rate
     for _ in range(steps):
         theta = lu.solve(heat.C @ theta / dt + q)
@@ -374,7 +381,7 @@ def advance_temperature(heat: StateHeat, theta: np.ndarray, weights: np.ndarray,
 def expansion_displacement(heat: StateHeat, theta: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Mean quasi-static thermal displacement of the contact (workpiece frame) [m]: K u = B Theta."""
     solved = heat.solved
-    u = spla.spsolve(solved.stiffness.tocsc(), heat.expansion @ theta)
+    u = heat.factor("stiffness", solved.stiffness).solve(heat.expansion @ theta)
     full = np.zeros(3 * solved.basis.N)
     full[solved.free] = u
     return np.array([weights @ full[c::3] for c in range(3)])
