@@ -331,6 +331,9 @@ class WorkpieceMaterial(_Model):
     )
     conductivity_w_per_m_k: Positive = Field(130.0, description="Heat conductivity [W/(m K)].")
     specific_heat_j_per_kg_k: Positive = Field(960.0, description="Specific heat [J/(kg K)].")
+    expansion_coefficient_per_k: Annotated[float, Field(gt=0, le=1e-3, allow_inf_nan=False)] | None = Field(
+        None, description="Linear thermal expansion coefficient alpha [1/K] (eq. 3; aluminium about "
+        "2.3e-5); needed by thermal.expansion.")
 
 
 class Workpiece(_Model):
@@ -714,12 +717,19 @@ class ThermalSpec(_Model):
         None,
         description="Heat conductance to the surroundings [W/K]; null: see heat_capacity_j_per_k."
     )
+    expansion: bool = Field(
+        False, description="Along a pass with the finite-element field (null capacity): the wall's "
+        "thermal expansion adds to the workpiece displacement at the tool.")
 
     @model_validator(mode="after")
     def _both(self) -> "ThermalSpec":
         if (self.heat_capacity_j_per_k is None) != (self.conductance_w_per_k is None):
             raise ValueError("thermal: expected both heat_capacity_j_per_k and conductance_w_per_k, or neither")
         return self
+
+
+# the tool path of a simulation along a pass builds on the models above
+from .atlas.spec import SimulationPathSegment, SimulationToolpath, check_simulation_path  # noqa: E402
 
 
 class SimulationRequest(_Model):
@@ -744,11 +754,19 @@ class SimulationRequest(_Model):
         description="Revolutions over which the feed builds up from zero (soft entry); default a "
         "tenth of the run; 0 starts at full feed.",
     )
+    toolpath: SimulationToolpath | None = Field(
+        None, description="Simulate along the last of these passes over a wall that loses material as "
+        "the tool advances (docs/simulate.md); null: a fixed workpiece.")
 
     @model_validator(mode="after")
     def _pair(self) -> "SimulationRequest":
         _check_pair(self.system, self.operation)
-        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and (
+        if self.toolpath is not None:
+            check_simulation_path(self)
+        elif self.thermal is not None and self.thermal.expansion:
+            raise ValueError("thermal.expansion: got true, expected false without a toolpath (the expansion "
+                             "follows the finite-element field of a pass)")
+        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and self.toolpath is None and (
             self.system.workpiece is None or self.system.workpiece.geometry is None
         ):
             raise ValueError(
@@ -861,6 +879,9 @@ class SimulationResult(_Model):
         "null when it stayed bounded."
     )
     note: str | None = Field(None, description="Why the run stopped early (a diverged response), in words.")
+    path_segments: list[SimulationPathSegment] | None = Field(
+        None, description="With a toolpath: per update of the workpiece's modes, the tool's position, the "
+        "wall's modes and the stretch's chatter indicators.")
     provenance: Provenance | None = Field(None, description="Set by the web service.")
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -269,3 +269,119 @@ def lumped_thermal_model(
         tau = duration / -math.log1p(-frac)
     return ThermalModel(heat_fraction=float(heat_fraction), heat_capacity=tau / r.resistance,
                         conductance=1.0 / r.resistance)
+
+
+# ------------------------------------------------------------------ in-process states (the wall)
+@dataclass(frozen=True, eq=False)
+class StateHeat:
+    """Heat conduction and thermal expansion of one in-process state of a wall.
+
+    Parameters
+    ----------
+    solved : SolvedState
+        The state (mesh, basis, elastic matrices) of :func:`~solver.dynamics.fe_workpiece.solve_state`.
+    free : ndarray of int
+        Scalar nodes off the clamped face (Theta = 0 there, eq. 7).
+    K, C : scipy.sparse.csc_matrix
+        Conductance [W/K] and heat capacity [J/K] matrices on them.
+    node_keys : ndarray of int64, shape (n_free, 3)
+        Their locations in nanometres (the same in every state of one mesh).
+    expansion : scipy.sparse.csr_matrix or None
+        Load of the thermal stress 3 K alpha Theta I of eq. (3) per unit temperature rise: rows the
+        free displacement dofs, columns the free nodes [N/K]; None without an expansion
+        coefficient.
+    """
+
+    solved: object
+    free: np.ndarray
+    K: sp.csc_matrix
+    C: sp.csc_matrix
+    node_keys: np.ndarray
+    expansion: sp.csr_matrix | None
+    factors: dict = field(default_factory=dict, repr=False)  # sparse LU factors by use, reused
+
+    def factor(self, key, matrix) -> spla.SuperLU:
+        """The LU factors of ``matrix`` under ``key`` (computed once per state)."""
+        if key not in self.factors:
+            self.factors[key] = spla.splu(sp.csc_matrix(matrix))
+        return self.factors[key]
+
+
+def _coupling_matrix(mesh, coef: float) -> sp.csr_matrix:
+    """Global coef * integral Theta div(v) (rows vector dof 3 k + c, columns scalar node k) of
+    quadratic hexahedra: Theta and v quadratic, so 3 Gauss points per direction are exact on
+    straight-edged elements."""
+    from skfem import Basis, ElementHex2
+
+    b = Basis(mesh, ElementHex2(), intorder=4)
+    val = np.stack([np.asarray(phi[0]) for phi in b.basis])  # (27, nel, nq)
+    grad = np.stack([phi[0].grad for phi in b.basis])  # (27, 3, nel, nq)
+    Ae = coef * np.einsum("icen,jen,en->eicj", grad, val, b.dx)  # (nel, 27, 3, 27)
+    sd = b.element_dofs  # (27, nel)
+    rows = np.broadcast_to((3 * sd.T[:, :, None] + np.arange(3))[:, :, :, None], Ae.shape).ravel()
+    cols = np.broadcast_to(sd.T[:, None, None, :], Ae.shape).ravel()
+    return sp.coo_matrix((Ae.ravel(), (rows, cols)), shape=(3 * b.N, b.N)).tocsr()
+
+
+def state_heat(solved, geometry, material: Material, expansion_coefficient: float | None = None) -> StateHeat:
+    """Heat conduction (eqs. 5, 7 without the thermo-elastic term) and, given an expansion
+    coefficient alpha [1/K], the thermal-stress load of eq. (3) on a solved wall state."""
+    from skfem.helpers import dot, grad
+    from skfem import BilinearForm
+
+    from .fe_workpiece import location_keys
+
+    validate_material(material)
+    kappa = material.conductivity
+    rho_c = material.density * material.specific_heat
+
+    @BilinearForm
+    def conduction(u, v, w):
+        return kappa * dot(grad(u), grad(v))
+
+    @BilinearForm
+    def capacity(u, v, w):
+        return rho_c * u * v
+
+    sb = solved.basis
+    K, C = assemble(solved.mesh, sb, (conduction, capacity), vector=False, key=("heat", kappa, rho_c))
+    tol = 1e-9 * max(geometry.height, geometry.length)
+    free = np.flatnonzero(np.abs(sb.doflocs[2] - geometry.clamp_z) >= tol)
+    coupling = None
+    if expansion_coefficient is not None:
+        E, nu = material.youngs_modulus, material.poisson_ratio
+        bulk3 = E / (1 - 2 * nu)  # 3 K = 3 lambda + 2 mu
+        coupling = _coupling_matrix(solved.mesh, bulk3 * float(expansion_coefficient))[solved.free][:, free]
+    return StateHeat(solved=solved, free=free, K=K[free][:, free].tocsc(), C=C[free][:, free].tocsc(),
+                     node_keys=location_keys(sb.doflocs)[free], expansion=coupling)
+
+
+def carry_temperature(old: StateHeat, new: StateHeat, theta: np.ndarray) -> np.ndarray:
+    """A temperature field of one state on the next one's free nodes (same locations; the heat
+    of the removed material leaves with the chips)."""
+    index = {tuple(k): i for i, k in enumerate(old.node_keys.tolist())}
+    src = np.array([index.get(tuple(k), -1) for k in new.node_keys.tolist()], dtype=np.int64)
+    out = np.zeros(new.free.size)
+    out[src >= 0] = theta[src[src >= 0]]
+    return out
+
+
+def advance_temperature(heat: StateHeat, theta: np.ndarray, weights: np.ndarray, heat_rate: float,
+                        duration: float, steps: int = 4) -> np.ndarray:
+    """Advance C Theta' + K Theta = w Q over ``duration`` [s] with ``heat_rate`` Q [W] entering
+    with the nodal ``weights`` (backward Euler, ``steps`` steps)."""
+    dt = duration / steps
+    lu = heat.factor(("euler", round(dt, 15)), heat.C / dt + heat.K)
+    q = weights[heat.free] * heat_rate
+    for _ in range(steps):
+        theta = lu.solve(heat.C @ theta / dt + q)
+    return theta
+
+
+def expansion_displacement(heat: StateHeat, theta: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Mean quasi-static thermal displacement of the contact (workpiece frame) [m]: K u = B Theta."""
+    solved = heat.solved
+    u = heat.factor("stiffness", solved.stiffness).solve(heat.expansion @ theta)
+    full = np.zeros(3 * solved.basis.N)
+    full[solved.free] = u
+    return np.array([weights @ full[c::3] for c in range(3)])
