@@ -14,7 +14,9 @@ import time
 KERNEL_MODULES: tuple[str, ...] = (
     "solver.simulate.warmup",  # the time-domain kernels, driven through simulate_cut
     "solver.kernels.frequency",
-    "solver.kernels.stability",
+    "solver.kernels.linalg",
+    "solver.kernels.discretization",
+    "solver.kernels.floquet",
 )
 
 

@@ -36,7 +36,8 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ConvergenceError, InvalidInputError
-from ..kernels import stability as kern
+from ..kernels import discretization, floquet, linalg
+from ..kernels.status import OVERFLOW, QR_FAILED, SINGULAR
 from ..results import StabilityLobes
 from .problem import Progress, StabilityProblem
 from .tracer import Multiplier, chatter_frequency, check_speeds, spectral_map, trace_boundary
@@ -129,6 +130,10 @@ class PeriodicDDE:
         """True when the directional matrices depend on the depth (helical flutes)."""
         return self.helix_lag_per_depth > 0.0 and self.slices > 1
 
+    def delays(self, cut: np.ndarray) -> tuple:
+        """The ``delays`` tuple of :mod:`solver.kernels.floquet` with the cutting steps ``cut``."""
+        return cut, self.kdel, self.fdel, self.L, self.hist_len
+
     def period(self, omega_spindle: float) -> float:
         """Principal period [s] at spindle speed ``omega_spindle`` [rad/s]."""
         return self.period_angle / omega_spindle
@@ -145,7 +150,7 @@ class PeriodicDDE:
         nd = self.group_pitch.size
         Wxy = np.empty((self.steps, nd, 2, 2))
         Pxy = np.empty((self.steps, 2, 2))
-        kern.directional_factors(
+        discretization.directional_factors(
             0.0, self.period_angle / self.steps, self.steps, averaged, self.flute_angles,
             self.group, lag, weights, self.entry, self.exit, self.kr, Wxy, Pxy,
         )
@@ -180,7 +185,7 @@ class PeriodicDDE:
             aug[:2, :2] = self.A0[np.ix_(idx, idx)] * dt
             aug[1, 2] = dt  # unit input into the velocity row
             aug[2, 3] = aug[3, 4] = aug[4, 5] = 1.0
-            kern.expm(aug, ex)
+            linalg.expm(aug, ex)
             Phi0[np.ix_(idx, idx)] = ex[:2, :2]
             fact = (1.0, 1.0, 2.0, 6.0)  # block (1, 2 + j) is Psi_j / j!
             for q in range(4):
@@ -320,7 +325,7 @@ def build_dde(
 
 @dataclass
 class StepMaps:
-    """The discrete one-period map as its step matrices (see :mod:`solver.kernels.stability`)."""
+    """The discrete one-period map as its step matrices (see :mod:`solver.kernels.floquet`)."""
 
     P: np.ndarray
     R0: np.ndarray
@@ -336,9 +341,13 @@ class StepMaps:
         d = self.dde
         out = np.empty(d.state_size)
         buf = np.empty((d.hist_len + d.steps, d.p))
-        kern.monodromy_apply(self.P, self.R0, self.R1, self.Rp, self.cut, self.use_rp, d.kdel,
-                             d.fdel, d.L, d.hist_len, np.ascontiguousarray(v, dtype=float), out, buf)
+        floquet.monodromy_apply(self.kernel_map(), d.delays(self.cut),
+                                np.ascontiguousarray(v, dtype=float), out, buf)
         return out, buf
+
+    def kernel_map(self) -> tuple:
+        """The map as the ``dense`` tuple of :mod:`solver.kernels.floquet`."""
+        return self.P, self.R0, self.R1, self.Rp, self.use_rp
 
     def apply(self, v: np.ndarray) -> np.ndarray:
         """The map applied to a state vector."""
@@ -417,7 +426,7 @@ class FloquetEngine(ABC):
 
     def check_assembly(self, status: int, depth: float) -> None:
         """Raise if a kernel could not assemble the step matrices."""
-        if status == kern.SINGULAR:
+        if status == SINGULAR:
             raise ConvergenceError(
                 f"the implicit step of the full-discretization is singular at depth {depth:g} m, "
                 f"speed {self.omega:g} rad/s: increase the discretization"
@@ -432,17 +441,15 @@ class FloquetEngine(ABC):
         ``_xvec``, ``v0``; returns the status."""
         m = self.maps
         d = self.dde
-        return kern.arnoldi_dominant(
-            m.P, m.R0, m.R1, m.Rp, m.cut, m.use_rp, d.kdel, d.fdel, d.L, d.hist_len, self.v0,
-            dim, self.tol, self.max_restarts, self._out, self._xvec,
-        )
+        return floquet.arnoldi_dominant(m.kernel_map(), d.delays(m.cut), self.v0, dim, self.tol,
+                                        self.max_restarts, self._out, self._xvec)
 
     def _failed(self, status: int) -> bool:
         # an estimate short of the tolerance is kept if its residual still bounds the error of
         # rho well below the tracer's accuracy; beyond that the result would be a guess
-        if status == kern.OVERFLOW:
+        if status == OVERFLOW:
             return False
-        return status == kern.QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5
+        return status == QR_FAILED or not np.isfinite(self._out[0]) or self._out[3] > 1e-5
 
     def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One period of the assembled map from ``v`` (see :meth:`StepMaps.run`)."""
@@ -460,7 +467,7 @@ class FloquetEngine(ABC):
             # many lightly damped modes crowd the multipliers near the dominant one; a subspace
             # twice as large separates them (warm-started from the best Ritz vector so far)
             st = self.arnoldi(min(2 * self.krylov_dim, self.dde.state_size))
-        if st == kern.OVERFLOW:
+        if st == OVERFLOW:
             return Multiplier(math.inf, complex(math.inf, 0.0), self._xvec.copy())
         if self._failed(st):
             raise ConvergenceError(

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InvalidInputError
-from ..kernels import stability as kern
+from ..kernels import discretization
 from ..results import StabilityLobes
 from .dde import FloquetEngine, time_domain_lobes
 from .problem import Progress, StabilityProblem
@@ -42,8 +42,8 @@ class FdmEngine(FloquetEngine):
         d, Pc = self.cutting(depth)
         m = self.maps
         m.cut[:] = d.cut_at_either_end
-        st = kern.fdm_assemble(depth, self.Phi0, self.Psi, self.dde.L, self.dde.Lv, d.Wc, Pc, d.Wd,
-                               self.order, m.P, m.R0, m.R1, m.Rp, m.cut)
+        st = discretization.fdm_assemble(depth, self.Phi0, self.Psi, self.dde.L, self.dde.Lv, d.Wc,
+                                         Pc, d.Wd, self.order, m.P, m.R0, m.R1, m.Rp, m.cut)
         self.check_assembly(st, depth)
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InvalidInputError
-from ..kernels import stability as kern
+from ..kernels import discretization, floquet
 from ..results import StabilityLobes
 from .dde import FloquetEngine, time_domain_lobes
 from .problem import Progress, StabilityProblem
@@ -62,25 +62,25 @@ class KrylovEngine(FloquetEngine):
     def assemble(self, depth: float) -> None:
         d, Pc = self.cutting(depth)
         self.active[:] = d.cut_at_either_end
-        st = kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi, self.active,
-                                   self.Kw, self.Kv, self.Wdl, self.Zinv)
+        st = discretization.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi,
+                                             self.active, self.Kw, self.Kv, self.Wdl, self.Zinv)
         self.check_assembly(st, depth)
 
     def arnoldi(self, dim: int) -> int:
         d = self.dde
-        return kern.arnoldi_lowrank(
-            self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active, d.kdel, d.fdel,
-            d.L, d.Lv, d.hist_len, self.v0, dim, self.tol, self.max_restarts, self._out,
-            self._xvec,
-        )
+        return floquet.arnoldi_lowrank(self.kernel_map(), d.delays(self.active), self.v0, dim,
+                                       self.tol, self.max_restarts, self._out, self._xvec)
+
+    def kernel_map(self) -> tuple:
+        """The map as the ``lowrank`` tuple of :mod:`solver.kernels.floquet`."""
+        return self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.dde.Lv
 
     def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = self.dde
         out = np.empty(d.state_size)
         buf = np.empty((d.hist_len + d.steps, d.p))
-        kern.lowrank_apply(self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active,
-                           d.kdel, d.fdel, d.L, d.Lv, d.hist_len,
-                           np.ascontiguousarray(v, dtype=float), out, buf)
+        floquet.lowrank_apply(self.kernel_map(), d.delays(self.active),
+                              np.ascontiguousarray(v, dtype=float), out, buf)
         return out, buf
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import stability as kern
+from ..kernels import discretization, linalg
 from ..results import StabilityLobes
 from .dde import FloquetEngine, time_domain_lobes
 from .problem import Progress, StabilityProblem
@@ -28,14 +28,14 @@ class SdmEngine(FloquetEngine):
 
     def prepare(self) -> None:
         self.P0 = np.empty_like(self.dde.A0)
-        kern.expm(self.dde.A0 * self.dt, self.P0)
+        linalg.expm(self.dde.A0 * self.dt, self.P0)
 
     def assemble(self, depth: float) -> None:
         d, Pc = self.cutting(depth)
         m = self.maps
         m.cut[:] = d.cut
-        kern.sdm_assemble(depth, self.dde.A0, self.dde.E, self.dde.L, self.dde.Lv, d.Wc, Pc,
-                          d.Wd, m.cut, self.dt, self.P0, m.P, m.R0, m.R1)
+        discretization.sdm_assemble(depth, self.dde.A0, self.dde.E, self.dde.L, self.dde.Lv, d.Wc,
+                                    Pc, d.Wd, m.cut, self.dt, self.P0, m.P, m.R0, m.R1)
 
 
 def lobes_sdm(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth: float, options,
