@@ -26,6 +26,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from solver import spec  # noqa: E402
+from solver.dynamics.build import assemble_system  # noqa: E402
 from solver.dynamics import fe_thermal as ft  # noqa: E402
 from solver.dynamics import fe_workpiece as fw  # noqa: E402
 
@@ -53,8 +54,8 @@ def main() -> None:
     print(f"T-bar 140 mm: {model.mesh.nelements} elements, {model.K.shape[0]} free dofs")
     print(f"  assembly {t_asm:.2f} s, 10 modes {t_total:.2f} s, first mode {modes.freq[0]:.1f} Hz")
     req = spec.SimulationRequest.model_validate_json(EXAMPLE.read_text(encoding="utf-8"))
-    _, t_first = _clock(lambda: spec.system_to_si(req.system, req.operation))
-    _, t_again = _clock(lambda: spec.system_to_si(req.system, req.operation))
+    _, t_first = _clock(lambda: assemble_system(spec.system_to_si(req.system, req.operation)))
+    _, t_again = _clock(lambda: assemble_system(spec.system_to_si(req.system, req.operation)))
     print(f"  system_to_si: first {t_first * 1e3:.1f} ms (matrices cached above), again {t_again * 1e3:.2f} ms")
 
     coarse = fw.TBar(0.14, 0.01, element_size=0.02)

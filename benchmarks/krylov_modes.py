@@ -30,6 +30,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from solver import spec  # noqa: E402
+from solver.dynamics.build import assemble_system  # noqa: E402
 from solver.api import solve_lobes  # noqa: E402
 from solver.dynamics import fe_workpiece as fe  # noqa: E402
 
@@ -78,7 +79,7 @@ def main() -> None:
         fe._eigen.cache_clear()
         fe.elastic_model.cache_clear()
         t0 = time.perf_counter()
-        system = spec.system_to_si(request(n, "krylov", 2, 40).system, request(n, "krylov", 2, 40).operation)
+        system = assemble_system(spec.system_to_si(request(n, "krylov", 2, 40).system, request(n, "krylov", 2, 40).operation))
         fe_s = time.perf_counter() - t0
         modes = system.machine.count + system.workpiece.count
         k130, k130_s = timed(lambda: solve_lobes(request(n, "krylov", 100, 130)))

@@ -9,13 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import spec
+from .dynamics.build import assemble_system, fit_thermal
 from .stability import LobeOptions, compute_lobes
 from .stability.problem import Progress
 
 
 def solve_lobes(request: spec.LobeRequest, progress: Progress | None = None) -> spec.LobeResult:
     """Run a lobe request (``millstab.lobes/1``) and return its result (``millstab.lobes-result/1``)."""
-    system = spec.system_to_si(request.system, request.operation)
+    system = assemble_system(spec.system_to_si(request.system, request.operation))
     omega = request.spindle_speed_rpm.values() * 2 * np.pi / 60.0
     options = LobeOptions(
         discretization=request.discretization,
@@ -52,9 +53,10 @@ def solve_simulation(
 ) -> spec.SimulationResult:
     """Run a simulation request (``millstab.simulate/1``) and return its result
     (``millstab.simulation-result/1``)."""
-    from .simulate import SensorModel, simulate_cut
+    from .simulate import SensorModel, ThermalModel, simulate_cut
 
-    system = spec.system_to_si(request.system, request.operation)
+    converted = spec.system_to_si(request.system, request.operation)
+    system = assemble_system(converted)
     sensor = None
     if request.sensor is not None:
         s = request.sensor
@@ -62,7 +64,15 @@ def solve_simulation(
             resonance=s.resonance_hz, damping_ratio=s.damping_ratio, noise=s.noise_n,
             full_scale=s.full_scale_n, bits=s.bits, seed=s.seed,
         )
-    thermal = spec.thermal_to_si(request)
+    thermal = None
+    if request.thermal is not None:
+        t = request.thermal
+        if t.heat_capacity_j_per_k is not None:
+            thermal = ThermalModel(heat_fraction=t.heat_fraction, heat_capacity=t.heat_capacity_j_per_k,
+                                   conductance=t.conductance_w_per_k)
+        else:  # the request's validation ensures a finite-element workpiece
+            duration = request.revolutions * 60.0 / request.spindle_speed_rpm
+            thermal = fit_thermal(converted.workpiece_fe, t.heat_fraction, duration)
     result = simulate_cut(
         system,
         request.spindle_speed_rpm * 2 * np.pi / 60.0,

@@ -160,8 +160,31 @@ class Cut:
 
 
 @dataclass(frozen=True)
+class FeWorkpiece:
+    """A finite-element workpiece in SI, before its reduction to modes at the cut point.
+
+    ``geometry`` and ``material`` are the inputs of :mod:`solver.dynamics.fe_workpiece`
+    (``TBar``, ``Block`` or ``ImportedMesh``; ``Material``); ``cut_point`` [m] in the workpiece
+    frame, ``cut_radius`` [m] of the loaded region, ``rotation`` [rad] from the workpiece frame
+    to the tool frame about z, ``modes_kept`` lowest modes computed.
+    """
+
+    geometry: object
+    material: object
+    cut_point: tuple[float, float, float]
+    cut_radius: float
+    rotation: float
+    modes_kept: int
+
+
+@dataclass(frozen=True)
 class MillingSystem:
-    """Tool, law, machine modes, workpiece modes (None = rigid), measured FRFs, the cut."""
+    """Tool, law, machine modes, workpiece modes (None = rigid), measured FRFs, the cut.
+
+    ``workpiece_fe``: a finite-element workpiece not yet reduced to modes (as converted from the
+    spec); :func:`solver.dynamics.build.assemble_system` reduces it and adds its modes to
+    ``workpiece``. The numerics take only assembled systems (``workpiece_fe`` None).
+    """
 
     tool: Tool
     law: CutLaw
@@ -169,3 +192,4 @@ class MillingSystem:
     workpiece: ModalSet | None
     frf: tuple[Frf, ...] = field(default_factory=tuple)
     cut: Cut | None = None
+    workpiece_fe: FeWorkpiece | None = None

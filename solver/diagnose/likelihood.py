@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import spec
+from ..dynamics.build import assemble_system
 from ..errors import InvalidInputError
 from ..identify.coefficients import mean_force_design
 from ..stability import compute_lobes
@@ -150,7 +151,7 @@ class Predictor:
             return hit
         system = spec.System.model_validate(stab)
         spec._check_pair(system, operation)
-        si = spec.system_to_si(system, operation)
+        si = assemble_system(spec.system_to_si(system, operation))
         lobes = compute_lobes(si, omega, self.max_depth, self.method)
         self.evaluations += 1
         lim = np.where(np.isfinite(lobes.depth_limit), lobes.depth_limit, self.max_depth)

@@ -19,6 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import spec
+from ..dynamics.build import assemble_system
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData, read_campaign
 from ..stability import compute_lobes
@@ -330,7 +331,7 @@ def _boundaries(obs, before: ModelState, after: ModelState, max_depth: float,
         res = []
         for state in (before, after):
             try:
-                si = spec.system_to_si(spec.System.model_validate(state.system_doc(variant)), op)
+                si = assemble_system(spec.system_to_si(spec.System.model_validate(state.system_doc(variant)), op))
                 lobes = spec.lobe_result_from(compute_lobes(si, speeds * 2 * np.pi / 60, max_depth, "zoa"))
                 # the boundary is what the chart and a reader need; the individual lobes would
                 # make the report megabytes long

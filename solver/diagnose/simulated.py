@@ -33,6 +33,7 @@ import numpy as np
 from scipy import signal as sps
 
 from .. import model, spec
+from ..dynamics.build import assemble_system
 from ..dynamics.modal_fit import fit_modes
 from ..errors import InvalidInputError
 from ..identify.coefficients import mean_force_design
@@ -148,7 +149,7 @@ def simulate_task(task: Task) -> CutFeatures | None:
     try:
         system = spec.System.model_validate(task.system)
         op = spec.Operation.model_validate(task.operation)
-        si = spec.system_to_si(system, op)
+        si = assemble_system(spec.system_to_si(system, op))
         record = task.samples / task.sample_rate
         revs = max(2, math.ceil((record + WARMUP_S) * task.rpm / 60.0))
         res = simulate_cut(si, task.rpm * 2 * math.pi / 60.0, task.depth, revolutions=revs,

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import spec
+from ..dynamics.build import assemble_system
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..io.models import Campaign, CutEntry, NominalModel, SignalsEntry
@@ -170,7 +171,8 @@ def simulated_campaign(nominal: NominalModel, truth: ModelState, cuts: list[Plan
         op = nominal.operation.model_copy(update={"workpiece_temperature_degc": pc.temperature_degc,
                                                   **({"feed_per_tooth_mm": pc.feed_per_tooth_mm}
                                                      if pc.feed_per_tooth_mm else {})})
-        si = spec.system_to_si(spec.System.model_validate(truth.system_doc(pc.workpiece)), op)
+        si = assemble_system(spec.system_to_si(spec.System.model_validate(truth.system_doc(pc.workpiece)),
+                                               op))
         res = simulate_cut(si, pc.spindle_speed_rpm * 2 * np.pi / 60, pc.axial_depth_mm * 1e-3,
                            revolutions=revolutions, sample_rate=sample_rate_hz, surface="angular", sensor=sensor)
         recordings[pc.id] = recording_from_simulation(res, noise_n=noise_n, seed=seed + i)
@@ -311,7 +313,8 @@ def _zoa_limits(system_doc: dict, operation: dict, rpm: np.ndarray, max_depth_mm
     """Zero-order limit of a system at speeds ``rpm`` [mm] (NaN: stable up to ``max_depth_mm``)."""
     from ..stability import compute_lobes
 
-    si = spec.system_to_si(spec.System.model_validate(system_doc), spec.Operation.model_validate(operation))
+    si = assemble_system(spec.system_to_si(spec.System.model_validate(system_doc),
+                                         spec.Operation.model_validate(operation)))
     lobes = compute_lobes(si, np.asarray(rpm, dtype=float) * 2 * np.pi / 60, max_depth_mm * 1e-3, method="zoa")
     return np.asarray(lobes.depth_limit, dtype=float) * 1e3
 
@@ -497,7 +500,8 @@ def _simulate_shop_cut(job: tuple) -> dict:
     flutes = system_doc["tool"]["flutes"]
     # the cut runs for the warm-up, and at least WARMUP_TEETH tooth periods, before the record
     warmup_s = max(warmup_s, WARMUP_TEETH * 60.0 / (rpm * flutes))
-    si = spec.system_to_si(spec.System.model_validate(system_doc), spec.Operation.model_validate(operation))
+    si = assemble_system(spec.system_to_si(spec.System.model_validate(system_doc),
+                                         spec.Operation.model_validate(operation)))
     revs = int(np.ceil((record_s + warmup_s) * rpm / 60.0)) + 1
     res = simulate_cut(si, rpm * 2 * np.pi / 60, depth_mm * 1e-3, revolutions=revs, sample_rate=fs,
                        surface="angular", ramp_revolutions=0.3 * warmup_s * rpm / 60.0)

@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import model, spec
+from ..dynamics.build import assemble_system
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData, read_campaign
 from ..io.models import Campaign
@@ -370,7 +371,7 @@ def _predict(c: Campaign, system: spec.System, which: str, parts: list[str], met
         op = items[0][1]
         try:
             spec._check_pair(system, op)  # e.g. an identified temperature law needs T > 0 degC
-            si = spec.system_to_si(system, op)
+            si = assemble_system(spec.system_to_si(system, op))
             lobes = compute_lobes(si, speeds * 2 * np.pi / 60.0, max_depth * 1e-3, method)
         except (InvalidInputError, ValueError) as exc:
             notes.append(f"{which}_stability: no boundary at a_e = {ae:g} mm, {milling}, {temp:g} degC ({exc})")

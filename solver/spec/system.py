@@ -1,11 +1,6 @@
-"""Wire models of the system spec (``millstab.system/1``) and of the lobe and simulation jobs.
-
-These pydantic models are the single definition of the JSON that every front end takes
-(``docs/spec/system.md``, ``cli.md``). Field names carry their unit; :meth:`to_si` converts
-once to the SI dataclasses of :mod:`solver.model`. Unknown fields are rejected and every
-number is checked against its physical range, so a bad request fails with the field path, the value
-and the allowed range.
-"""
+"""Wire models of the system spec (``millstab.system/1``): tool, cutting law, machine,
+workpiece, and the operation; :func:`system_to_si` converts them to the SI model of
+:mod:`solver.model`."""
 
 from __future__ import annotations
 
@@ -13,25 +8,10 @@ import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Discriminator,
-    Field,
-    Tag,
-    field_validator,
-    model_validator,
-)
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
-from . import model
-
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+from .. import model
+from ._common import FiniteFloat, NonNegative, Positive, _Model
 
 
 # --------------------------------------------------------------------------------------- system
@@ -275,8 +255,8 @@ class MeshGeometry(_Model):
         if not self.clamped_sets and self.clamped_plane is None:
             raise ValueError("clamped_sets: expected a clamped face: at least one named facet set, "
                              "or clamped_plane")
-        from .dynamics import fe_workpiece as fe
-        from .errors import InvalidInputError
+        from ..dynamics import fe_workpiece as fe
+        from ..errors import InvalidInputError
 
         try:  # read the mesh now, so that a file without the clamped face fails the request
             g = mesh_geometry_to_si(self)
@@ -288,7 +268,7 @@ class MeshGeometry(_Model):
 
 def mesh_geometry_to_si(g: MeshGeometry):
     """The :class:`~solver.dynamics.fe_workpiece.ImportedMesh` of a mesh geometry."""
-    from .dynamics import fe_workpiece as fe
+    from ..dynamics import fe_workpiece as fe
 
     plane = None if g.clamped_plane is None else (
         "xyz".index(g.clamped_plane.axis), g.clamped_plane.coordinate_mm * 1e-3)
@@ -403,7 +383,12 @@ def _check_pair(system: System, operation: Operation, prefix: str = "") -> None:
 
 
 def system_to_si(system: System, operation: Operation) -> model.MillingSystem:
-    """Convert a validated system and operation to the SI model the numerics take."""
+    """Convert a validated system and operation to SI (unit conversion only).
+
+    A finite-element workpiece comes back as its SI description (``workpiece_fe``), not
+    reduced: :func:`solver.dynamics.build.assemble_system` turns the result into the system the
+    numerics take.
+    """
     t = system.tool
     if t.pitch_angles_deg is None:
         pitch = np.full(t.flutes, 2 * np.pi / t.flutes)
@@ -444,32 +429,26 @@ def system_to_si(system: System, operation: Operation) -> model.MillingSystem:
         down_milling=operation.milling == "down",
         temperature=operation.workpiece_temperature_degc,
     )
+    wp = system.workpiece
     return model.MillingSystem(
         tool=tool,
         law=law,
         machine=modes_to_si(system.machine.modes),
-        workpiece=None if system.workpiece is None else workpiece_to_si(system.workpiece, tool.diameter),
+        workpiece=None if wp is None else modes_to_si(wp.modes),
         frf=frfs,
         cut=cut,
+        workpiece_fe=None if wp is None else fe_workpiece_to_si(wp, tool.diameter),
     )
 
 
-def workpiece_to_si(wp: Workpiece, tool_diameter: float) -> model.ModalSet:
-    """Modes of a workpiece: its listed modes and those of its finite-element model (reduced at
-    the cut point by :mod:`solver.dynamics.fe_workpiece`, cached by geometry)."""
-    listed = modes_to_si(wp.modes)
+def fe_workpiece_to_si(wp: Workpiece, tool_diameter: float) -> model.FeWorkpiece | None:
+    """The SI description of a workpiece's finite-element model (geometry, material, cut
+    point, cut radius, feed angle), or None without one; ``tool_diameter`` [m] is the default
+    cut radius's diameter. Nothing is meshed or solved here
+    (:func:`solver.dynamics.build.assemble_system` does)."""
     if wp.geometry is None or wp.material is None:
-        return listed
-    from .dynamics import fe_workpiece as fe
-
-    geometry, material, point, radius, angle = _fe_inputs(wp, tool_diameter)
-    fe_modes = fe.workpiece_modes(geometry, material, point, wp.modes_kept, radius, angle)
-    return model.ModalSet.concatenate(listed, fe_modes.modes)
-
-
-def _fe_inputs(wp: Workpiece, tool_diameter: float):
-    """SI geometry, material, cut point, cut radius and feed angle of a finite-element workpiece."""
-    from .dynamics import fe_workpiece as fe  # scipy.sparse and scikit-fem only when needed
+        return None
+    from ..dynamics import fe_workpiece as fe  # scipy.sparse only when needed
 
     g, m = wp.geometry, wp.material
     size = None if getattr(g, "element_size_mm", None) is None else g.element_size_mm * 1e-3
@@ -490,28 +469,11 @@ def _fe_inputs(wp: Workpiece, tool_diameter: float):
         rayleigh_beta=m.rayleigh_beta_s, conductivity=m.conductivity_w_per_m_k,
         specific_heat=m.specific_heat_j_per_kg_k,
     )
-    cut_point = tuple(v * 1e-3 for v in wp.cut_point_mm)
-    cut_radius = 0.5 * tool_diameter if wp.cut_radius_mm is None else wp.cut_radius_mm * 1e-3
-    return geometry, material, cut_point, cut_radius, math.radians(wp.feed_angle_deg)
-
-
-def thermal_to_si(request: "SimulationRequest"):
-    """The simulation's lumped heat balance (:class:`~solver.simulate.ThermalModel`), or
-    None: as given, or, with null capacity and conductance, fitted to the finite-element heat
-    conduction of the workpiece over the length of the run."""
-    from .simulate import ThermalModel
-
-    t = request.thermal
-    if t is None:
-        return None
-    if t.heat_capacity_j_per_k is not None:
-        return ThermalModel(heat_fraction=t.heat_fraction, heat_capacity=t.heat_capacity_j_per_k,
-                            conductance=t.conductance_w_per_k)
-    from .dynamics import fe_thermal
-
-    geometry, material, point, radius, _ = _fe_inputs(request.system.workpiece, request.system.tool.diameter_mm * 1e-3)
-    duration = request.revolutions * 60.0 / request.spindle_speed_rpm
-    return fe_thermal.lumped_thermal_model(geometry, material, t.heat_fraction, point, radius, duration=duration)
+    return model.FeWorkpiece(
+        geometry=geometry, material=material, cut_point=tuple(v * 1e-3 for v in wp.cut_point_mm),
+        cut_radius=0.5 * tool_diameter if wp.cut_radius_mm is None else wp.cut_radius_mm * 1e-3,
+        rotation=math.radians(wp.feed_angle_deg), modes_kept=wp.modes_kept,
+    )
 
 
 def modes_to_si(modes: list[Mode]) -> model.ModalSet:
@@ -522,448 +484,3 @@ def modes_to_si(modes: list[Mode]) -> model.ModalSet:
         stiffness=np.array([m.stiffness_n_per_m for m in modes], dtype=float),
         direction=np.array([m.direction_vector() for m in modes], dtype=float).reshape(len(modes), 3),
     )
-
-
-# ----------------------------------------------------------------------------------------- lobes
-METHODS = ("zoa", "multifrequency", "sdm", "fdm", "krylov", "auto")
-
-
-class SpeedRange(_Model):
-    """Spindle speeds spaced evenly from start to stop, both included."""
-
-    start: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)] = Field(description="[rpm]")
-    stop: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)] = Field(description="[rpm]")
-    count: Annotated[int, Field(ge=1, le=20000)] = Field(description="Number of speeds.")
-
-    @model_validator(mode="after")
-    def _order(self) -> "SpeedRange":
-        if self.count > 1 and self.stop <= self.start:
-            raise ValueError(f"stop: got {self.stop}, expected > start ({self.start}) when count > 1")
-        return self
-
-    def values(self) -> np.ndarray:
-        """The speeds [rpm]."""
-        return np.linspace(self.start, self.stop, self.count)
-
-
-class LobeRequest(_Model):
-    """A stability lobe request (``millstab.lobes/1``)."""
-
-    system: System
-    operation: Operation
-    spindle_speed_rpm: SpeedRange
-    max_axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
-        10.0, description="Largest axial depth searched [mm]."
-    )
-    method: Literal["zoa", "multifrequency", "sdm", "fdm", "krylov", "auto"] = Field(
-        "auto", description="Stability method."
-    )
-    discretization: Annotated[int, Field(ge=4, le=1000)] = Field(
-        40, description="Time intervals per tooth period (sdm, fdm, krylov)."
-    )
-    order: Literal[1, 2] = Field(1, description="Interpolation order of fdm (1 or 2).")
-    axial_slices: Annotated[int, Field(ge=1, le=200)] | None = Field(
-        None, description="Axial slices for a helical cutter; default chosen from the helix."
-    )
-    spectral_map_depths: Annotated[int, Field(ge=2, le=500)] | None = Field(
-        None,
-        description="If given, also return the spectral radius on a speed x depth grid with this "
-        "many depths (time-domain methods; for charts).",
-    )
-    harmonics: Annotated[int, Field(ge=0, le=200)] | None = Field(
-        None,
-        description="multifrequency: highest Fourier order of the directional matrix kept "
-        "(0 = zero-order solution); null keeps all.",
-    )
-
-    @model_validator(mode="after")
-    def _pair(self) -> "LobeRequest":
-        _check_pair(self.system, self.operation)
-        return self
-
-
-class BoundaryPoint(_Model):
-    spindle_speed_rpm: float
-    axial_depth_limit_mm: float | None = Field(
-        description="Smallest unstable depth [mm]; null where stable up to max_axial_depth_mm."
-    )
-    chatter_frequency_hz: float | None
-    bifurcation: Literal["hopf", "flip"] | None
-
-
-class LobeCurve(_Model):
-    lobe_number: int
-    spindle_speed_rpm: list[float]
-    axial_depth_mm: list[float]
-    chatter_frequency_hz: list[float]
-
-
-class SpectralMap(_Model):
-    spindle_speed_rpm: list[float]
-    axial_depth_mm: list[float]
-    spectral_radius: list[list[float]] = Field(description="[speed][depth]")
-
-
-class Provenance(_Model):
-    """How a result was made (by the web service, or by the CLI for identifications and diagnoses),
-    so that it can be rerun and compared."""
-
-    millstab_version: str
-    request_sha256: str = Field(description="SHA-256 of the request as canonical JSON (sorted keys, "
-                                "separators ',' and ':', UTF-8).")
-    settings: dict[str, str | int | float | bool | None] = Field(
-        description="The request's top-level scalar settings (method, discretization, revolutions, ...).")
-    elapsed_s: float = Field(description="Wall time from the job's start to its result [s].")
-    workers: list[str] = Field(description="The workers that ran the job's chunks, in chunk order "
-                               "(``cli@<host>`` for a CLI run).")
-    job_id: str | None = Field(None, description="The service's job; null for a CLI run.")
-
-
-class LobeResult(_Model):
-    """A lobe result (``millstab.lobes-result/1``)."""
-
-    format: Literal["millstab.lobes-result/1"] = "millstab.lobes-result/1"
-    method: str
-    boundary: list[BoundaryPoint]
-    lobes: list[LobeCurve] | None = Field(None, description="Lobes per lobe number (zoa).")
-    spectral_map: SpectralMap | None = None
-    elapsed_s: float
-    warnings: list[str] = Field(
-        default_factory=list,
-        description="What to know about the accuracy of this boundary (e.g. speeds where the "
-        "discretization resolves the chatter vibration too coarsely).",
-    )
-    provenance: Provenance | None = Field(None, description="Set by the web service.")
-
-
-def _opt(v: float, scale: float = 1.0) -> float | None:
-    return None if v is None or not np.isfinite(v) else float(v) * scale
-
-
-def lobe_result_from(lobes: "model.StabilityLobes") -> LobeResult:
-    """Wire form of a :class:`~solver.model.StabilityLobes`."""
-    rpm = np.asarray(lobes.omega_spindle) * 60.0 / (2 * np.pi)
-    pts = [
-        BoundaryPoint(
-            spindle_speed_rpm=float(n),
-            axial_depth_limit_mm=_opt(a, 1e3),
-            chatter_frequency_hz=_opt(f) if np.isfinite(a) else None,
-            bifurcation=(b or None) if np.isfinite(a) else None,
-        )
-        for n, a, f, b in zip(rpm, lobes.depth_limit, lobes.chatter_freq, lobes.bifurcation)
-    ]
-    curves = None
-    if lobes.lobes is not None:
-        curves = [
-            LobeCurve(
-                lobe_number=int(c.lobe_number),
-                spindle_speed_rpm=[float(v) for v in np.asarray(c.omega_spindle) * 60 / (2 * np.pi)],
-                axial_depth_mm=[float(v) * 1e3 for v in c.depth],
-                chatter_frequency_hz=[float(v) for v in c.chatter_freq],
-            )
-            for c in lobes.lobes
-        ]
-    smap = None
-    if lobes.spectral_map is not None:
-        m = lobes.spectral_map
-        smap = SpectralMap(
-            spindle_speed_rpm=[float(v) for v in np.asarray(m.omega_spindle) * 60 / (2 * np.pi)],
-            axial_depth_mm=[float(v) * 1e3 for v in m.depth],
-            spectral_radius=[[float(x) for x in row] for row in m.spectral_radius],
-        )
-    return LobeResult(
-        method=lobes.method, boundary=pts, lobes=curves, spectral_map=smap,
-        elapsed_s=float(lobes.elapsed), warnings=list(lobes.warnings),
-    )
-
-
-# ------------------------------------------------------------------------------------ simulation
-CHANNELS = (
-    "Fx_N", "Fy_N", "Fz_N", "chip_thickness_mm", "x_m", "y_m", "workpiece_x_m", "workpiece_y_m",
-    "temperature_degc",
-)
-
-
-class SensorSpec(_Model):
-    """A dynamometer model applied to the simulated forces (simulated recordings)."""
-
-    resonance_hz: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] | None = Field(
-        None, description="Dynamometer resonance [Hz]; null: ideal sensor."
-    )
-    damping_ratio: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 0.05
-    noise_n: NonNegative = Field(0.0, description="Standard deviation of additive noise [N].")
-    full_scale_n: Positive | None = Field(
-        None, description="Full scale of the 16-bit converter [N]; null: no quantisation."
-    )
-    bits: Annotated[int, Field(ge=4, le=32)] = 16
-    seed: int = 0
-
-
-class ThermalSpec(_Model):
-    """Heat input of the cut into a lumped workpiece."""
-
-    heat_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
-        0.1, description="Fraction of the cutting power that flows into the workpiece [-]."
-    )
-    heat_capacity_j_per_k: Positive | None = Field(
-        None,
-        description="Lumped heat capacity of the workpiece [J/K]; null (with a null conductance): "
-        "from the heat conduction of the finite-element workpiece."
-    )
-    conductance_w_per_k: NonNegative | None = Field(
-        None,
-        description="Heat conductance to the surroundings [W/K]; null: see heat_capacity_j_per_k."
-    )
-
-    @model_validator(mode="after")
-    def _both(self) -> "ThermalSpec":
-        if (self.heat_capacity_j_per_k is None) != (self.conductance_w_per_k is None):
-            raise ValueError("thermal: expected both heat_capacity_j_per_k and conductance_w_per_k, or neither")
-        return self
-
-
-class SimulationRequest(_Model):
-    """A time-domain simulation request (``millstab.simulate/1``)."""
-
-    system: System
-    operation: Operation
-    spindle_speed_rpm: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)]
-    axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
-    revolutions: Annotated[int, Field(ge=1, le=100000)] = 200
-    sample_rate_hz: Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False)] = 50000.0
-    surface_model: Literal["dexel", "angular"] = "dexel"
-    record: list[Literal[CHANNELS]] = Field(default_factory=lambda: ["Fx_N", "Fy_N"])
-    axial_slices: Annotated[int, Field(ge=1, le=200)] | None = None
-    steps_per_tooth: Annotated[int, Field(ge=16, le=100000)] | None = Field(
-        None, description="Internal integration steps per tooth period; default from the highest mode."
-    )
-    sensor: SensorSpec | None = None
-    thermal: ThermalSpec | None = None
-    ramp_revolutions: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
-        None,
-        description="Revolutions over which the feed builds up from zero (soft entry); default a "
-        "tenth of the run; 0 starts at full feed.",
-    )
-
-    @model_validator(mode="after")
-    def _pair(self) -> "SimulationRequest":
-        _check_pair(self.system, self.operation)
-        if self.thermal is not None and self.thermal.heat_capacity_j_per_k is None and (
-            self.system.workpiece is None or self.system.workpiece.geometry is None
-        ):
-            raise ValueError(
-                "thermal.heat_capacity_j_per_k: got null, expected a value unless the workpiece has "
-                "a finite-element geometry"
-            )
-        if self.ramp_revolutions is not None and self.ramp_revolutions >= self.revolutions:
-            raise ValueError(
-                f"ramp_revolutions: got {self.ramp_revolutions}, expected less than revolutions "
-                f"({self.revolutions})"
-            )
-        return self
-
-
-class SimulationIndicators(_Model):
-    """Chatter indicators of a simulated cut."""
-
-    sims_ratio: float = Field(
-        description="Seed paper's criterion: largest non-forced over largest tooth-harmonic force "
-        "amplitude [-]; above 0.10 is chatter."
-    )
-    once_per_tooth_growth: float = Field(
-        description="Growth of the once-per-period deviations over the last quarter of the run "
-        "relative to the quarter before [-]; above 0.95 (not dying out) is chatter."
-    )
-    once_per_tooth_multiplier: float = Field(
-        description="That growth per forcing period, an estimate of the largest |Floquet "
-        "multiplier| [-]."
-    )
-    force_chatter_frequency_hz: float | None = Field(
-        None, description="Largest non-forced peak of the force spectrum [Hz]; null when stable."
-    )
-
-
-class SpectrumPeakOut(_Model):
-    frequency_hz: float
-    amplitude_n: float
-    kind: Literal["tooth", "chatter"]
-
-
-class ForceSpectrum(_Model):
-    """Amplitude spectrum of the force channel that decides the ratio criterion (after the ramp)."""
-
-    channel: Literal["Fx_N", "Fy_N"]
-    frequency_hz: list[float]
-    amplitude_n: list[float] = Field(description="Peak-preserving decimation of the spectrum [N].")
-    peaks: list[SpectrumPeakOut]
-
-
-class OncePerTooth(_Model):
-    """Relative tool-workpiece displacement sampled once per forcing period."""
-
-    period_s: float = Field(description="Tooth period, or a revolution with uneven pitch or runout [s].")
-    x_m: list[float]
-    y_m: list[float]
-
-
-class SurfaceWallOut(_Model):
-    name: Literal["y_minus", "y_plus"] = Field(
-        description='"y_minus": the wall at y = -R (phi = pi); "y_plus": y = +R (phi = 0).'
-    )
-    deviation_um: list[list[float]] = Field(
-        description="[slice][x] material left on the wall relative to nominal [um]; negative = gouge."
-    )
-
-
-class SurfaceMap(_Model):
-    """The machined walls of the dexel model."""
-
-    x_mm: list[float] = Field(description="Positions along the feed, workpiece frame [mm].")
-    z_mm: list[float] = Field(description="Slice heights above the tool tip [mm].")
-    walls: list[SurfaceWallOut]
-
-
-class MeanForce(_Model):
-    Fx_N: float
-    Fy_N: float
-    Fz_N: float
-
-
-class SimulationResult(_Model):
-    """A simulation result (``millstab.simulation-result/1``)."""
-
-    format: Literal["millstab.simulation-result/1"] = "millstab.simulation-result/1"
-    stable: bool
-    chatter_frequency_hz: float | None = Field(
-        description="Dominant non-forced frequency of the relative vibration [Hz]; null when stable."
-    )
-    indicators: SimulationIndicators
-    sample_rate_hz: float
-    signals: dict[str, list[float]] = Field(
-        description="Recorded channels (forces on the workpiece, as a dynamometer under it measures)."
-    )
-    elapsed_s: float
-    spindle_speed_rpm: float | None = None
-    axial_depth_mm: float | None = None
-    tooth_frequency_hz: float | None = None
-    internal_step_s: float | None = None
-    steps_per_revolution: int | None = None
-    axial_slices: int | None = None
-    mean_force_n: MeanForce | None = Field(None, description="Mean force on the workpiece after the ramp.")
-    chip_thickness_per_flute_mm: list[list[float]] | None = Field(
-        None, description="[flute][sample] uncut chip thickness (largest over the slices) [mm]."
-    )
-    once_per_tooth: OncePerTooth | None = None
-    spectrum: ForceSpectrum | None = None
-    surface: SurfaceMap | None = None
-    diverged_at_s: float | None = Field(
-        None, description="Time at which the simulated response diverged (the record stops there) [s]; "
-        "null when it stayed bounded."
-    )
-    note: str | None = Field(None, description="Why the run stopped early (a diverged response), in words.")
-    provenance: Provenance | None = Field(None, description="Set by the web service.")
-
-
-#: most points of the spectrum and of the surface map along x in a result
-MAX_SPECTRUM_POINTS = 4000
-MAX_SURFACE_POINTS = 600
-
-
-def _floats(a) -> list[float]:
-    return [float(v) for v in np.asarray(a, dtype=float).ravel()]
-
-
-def _max_pool(freq: np.ndarray, amp: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    if amp.size <= n:
-        return freq, amp
-    k = int(math.ceil(amp.size / n))
-    m = amp.size // k * k
-    blocks = amp[:m].reshape(-1, k)
-    i = np.argmax(blocks, axis=1) + np.arange(blocks.shape[0]) * k
-    return freq[i], amp[i]
-
-
-def simulation_result_from(result, record: list[str]) -> SimulationResult:
-    """Wire form of a :class:`~solver.simulate.SimulationResult` with the ``record``ed
-    channels."""
-    rel_chip = result.chip_thickness * 1e3
-    channels = {
-        "Fx_N": lambda: result.force[:, 0],
-        "Fy_N": lambda: result.force[:, 1],
-        "Fz_N": lambda: result.force[:, 2],
-        "chip_thickness_mm": lambda: rel_chip.max(axis=1),
-        "x_m": lambda: result.tool_displacement[:, 0],
-        "y_m": lambda: result.tool_displacement[:, 1],
-        "workpiece_x_m": lambda: result.workpiece_displacement[:, 0],
-        "workpiece_y_m": lambda: result.workpiece_displacement[:, 1],
-        "temperature_degc": lambda: result.temperature,
-    }
-    signals = {name: _floats(channels[name]()) for name in dict.fromkeys(record)}
-    f, a = _max_pool(result.spectrum_freq, result.spectrum_amplitude, MAX_SPECTRUM_POINTS)
-    spectrum = ForceSpectrum(
-        channel=f"{result.spectrum_channel}_N",
-        frequency_hz=_floats(f),
-        amplitude_n=_floats(a),
-        peaks=[SpectrumPeakOut(frequency_hz=p.freq, amplitude_n=p.amplitude, kind=p.kind) for p in result.peaks],
-    )
-    surface = None
-    if result.surface is not None:
-        s = result.surface
-        step = max(1, int(math.ceil(s.x.size / MAX_SURFACE_POINTS)))
-        surface = SurfaceMap(
-            x_mm=_floats(s.x[::step] * 1e3),
-            z_mm=_floats(s.z * 1e3),
-            walls=[
-                SurfaceWallOut(name=w.name, deviation_um=[_floats(row[::step] * 1e6) for row in w.deviation])
-                for w in s.walls
-            ],
-        )
-    once = result.once_per_period
-    return SimulationResult(
-        stable=bool(result.stable),
-        chatter_frequency_hz=_opt(result.chatter_freq),
-        indicators=SimulationIndicators(
-            sims_ratio=float(result.sims_ratio),
-            once_per_tooth_growth=float(result.growth),
-            once_per_tooth_multiplier=float(result.multiplier),
-            force_chatter_frequency_hz=_opt(result.force_chatter_freq),
-        ),
-        sample_rate_hz=float(result.sample_rate),
-        signals=signals,
-        elapsed_s=float(result.elapsed),
-        spindle_speed_rpm=float(result.spindle_speed * 60 / (2 * np.pi)),
-        axial_depth_mm=float(result.depth * 1e3),
-        tooth_frequency_hz=float(result.tooth_freq),
-        internal_step_s=float(result.dt),
-        steps_per_revolution=int(result.steps_per_rev),
-        axial_slices=int(result.axial_slices),
-        mean_force_n=MeanForce(
-            Fx_N=float(result.mean_force[0]), Fy_N=float(result.mean_force[1]), Fz_N=float(result.mean_force[2])
-        ),
-        chip_thickness_per_flute_mm=[_floats(c) for c in rel_chip.T] if "chip_thickness_mm" in record else None,
-        once_per_tooth=OncePerTooth(period_s=float(result.period), x_m=_floats(once[:, 0]), y_m=_floats(once[:, 1])),
-        spectrum=spectrum,
-        surface=surface,
-        diverged_at_s=_opt(result.diverged_at),
-        note=result.note,
-    )
-
-
-# ------------------------------------------------------------------------------------- schemas
-def schemas() -> dict[str, type[BaseModel]]:
-    """Name -> model of every published JSON Schema (``GET /v1/schemas/{name}``, ``docs/schemas/``)."""
-    from .atlas.spec import AtlasRequest, AtlasResult, MultibodySpec  # builds on this module
-    from .io.models import Campaign  # io.models builds on this module
-
-    return {
-        "campaign": Campaign,
-        "system": System,
-        "operation": Operation,
-        "lobe-request": LobeRequest,
-        "lobe-result": LobeResult,
-        "simulation-request": SimulationRequest,
-        "simulation-result": SimulationResult,
-        "atlas-request": AtlasRequest,
-        "atlas-result": AtlasResult,
-        "machine-multibody": MultibodySpec,
-    }

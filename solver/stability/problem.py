@@ -84,6 +84,9 @@ def build_problem(system: MillingSystem) -> StabilityProblem:
     """Reduce a milling system with its cut to a :class:`StabilityProblem`."""
     if system.cut is None:
         raise InvalidInputError("operation", None, "an operation (the cut)")
+    if system.workpiece_fe is not None:
+        raise ValueError("the finite-element workpiece is not reduced to modes: build the system "
+                         "with solver.dynamics.build.assemble_system")
     entry, exit_ = system.cut.immersion_angles(system.tool.diameter)
     factor = system.law.temperature_factor(system.cut.temperature)
     return StabilityProblem(

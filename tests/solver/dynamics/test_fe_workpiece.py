@@ -12,6 +12,7 @@ import pytest
 from pydantic import ValidationError
 
 from solver import spec
+from solver.dynamics.build import assemble_system, fit_thermal, reduce_workpiece
 from solver.dynamics import fe_thermal as ft
 from solver.dynamics import fe_workpiece as fw
 from solver.errors import InvalidInputError
@@ -155,7 +156,7 @@ def _t_bar_request(height_mm: float, revolutions: int) -> spec.SimulationRequest
 
 
 def _simulate(req: spec.SimulationRequest):
-    system = spec.system_to_si(req.system, req.operation)
+    system = assemble_system(spec.system_to_si(req.system, req.operation))
     return simulate_cut(system, rpm(req.spindle_speed_rpm), req.axial_depth_mm * 1e-3,
                         revolutions=req.revolutions, sample_rate=req.sample_rate_hz, surface="angular")
 
@@ -178,13 +179,13 @@ def test_simulated_cut_chatters_at_the_workpiece_mode_with_140mm_bar_and_not_wit
 
 def test_lobes_with_the_fe_workpiece_agree_with_the_simulation():
     req = _t_bar_request(140.0, 60)
-    system = spec.system_to_si(req.system, req.operation)
+    system = assemble_system(spec.system_to_si(req.system, req.operation))
     lobes = compute_lobes(system, np.array([rpm(16400.0)]), 3e-3, "sdm", LobeOptions(discretization=30))
     f_wp = system.workpiece.omega_n[0] / (2 * np.pi)
     # the simulated 0.5 mm chatters: the semi-discretization limit lies below it, near the mode
     assert lobes.depth_limit[0] < 0.5e-3
     assert lobes.chatter_freq[0] == pytest.approx(f_wp, rel=0.05)
-    rigid = spec.system_to_si(req.system.model_copy(update={"workpiece": None}), req.operation)
+    rigid = assemble_system(spec.system_to_si(req.system.model_copy(update={"workpiece": None}), req.operation))
     assert compute_lobes(rigid, np.array([rpm(16400.0)]), 3e-3, "sdm",
                          LobeOptions(discretization=30)).depth_limit[0] > 0.5e-3
 
@@ -194,10 +195,10 @@ def test_thirty_fe_modes_work_in_lobes_and_simulation():
     data = json.loads(T_BAR_EXAMPLE.read_text(encoding="utf-8"))
     data["system"]["workpiece"]["modes_kept"] = 30
     req = spec.SimulationRequest.model_validate({**data, "revolutions": 20})
-    system = spec.system_to_si(req.system, req.operation)
+    system = assemble_system(spec.system_to_si(req.system, req.operation))
     assert system.workpiece.count >= 20
     speeds = np.array([rpm(16400.0), rpm(17000.0)])
-    few = spec.system_to_si(_t_bar_request(140.0, 20).system, req.operation)
+    few = assemble_system(spec.system_to_si(_t_bar_request(140.0, 20).system, req.operation))
     for method in ("sdm", "zoa"):
         many = compute_lobes(system, speeds, 3e-3, method, LobeOptions(discretization=30))
         ten = compute_lobes(few, speeds, 3e-3, method, LobeOptions(discretization=30))
@@ -208,17 +209,42 @@ def test_thirty_fe_modes_work_in_lobes_and_simulation():
     assert np.all(np.isfinite(res.force)) and np.all(np.isfinite(res.workpiece_displacement))
 
 
+def test_system_to_si_converts_without_solving(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("system_to_si ran the finite-element solver")
+
+    monkeypatch.setattr(fw, "workpiece_modes", refuse)
+    monkeypatch.setattr(fw, "elastic_model", refuse)
+    monkeypatch.setattr(ft, "lumped_thermal_model", refuse)
+    req = _t_bar_request(140.0, 20)
+    si = spec.system_to_si(req.system, req.operation)
+    # the SI description of the workpiece: the 140 mm bar in metres, the material in pascals,
+    # the cut radius the tool's by default; no modes yet
+    wp = si.workpiece_fe
+    assert isinstance(wp.geometry, fw.TBar) and wp.geometry.bar_height == pytest.approx(0.140, rel=1e-12)
+    assert wp.material.youngs_modulus == pytest.approx(req.system.workpiece.material.youngs_modulus_gpa * 1e9,
+                                                       rel=1e-12)
+    assert wp.cut_radius == pytest.approx(0.5 * req.system.tool.diameter_mm * 1e-3, rel=1e-12)
+    assert wp.modes_kept == req.system.workpiece.modes_kept
+    assert si.workpiece.count == len(req.system.workpiece.modes)
+    # the numerics refuse a system whose workpiece is not reduced
+    from solver.stability import build_problem
+
+    with pytest.raises(ValueError, match="assemble_system"):
+        build_problem(si)
+
+
 def test_system_to_si_is_cached_by_geometry():
     req = _t_bar_request(140.0, 20)
-    first = spec.system_to_si(req.system, req.operation)
+    first = assemble_system(spec.system_to_si(req.system, req.operation))
     solves = (fw.elastic_model.cache_info().misses, fw._eigen.cache_info().misses)
-    again = spec.system_to_si(req.system, req.operation)
+    again = assemble_system(spec.system_to_si(req.system, req.operation))
     # a repeated conversion neither reassembles nor solves again, and gives the same modes
     assert (fw.elastic_model.cache_info().misses, fw._eigen.cache_info().misses) == solves
     np.testing.assert_array_equal(again.workpiece.omega_n, first.workpiece.omega_n)
     # another cut point on the same part reuses the eigenvectors
     moved = req.system.workpiece.model_copy(update={"cut_point_mm": [20.0, 0.0, 0.0]})
-    spec.workpiece_to_si(moved, 8e-3)
+    reduce_workpiece(spec.fe_workpiece_to_si(moved, 8e-3))
     assert fw._eigen.cache_info().misses == solves[1]
 
 
@@ -314,7 +340,8 @@ def test_simulation_with_fe_heat_conduction_follows_the_cut_power():
     req = spec.SimulationRequest.model_validate(data)
     duration = req.revolutions * 60.0 / req.spindle_speed_rpm
     g = fw.TBar(0.06, 0.01)
-    assert spec.thermal_to_si(req) == ft.lumped_thermal_model(g, ALU, 0.2, duration=duration)
+    fe_wp = spec.system_to_si(req.system, req.operation).workpiece_fe
+    assert fit_thermal(fe_wp, 0.2, duration) == ft.lumped_thermal_model(g, ALU, 0.2, duration=duration)
     res = solve_simulation(req)
     temp = np.asarray(res.signals["temperature_degc"])
     # a slot: the mean cutting power is the specific energy times the removal rate,
@@ -425,7 +452,7 @@ def test_block_geometry_through_the_request_model():
         "material": {"youngs_modulus_gpa": 71.7, "poisson_ratio": 0.33, "density_kg_per_m3": 2810},
         "modes_kept": 4,
     })
-    modes = spec.workpiece_to_si(wp, 0.012)
+    modes = reduce_workpiece(spec.fe_workpiece_to_si(wp, 0.012))
     direct = fw.workpiece_modes(fw.Block(0.060, 0.040, 0.020), fw.Material(E, NU, RHO, 90.0, 1.5e-6),
                                 (0.0, 0.0, 0.0), 4, 0.006)
     np.testing.assert_allclose(modes.omega_n, direct.modes.omega_n, rtol=1e-12)
