@@ -13,11 +13,11 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from .. import spec
-from ..spec import FiniteFloat, NonNegative, Positive, _Model
+from ..spec import FiniteFloat, NonNegative, NotBool, Positive, _Model
 
 Point2 = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
 Point3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
-Vector3 = Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]], Field(min_length=3, max_length=3)]
+Vector3 = Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]], Field(min_length=3, max_length=3)]
 PositiveVector3 = Annotated[list[Positive], Field(min_length=3, max_length=3)]
 
 #: relative slack of the geometric checks (a pass ending exactly at the part's edge is inside)
@@ -30,20 +30,20 @@ class WallGeometry(_Model):
     the centre of the wall's top face, z up, x along the length, y across the thickness."""
 
     kind: Literal["wall"] = "wall"
-    length_mm: Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)] = Field(
+    length_mm: Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False), NotBool] = Field(
         description="Length of the wall along x [mm].")
-    height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Height of the wall above the base along z [mm].")
-    thickness_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+    thickness_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         description="Thickness of the wall along y before the cut [mm].")
     base_length_mm: NonNegative = Field(0.0, description="Length of the base along x [mm]; at least "
                                         "length_mm when base_thickness_mm > 0.")
     base_width_mm: NonNegative = Field(0.0, description="Width of the base along y [mm]; at least "
                                        "thickness_mm when base_thickness_mm > 0.")
-    base_thickness_mm: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = Field(
+    base_thickness_mm: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Thickness of the base [mm]; its bottom face is clamped. 0 clamps the wall's "
         "bottom face (u = 0 there).")
-    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = Field(
+    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] | None = Field(
         None, description="Target edge length of the quadratic hexahedra [mm]; null: 10 mm. The mesh "
         "also follows every pass boundary and station.")
 
@@ -64,7 +64,7 @@ class AtlasWorkpiece(_Model):
 
     geometry: WallGeometry
     material: spec.WorkpieceMaterial
-    modes_kept: Annotated[int, Field(ge=1, le=1000)] = Field(
+    modes_kept: Annotated[int, Field(ge=1, le=1000), NotBool] = Field(
         4, description="Lowest finite-element modes computed per station (modes without motion at "
         "the contact are dropped).")
     contact_length_mm: Positive | None = Field(
@@ -182,9 +182,9 @@ class AtlasSystem(_Model):
 class AtlasOperation(_Model):
     """The cut; the radial depth of each station is its pass's."""
 
-    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
+    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False), NotBool]
     milling: Literal["down", "up"]
-    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False)] = 25.0
+    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False), NotBool] = 25.0
 
 
 # -------------------------------------------------------------------------------- tool path
@@ -201,7 +201,7 @@ class Pass(_Model):
 
 class Toolpath(_Model):
     passes: list[Pass] = Field(min_length=1, max_length=100)
-    stations_per_pass: Annotated[int, Field(ge=2, le=200)] = Field(
+    stations_per_pass: Annotated[int, Field(ge=2, le=200), NotBool] = Field(
         9, description="Stations evenly along each pass, its start and end included.")
     origin_mm: Point3 = Field(default_factory=lambda: [0.0, 0.0, 0.0],
                               description="Workpiece origin in the machine frame [mm].")
@@ -215,13 +215,13 @@ class AtlasRequest(_Model):
     operation: AtlasOperation
     toolpath: Toolpath
     spindle_speed_rpm: spec.SpeedRange
-    max_axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = 10.0
+    max_axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = 10.0
     method: Literal["zoa", "multifrequency", "sdm", "fdm", "krylov", "auto"] = "auto"
-    discretization: Annotated[int, Field(ge=4, le=1000)] = 40
-    order: Literal[1, 2] = 1
-    axial_slices: Annotated[int, Field(ge=1, le=200)] | None = None
-    harmonics: Annotated[int, Field(ge=0, le=200)] | None = None
-    stations: list[Annotated[int, Field(ge=0)]] | None = Field(
+    discretization: Annotated[int, Field(ge=4, le=1000), NotBool] = 40
+    order: Annotated[Literal[1, 2], NotBool] = 1
+    axial_slices: Annotated[int, Field(ge=1, le=200), NotBool] | None = None
+    harmonics: Annotated[int, Field(ge=0, le=200), NotBool] | None = None
+    stations: list[Annotated[int, Field(ge=0), NotBool]] | None = Field(
         None, description="Only these stations (numbered along the whole path from 0); null: all. "
         "The service splits a job this way.")
 

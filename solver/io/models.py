@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .. import spec
+from ..spec import NotBool
 
 CAMPAIGN_FORMAT = "millstab.campaign/1"
 
@@ -62,7 +63,7 @@ class SignalsEntry(_Model):
     """Recorded signals of a cut."""
 
     file: RelPath = Field(description="CSV, HDF5 (.h5/.hdf5) or TDMS file, relative to the campaign.")
-    sample_rate_hz: Annotated[float, Field(gt=0, le=1e8, allow_inf_nan=False)] = Field(
+    sample_rate_hz: Annotated[float, Field(gt=0, le=1e8, allow_inf_nan=False), NotBool] = Field(
         description="Sampling rate [Hz]; sample i is at time i / sample_rate_hz."
     )
 
@@ -71,16 +72,16 @@ class CutEntry(_Model):
     """One cut: its parameters (overriding the default operation), signals and label."""
 
     id: Ident
-    spindle_speed_rpm: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)]
-    axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
-    radial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = None
-    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] | None = None
+    spindle_speed_rpm: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False), NotBool]
+    axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool]
+    radial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] | None = None
+    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False), NotBool] | None = None
     milling: Literal["down", "up"] | None = None
     workpiece: Ident | None = None
-    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False)] | None = None
+    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False), NotBool] | None = None
     signals: SignalsEntry | None = None
     label: Literal["stable", "chatter"] | None = None
-    chatter_frequency_hz: Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False)] | None = None
+    chatter_frequency_hz: Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False), NotBool] | None = None
 
 
 class Campaign(_Model):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel
 
-from ._common import FiniteFloat, NonNegative, Positive, _Model  # noqa: F401
+from ._common import FiniteFloat, Int, NonNegative, NotBool, Positive, _Model  # noqa: F401
 from .system import (  # noqa: F401
     BlockGeometry, ClampPlane, Cutting, Direction, Machine, MeasuredFrf, MeshGeometry, Mode,
     Operation, ProcessDamping, System, TBarGeometry, TemperatureLaw, Tool, Workpiece,

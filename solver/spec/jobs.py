@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ._common import NonNegative, Positive, _Model
+from ._common import Int, NonNegative, NotBool, Positive, _Model
 from .system import Operation, System, _check_pair
 
 
@@ -19,9 +19,9 @@ METHODS = ("zoa", "multifrequency", "sdm", "fdm", "krylov", "auto")
 class SpeedRange(_Model):
     """Spindle speeds spaced evenly from start to stop, both included."""
 
-    start: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)] = Field(description="[rpm]")
-    stop: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)] = Field(description="[rpm]")
-    count: Annotated[int, Field(ge=1, le=20000)] = Field(description="Number of speeds.")
+    start: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False), NotBool] = Field(description="[rpm]")
+    stop: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False), NotBool] = Field(description="[rpm]")
+    count: Annotated[int, Field(ge=1, le=20000), NotBool] = Field(description="Number of speeds.")
 
     @model_validator(mode="after")
     def _order(self) -> "SpeedRange":
@@ -40,25 +40,25 @@ class LobeRequest(_Model):
     system: System
     operation: Operation
     spindle_speed_rpm: SpeedRange
-    max_axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+    max_axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         10.0, description="Largest axial depth searched [mm]."
     )
     method: Literal["zoa", "multifrequency", "sdm", "fdm", "krylov", "auto"] = Field(
         "auto", description="Stability method."
     )
-    discretization: Annotated[int, Field(ge=4, le=1000)] = Field(
+    discretization: Annotated[int, Field(ge=4, le=1000), NotBool] = Field(
         40, description="Time intervals per tooth period (sdm, fdm, krylov)."
     )
-    order: Literal[1, 2] = Field(1, description="Interpolation order of fdm (1 or 2).")
-    axial_slices: Annotated[int, Field(ge=1, le=200)] | None = Field(
+    order: Annotated[Literal[1, 2], NotBool] = Field(1, description="Interpolation order of fdm (1 or 2).")
+    axial_slices: Annotated[int, Field(ge=1, le=200), NotBool] | None = Field(
         None, description="Axial slices for a helical cutter; default chosen from the helix."
     )
-    spectral_map_depths: Annotated[int, Field(ge=2, le=500)] | None = Field(
+    spectral_map_depths: Annotated[int, Field(ge=2, le=500), NotBool] | None = Field(
         None,
         description="If given, also return the spectral radius on a speed x depth grid with this "
         "many depths (time-domain methods; for charts).",
     )
-    harmonics: Annotated[int, Field(ge=0, le=200)] | None = Field(
+    harmonics: Annotated[int, Field(ge=0, le=200), NotBool] | None = Field(
         None,
         description="multifrequency: highest Fourier order of the directional matrix kept "
         "(0 = zero-order solution); null keeps all.",
@@ -80,22 +80,22 @@ CHANNELS = (
 class SensorSpec(_Model):
     """A dynamometer model applied to the simulated forces (simulated recordings)."""
 
-    resonance_hz: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] | None = Field(
+    resonance_hz: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False), NotBool] | None = Field(
         None, description="Dynamometer resonance [Hz]; null: ideal sensor."
     )
-    damping_ratio: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 0.05
+    damping_ratio: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False), NotBool] = 0.05
     noise_n: NonNegative = Field(0.0, description="Standard deviation of additive noise [N].")
     full_scale_n: Positive | None = Field(
         None, description="Full scale of the 16-bit converter [N]; null: no quantisation."
     )
-    bits: Annotated[int, Field(ge=4, le=32)] = 16
-    seed: int = 0
+    bits: Annotated[int, Field(ge=4, le=32), NotBool] = 16
+    seed: Int = 0
 
 
 class ThermalSpec(_Model):
     """Heat input of the cut into a lumped workpiece."""
 
-    heat_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+    heat_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False), NotBool] = Field(
         0.1, description="Fraction of the cutting power that flows into the workpiece [-]."
     )
     heat_capacity_j_per_k: Positive | None = Field(
@@ -120,19 +120,19 @@ class SimulationRequest(_Model):
 
     system: System
     operation: Operation
-    spindle_speed_rpm: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False)]
-    axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
-    revolutions: Annotated[int, Field(ge=1, le=100000)] = 200
-    sample_rate_hz: Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False)] = 50000.0
+    spindle_speed_rpm: Annotated[float, Field(gt=0, le=500000, allow_inf_nan=False), NotBool]
+    axial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool]
+    revolutions: Annotated[int, Field(ge=1, le=100000), NotBool] = 200
+    sample_rate_hz: Annotated[float, Field(gt=0, le=1e7, allow_inf_nan=False), NotBool] = 50000.0
     surface_model: Literal["dexel", "angular"] = "dexel"
     record: list[Literal[CHANNELS]] = Field(default_factory=lambda: ["Fx_N", "Fy_N"])
-    axial_slices: Annotated[int, Field(ge=1, le=200)] | None = None
-    steps_per_tooth: Annotated[int, Field(ge=16, le=100000)] | None = Field(
+    axial_slices: Annotated[int, Field(ge=1, le=200), NotBool] | None = None
+    steps_per_tooth: Annotated[int, Field(ge=16, le=100000), NotBool] | None = Field(
         None, description="Internal integration steps per tooth period; default from the highest mode."
     )
     sensor: SensorSpec | None = None
     thermal: ThermalSpec | None = None
-    ramp_revolutions: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
+    ramp_revolutions: Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool] | None = Field(
         None,
         description="Revolutions over which the feed builds up from zero (soft entry); default a "
         "tenth of the run; 0 starts at full feed.",

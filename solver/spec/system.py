@@ -11,18 +11,18 @@ import numpy as np
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from .. import model
-from ._common import FiniteFloat, NonNegative, Positive, _Model
+from ._common import FiniteFloat, NonNegative, NotBool, Positive, _Model
 
 
 # --------------------------------------------------------------------------------------- system
 class Tool(_Model):
     """Cutter geometry."""
 
-    diameter_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+    diameter_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         description="Cutter diameter [mm]."
     )
-    flutes: Annotated[int, Field(ge=1, le=32)] = Field(description="Number of flutes.")
-    helix_angle_deg: Annotated[float, Field(ge=0, lt=80, allow_inf_nan=False)] = Field(
+    flutes: Annotated[int, Field(ge=1, le=32), NotBool] = Field(description="Number of flutes.")
+    helix_angle_deg: Annotated[float, Field(ge=0, lt=80, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Helix angle [deg]."
     )
     pitch_angles_deg: list[Positive] | None = Field(
@@ -30,7 +30,7 @@ class Tool(_Model):
         description="Angle from each flute to the next [deg], one per flute, summing to 360; "
         "null for uniform pitch.",
     )
-    runout_um: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = Field(
+    runout_um: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Radial runout of the cutter axis [um]."
     )
     runout_angle_deg: FiniteFloat = Field(
@@ -54,7 +54,7 @@ class TemperatureLaw(_Model):
     """K(T) = K_std * (c*T)^(-b), T in degC at the cutting edge (seed paper eq. 9)."""
 
     scale_c_per_degc: Positive = Field(description="Scale c [1/degC].")
-    exponent_b: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = Field(
+    exponent_b: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False), NotBool] = Field(
         description="Exponent b [-]."
     )
 
@@ -68,22 +68,22 @@ class ProcessDamping(_Model):
 class Cutting(_Model):
     """Linear mechanistic force law per unit axial length (Altintas)."""
 
-    kt_n_per_mm2: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)] = Field(
+    kt_n_per_mm2: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False), NotBool] = Field(
         description="Tangential cutting coefficient [N/mm^2]."
     )
-    kr_n_per_mm2: Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False)] = Field(
+    kr_n_per_mm2: Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False), NotBool] = Field(
         description="Radial cutting coefficient [N/mm^2]."
     )
-    ka_n_per_mm2: Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)] = Field(
+    ka_n_per_mm2: Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Axial cutting coefficient [N/mm^2]."
     )
-    kte_n_per_mm: Annotated[float, Field(ge=0, le=1e4, allow_inf_nan=False)] = Field(
+    kte_n_per_mm: Annotated[float, Field(ge=0, le=1e4, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Tangential edge coefficient [N/mm]."
     )
-    kre_n_per_mm: Annotated[float, Field(ge=0, le=1e4, allow_inf_nan=False)] = Field(
+    kre_n_per_mm: Annotated[float, Field(ge=0, le=1e4, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Radial edge coefficient [N/mm]."
     )
-    kae_n_per_mm: Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)] = Field(
+    kae_n_per_mm: Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False), NotBool] = Field(
         0.0, description="Axial edge coefficient [N/mm]."
     )
     temperature_law: TemperatureLaw | None = Field(
@@ -100,13 +100,13 @@ Direction = Union[Literal["x", "y", "z"], Annotated[list[FiniteFloat], Field(min
 class Mode(_Model):
     """One modal contribution G(w) = d d^T / (k (1 - (w/wn)^2 + 2 i zeta w/wn))."""
 
-    frequency_hz: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
+    frequency_hz: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False), NotBool] = Field(
         description="Natural frequency [Hz]."
     )
-    damping_ratio: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = Field(
+    damping_ratio: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False), NotBool] = Field(
         description="Modal damping ratio [-]."
     )
-    stiffness_n_per_m: Annotated[float, Field(gt=0, le=1e13, allow_inf_nan=False)] = Field(
+    stiffness_n_per_m: Annotated[float, Field(gt=0, le=1e13, allow_inf_nan=False), NotBool] = Field(
         description="Modal stiffness [N/m]."
     )
     direction: Direction = Field(
@@ -137,7 +137,7 @@ class MeasuredFrf(_Model):
 
     excitation: Literal["x", "y", "z"] = Field(description="Direction of the applied force.")
     response: Literal["x", "y", "z"] = Field(description="Direction of the measured response.")
-    frequency_hz: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] = Field(
+    frequency_hz: list[Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]] = Field(
         min_length=2, description="Frequencies, increasing [Hz]."
     )
     real_m_per_n: list[FiniteFloat] = Field(description="Real part of the receptance [m/N].")
@@ -177,22 +177,22 @@ class TBarGeometry(_Model):
     the bar depth, y across the bar width."""
 
     kind: Literal["t_bar"] = "t_bar"
-    bar_height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    bar_height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Height of the vertical bar above the flange [mm]."
     )
-    bar_width_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+    bar_width_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         description="Width of the bar, its thin dimension (along y of the workpiece) [mm]."
     )
-    bar_depth_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    bar_depth_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         100.0, description="Depth of the bar and flange (along x of the workpiece) [mm]."
     )
-    base_width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    base_width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         50.0, description="Width of the flange (along y), at least bar_width_mm [mm]."
     )
-    base_thickness_mm: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = Field(
+    base_thickness_mm: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         20.0, description="Thickness of the flange [mm]; 0 clamps the root of the bar."
     )
-    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = Field(
+    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] | None = Field(
         None, description="Target edge length of the quadratic hexahedra [mm]; null: 10 mm."
     )
 
@@ -211,16 +211,16 @@ class BlockGeometry(_Model):
     the top face, z up, x along the length, y across the width."""
 
     kind: Literal["block"]
-    length_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    length_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Length along x [mm]."
     )
-    width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    width_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Width along y [mm]."
     )
-    height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    height_mm: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Height along z [mm]; the bottom face is clamped."
     )
-    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | None = Field(
+    element_size_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] | None = Field(
         None, description="Target edge length of the quadratic hexahedra [mm]; null: 10 mm."
     )
 
@@ -239,7 +239,7 @@ class MeshGeometry(_Model):
     kind: Literal["mesh"]
     path: str = Field(min_length=1, description="Mesh file on the machine that runs the job (any "
                       "volume format meshio reads, e.g. .msh, .vtu, .xdmf, .med).")
-    file_unit_mm: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = Field(
+    file_unit_mm: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False), NotBool] = Field(
         1.0, description="Length of one coordinate unit of the file [mm] (1: mm, 1000: m)."
     )
     clamped_sets: list[Annotated[str, Field(min_length=1)]] = Field(
@@ -293,20 +293,20 @@ WorkpieceGeometry = Annotated[
 class WorkpieceMaterial(_Model):
     """Isotropic thermo-elastic material of a finite-element workpiece (Rayleigh damping)."""
 
-    youngs_modulus_gpa: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = Field(
+    youngs_modulus_gpa: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False), NotBool] = Field(
         description="Young's modulus [GPa]."
     )
-    poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5, allow_inf_nan=False)] = Field(
+    poisson_ratio: Annotated[float, Field(gt=-1, lt=0.5, allow_inf_nan=False), NotBool] = Field(
         description="Poisson's ratio [-]."
     )
-    density_kg_per_m3: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)] = Field(
+    density_kg_per_m3: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False), NotBool] = Field(
         description="Mass density [kg/m^3]."
     )
-    rayleigh_alpha_per_s: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)] = Field(
+    rayleigh_alpha_per_s: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False), NotBool] = Field(
         90.0, description="Mass-proportional Rayleigh damping alpha [1/s] (default with beta: about "
         "2 % from 400 Hz to 4 kHz)."
     )
-    rayleigh_beta_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+    rayleigh_beta_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False), NotBool] = Field(
         1.5e-6, description="Stiffness-proportional Rayleigh damping beta [s]."
     )
     conductivity_w_per_m_k: Positive = Field(130.0, description="Heat conductivity [W/(m K)].")
@@ -332,7 +332,7 @@ class Workpiece(_Model):
         0.0, description="Angle from the feed (tool x) to the bar depth (workpiece x), about z [deg]; "
         "0: the feed runs along the bar, 90: across it."
     )
-    modes_kept: Annotated[int, Field(ge=1, le=1000)] = Field(
+    modes_kept: Annotated[int, Field(ge=1, le=1000), NotBool] = Field(
         10, description="Lowest finite-element modes computed (modes without motion at the cut "
         "point are dropped)."
     )
@@ -356,14 +356,14 @@ class System(_Model):
 class Operation(_Model):
     """The cut."""
 
-    radial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = Field(
+    radial_depth_mm: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False), NotBool] = Field(
         description="Radial depth of cut a_e [mm]; equal to the diameter for a slot."
     )
-    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = Field(
+    feed_per_tooth_mm: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False), NotBool] = Field(
         description="Feed per tooth f_z [mm]."
     )
     milling: Literal["down", "up"] = Field(description='"down" (climb) or "up" (conventional).')
-    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False)] = Field(
+    workpiece_temperature_degc: Annotated[float, Field(gt=-273.15, le=2000, allow_inf_nan=False), NotBool] = Field(
         25.0, description="Workpiece temperature at the cutting edge [degC]."
     )
 

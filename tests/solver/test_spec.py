@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import math
 
 import numpy as np
@@ -151,3 +152,52 @@ def test_lobe_result_round_trips_without_nan():
     again = spec.LobeResult.model_validate_json(wire.model_dump_json())
     assert again.boundary[0].axial_depth_limit_mm == pytest.approx(1.0)
     assert again.boundary[1].axial_depth_limit_mm is None and again.boundary[1].bifurcation is None
+
+
+# ------------------------------------------------------------------- booleans are not numbers
+def _set(data, path, value):
+    node = data
+    for step in path[:-1]:
+        node = node[step]
+    node[path[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize("path", [
+    ("max_axial_depth_mm",),                                    # a bounded float
+    ("discretization",),                                        # a bounded int
+    ("order",),                                                 # the literal 1 or 2
+    ("spindle_speed_rpm", "count"),
+    ("system", "tool", "flutes"),
+    ("system", "tool", "runout_angle_deg"),                     # a finite float
+    ("system", "machine", "modes", 0, "frequency_hz"),
+    ("operation", "radial_depth_mm"),
+])
+@pytest.mark.parametrize("value", [True, False])
+def test_a_boolean_is_refused_where_a_number_is_expected(path, value):
+    data = _set(copy.deepcopy(REQUEST), path, value)
+    field = ".".join(str(p) for p in path)
+    assert _errors(data) == [(field, "Input should be a number, not a boolean")]
+    # the same from JSON text, as the worker and the API read it
+    with pytest.raises(ValidationError) as info:
+        spec.LobeRequest.model_validate_json(json.dumps(data))
+    assert [".".join(str(p) for p in e["loc"]) for e in info.value.errors()] == [field]
+
+
+def test_a_boolean_in_a_list_of_numbers_is_refused_at_its_index():
+    data = copy.deepcopy(REQUEST)
+    data["system"]["tool"].update(flutes=2, pitch_angles_deg=[180.0, True])
+    data["system"]["machine"]["modes"][0]["direction"] = [1.0, False, 0.0]
+    fields = {f for f, _ in _errors(data)}
+    assert "system.tool.pitch_angles_deg.1" in fields
+    assert any(f.startswith("system.machine.modes.0.direction") and f.endswith(".1") for f in fields)
+
+
+def test_integers_still_pass_for_floats_and_the_simulation_seed_refuses_a_boolean():
+    data = _set(copy.deepcopy(REQUEST), ("max_axial_depth_mm",), 5)
+    assert spec.LobeRequest.model_validate(data).max_axial_depth_mm == 5.0
+    sim = {"system": SYSTEM, "operation": REQUEST["operation"], "spindle_speed_rpm": 8000,
+           "axial_depth_mm": 1, "sensor": {"seed": True}}
+    with pytest.raises(ValidationError) as info:
+        spec.SimulationRequest.model_validate(sim)
+    assert [e["loc"] for e in info.value.errors()] == [("sensor", "seed")]

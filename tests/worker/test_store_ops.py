@@ -98,3 +98,19 @@ def test_the_job_of_an_idempotency_key_is_found_for_its_owner_only(store):
     assert store.idempotent_job("alice", "key-1").id == job.id
     assert store.idempotent_job("alice", "key-2") is None
     assert store.idempotent_job("bob", "key-1") is None
+
+
+def test_a_boolean_for_a_number_fails_the_job_with_the_field(tmp_path):
+    from _service_kit import benchmark_lobe_request
+
+    store = Store(tmp_path / "jobs.sqlite3", lease_s=LEASE_S)
+    body = benchmark_lobe_request(count=3)
+    body["system"]["tool"]["flutes"] = True
+    text = json.dumps(body)
+    job = store.create_job("alice", "lobes", text, [text], request_hash("lobes", body))[0]
+    assert run_unit(store, store.claim("w1"), max_attempts=1) == "failed"
+    err = json.loads(store.get_job(job.id).error)
+    assert err["status"] == 422
+    assert [e["field"] for e in err["errors"]] == ["system.tool.flutes"]
+    assert err["errors"][0]["message"] == "Input should be a number, not a boolean"
+    store.close()

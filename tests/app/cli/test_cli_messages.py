@@ -112,3 +112,23 @@ def test_identify_summary_counts_the_predicted_labels():
                                       "agreement": {"agree": 87, "labelled": 104}}}
     assert identification_summary(report) == "identify: the nominal model (zoa) predicts 87 of 104 labelled cuts"
     assert identification_summary({}) == "identify: nothing identified (see the report's notes)"
+
+
+@pytest.mark.parametrize(("command", "path", "field"), [
+    ("lobes", ("system", "tool", "flutes"), "system.tool.flutes"),
+    ("lobes", ("max_axial_depth_mm",), "max_axial_depth_mm"),
+    ("simulate", ("axial_depth_mm",), "axial_depth_mm"),
+])
+def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path, field):
+    req = benchmark_lobe_request(count=3)
+    if command == "simulate":
+        req = {"system": req["system"], "operation": req["operation"], "spindle_speed_rpm": 8000.0,
+               "axial_depth_mm": 0.5, "revolutions": 4}
+    node = req
+    for step in path[:-1]:
+        node = node[step]
+    node[path[-1]] = True
+    r = _run(command, _write(tmp_path, req))
+    assert r.exit_code == 2, r.output
+    assert f"{field}: Input should be a number, not a boolean" in r.stderr
+    assert r.stdout == ""
