@@ -2,13 +2,16 @@
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/kernel_linalg.py`` (the script sets it too).
 
-Every operation is timed inside a compiled loop, as the stability kernels call it (from other
+Every operation is timed (process CPU time, so that other load on a shared machine counts
+less) inside a compiled loop, as the stability kernels call it (from other
 kernels, never from Python), on the sizes they use: the state of one to twenty modes (4 x 4 to
 40 x 40) for the solve and the exponential, the Arnoldi Hessenberg matrix (8 to 48) for the
 eigenvalues. Per call, best of 5 repeats:
 
 - solve: ``lu_factor`` + ``lu_solve`` (n right-hand sides, as in the full-discretization step)
   against ``np.linalg.solve`` (LAPACK ``dgesv``); both start from a copy of the inputs.
+- matmul: ``matmul_loops`` (the products of the exponentials and of the SDM assembly) against
+  ``np.dot`` into the output (BLAS ``dgemm``); ``matmul`` takes the faster of the two by size.
 - expm: ``expm`` against the same Pade scaling and squaring written with ``@`` (BLAS ``dgemm``)
   and ``np.linalg.solve``: numba has no ``expm``, so this is what using LAPACK would mean.
 - eigvals: ``hessenberg_eigvals`` against ``np.linalg.eigvals`` (LAPACK ``zgeev``) of the
@@ -91,6 +94,18 @@ def _loop_solve_lapack(a, b, count, out):
 
 
 @jit
+def _loop_matmul_hand(a, b, count, out):
+    for _ in range(count):
+        linalg.matmul_loops(a, b, out)
+
+
+@jit
+def _loop_matmul_blas(a, b, count, out):
+    for _ in range(count):
+        np.dot(a, b, out)
+
+
+@jit
 def _loop_expm_hand(a, count, out):
     for _ in range(count):
         linalg.expm(a, out)
@@ -123,9 +138,9 @@ def _time(func, args, count):
     func(*before, 1, *after)  # compile
     best = np.inf
     for _ in range(REPEATS):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         func(*before, count, *after)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best / count
 
 
@@ -157,6 +172,9 @@ def main() -> None:
         th = _time(_loop_solve_hand, ((a, b), (xh,)), count)
         tl = _time(_loop_solve_lapack, ((a, b), (xl,)), count)
         rows.append(("solve", n, th, tl, np.max(np.abs(xh - xl)) / np.max(np.abs(xl))))
+        th = _time(_loop_matmul_hand, ((a, b), (xh,)), count)
+        tl = _time(_loop_matmul_blas, ((a, b), (xl,)), count)
+        rows.append(("matmul", n, th, tl, np.max(np.abs(xh - xl)) / np.max(np.abs(xl))))
         e = _modal_state(n, rng)
         eh = np.empty((n, n))
         el = np.empty((n, n))
@@ -177,6 +195,8 @@ def main() -> None:
         rows.append(("eigvals", k, th, tl, gap / np.max(np.abs(w))))
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}; per call, best of {REPEATS}")
     print(f"{'operation':10s} {'n':>4s} {'hand [us]':>10s} {'np.linalg [us]':>15s} {'ratio':>7s} {'rel. diff':>10s}")
+    order = ("solve", "matmul", "expm", "eigvals")
+    rows.sort(key=lambda r: (order.index(r[0]), r[1]))
     for name, n, th, tl, diff in rows:
         print(f"{name:10s} {n:4d} {th * 1e6:10.2f} {tl * 1e6:15.2f} {th / tl:7.2f} {diff:10.1e}")
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .linalg import lu_factor, lu_solve, matmul
+from .linalg import BLAS_MIN_SIZE, matmul, solve
 from .status import OK, SINGULAR
 
 
@@ -117,6 +117,13 @@ def directional_factors(theta0, dtheta, steps, averaged, flute_angles, group, la
 def _horner_step(A, h, X, c, out):
     """out = c I + h A X: one Horner step of a series in powers of A h (``out`` is not ``X``)."""
     n = A.shape[0]
+    if n >= BLAS_MIN_SIZE:
+        np.dot(A, X, out)
+        for i in range(n):
+            for j in range(n):
+                out[i, j] *= h
+            out[i, i] += c
+        return
     for i in range(n):
         for j in range(n):
             s = 0.0
@@ -362,9 +369,8 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
             rhs[:, col:col + p] = S
         else:
             rhs[:, col:col + p] = 0.0
-        if lu_factor(Fn, piv, 0.0) != 0:
+        if solve(Fn, piv, rhs) != 0:
             return SINGULAR
-        lu_solve(Fn, piv, rhs)
         P[k] = rhs[:, :n2]
         col = n2
         for d in range(nd):
@@ -429,9 +435,8 @@ def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
         for i in range(2 * p):
             VU[i, i] += 1.0
         inv = np.eye(2 * p)
-        if lu_factor(VU, piv, 0.0) != 0:
+        if solve(VU, piv, inv) != 0:
             return SINGULAR
-        lu_solve(VU, piv, inv)
         Zinv[k] = inv
     return OK
 

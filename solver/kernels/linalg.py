@@ -1,20 +1,51 @@
-"""Dense linear algebra of the stability kernels: LU, the matrix exponential, Hessenberg
-eigenvalues.
+"""Dense linear algebra of the stability kernels: LU and linear solves, products, the matrix
+exponential, Hessenberg eigenvalues.
 
-The matrices are small (the state of a few modes, 4 x 4 to 40 x 40; the Arnoldi Hessenberg
-matrix, up to 48 x 48) and these kernels are called thousands of times per lobe diagram from
-other kernels, in loops over the time steps of one period.
+The matrices are small (the state of one to twenty modes, 4 x 4 to 40 x 40; the Arnoldi
+Hessenberg matrix, up to 48 x 48) and these kernels are called thousands of times per lobe
+diagram from other kernels, in loops over the time steps of one period.
 
 - :func:`lu_factor`, :func:`lu_solve`: Gaussian elimination with partial pivoting, real or
-  complex, with an optional tiny pivot for inverse iteration.
+  complex, with an optional tiny pivot for inverse iteration; :func:`solve` picks them or LAPACK
+  by size.
+- :func:`matmul`: loops (skipping zeros) or BLAS by size.
 - :func:`expm`: Pade scaling and squaring (Higham 2005, SIAM J. Matrix Anal. Appl. 26:1179,
   alg. 2.3 with m <= 9).
 - :func:`hessenberg_eigvals`: Francis double-shift QR without accumulation (Press et al.,
   Numerical Recipes, 2nd ed., sec. 11.6, ``hqr``).
 
-Why not numba's ``np.linalg`` (LAPACK through scipy's cython bindings)
-----------------------------------------------------------------------
-BENCHMARK_NOTE
+Hand-written loops or numba's ``np.linalg`` (LAPACK and BLAS through scipy)
+---------------------------------------------------------------------------
+``benchmarks/kernel_linalg.py`` times both inside compiled loops, as the kernels call them
+(``OPENBLAS_NUM_THREADS=1``, CPU time per call, best of 5; hand / LAPACK on a shared two-core
+machine, Dec 2026):
+
+=========  ==============================  ==============================  =================
+size       solve (LU vs ``dgesv``)         product (loops vs ``dgemm``)    eigenvalues
+=========  ==============================  ==============================  =================
+4          0.26 vs 0.68 us (0.38)          0.04 vs 0.11 us (0.38)          --
+8          1.40 vs 1.45 us (0.97)          0.20 vs 0.16 us (1.31)          5.6 vs 27 us (0.21)
+16         6.8 vs 4.6 us (1.48)            0.89 vs 0.47 us (1.89)          29 vs 133 us (0.21)
+24         18.9 vs 12.5 us (1.52)          2.4 vs 1.3 us (1.88)            57 vs 435 us (0.13)
+40 (48)    83 vs 28 us (2.94)              11.8 vs 4.5 us (2.64)           434 vs 1179 us (0.37)
+=========  ==============================  ==============================  =================
+
+So neither wins everywhere, and the kernels take each where it is faster:
+
+- Below 8 x 8 (one or two modes, the common case of SDM and FDM) the call overhead of LAPACK
+  and BLAS (argument checks, copies to Fortran order, the allocation of the result) costs more
+  than the arithmetic: the loops are 2.6 times faster. From :data:`BLAS_MIN_SIZE` on
+  :func:`matmul` calls BLAS, from :data:`LAPACK_MIN_SIZE` on :func:`solve` calls LAPACK (1.5 to
+  3 times faster at 16 to 40). This took the SDM lobes of 12 modes (20 speeds, 40 steps) from
+  0.59 s to 0.33 s of CPU time and the FDM ones from 0.47 s to 0.39 s, results equal to
+  4e-9 relative (the boundary tracer's tolerance is 1e-4), and left 2 and 4 modes unchanged
+  (measured against the same kernels with both thresholds set above 40).
+- The eigenvalues stay hand-written at every size: numba's ``np.linalg.eigvals`` of a real
+  matrix raises when an eigenvalue is complex (the Hessenberg matrix of a lightly damped map
+  always has complex pairs), so LAPACK means ``zgeev`` of a complex copy, 3 to 8 times slower
+  than the real double-shift QR.
+- The complex LU of the Ritz vector (inverse iteration, a tiny pivot where LAPACK would fail)
+  stays hand-written; it runs once per convergence check.
 """
 
 from __future__ import annotations
@@ -23,6 +54,13 @@ import numpy as np
 
 from ._jit import jit
 from .status import OK, QR_FAILED
+
+#: products whose every dimension is at least this go to BLAS ``dgemm`` (``np.dot``), faster
+#: from there on; smaller ones stay in :func:`matmul_loops` (benchmarks/kernel_linalg.py)
+BLAS_MIN_SIZE = 8
+#: systems of at least this order go to LAPACK ``dgesv`` (``np.linalg.solve``), faster from
+#: there on; smaller ones to :func:`lu_factor` and :func:`lu_solve`
+LAPACK_MIN_SIZE = 16
 
 # Higham (2005), table 2.3: largest ||A||_1 for which the [m/m] Pade approximant is accurate to
 # double precision
@@ -94,9 +132,29 @@ def lu_solve(lu, piv, b):
 
 
 @jit
-def matmul(a, b, out):
-    """out = a b for small dense matrices (``out`` is neither ``a`` nor ``b``); skips zero
-    entries of ``a``, which the step matrices have many of."""
+def solve(a, piv, b):
+    """Solve a x = b for the real ``a`` (n, n), destroyed, and ``b`` (n, r), overwritten by x;
+    ``piv`` (n,) is work space. Returns 1 if ``a`` is singular, 0 otherwise.
+
+    LAPACK from :data:`LAPACK_MIN_SIZE` on, which also refuses a matrix that is not finite
+    (returned as singular: no step map can be built from it either).
+    """
+    if a.shape[0] >= LAPACK_MIN_SIZE:
+        try:
+            b[:, :] = np.linalg.solve(a, b)
+        except Exception:  # numba raises LinAlgError for a singular or non-finite matrix
+            return 1
+        return 0
+    if lu_factor(a, piv, 0.0) != 0:
+        return 1
+    lu_solve(a, piv, b)
+    return 0
+
+
+@jit(inline="always")  # the small products of the assembly: no call overhead
+def matmul_loops(a, b, out):
+    """out = a b by loops (``out`` is neither ``a`` nor ``b``); skips zero entries of ``a``,
+    which the step matrices have many of."""
     n, m = a.shape
     r = b.shape[1]
     for i in range(n):
@@ -107,6 +165,16 @@ def matmul(a, b, out):
             if f != 0.0:
                 for j in range(r):
                     out[i, j] += f * b[k, j]
+
+
+@jit
+def matmul(a, b, out):
+    """out = a b for small dense matrices (``out`` is neither ``a`` nor ``b``): BLAS from
+    :data:`BLAS_MIN_SIZE` on, :func:`matmul_loops` below."""
+    if min(a.shape[0], a.shape[1], b.shape[1]) >= BLAS_MIN_SIZE:
+        np.dot(a, b, out)
+    else:
+        matmul_loops(a, b, out)
 
 
 @jit
@@ -157,8 +225,7 @@ def expm(a, out):
     q = v - u
     r = v + u
     piv = np.empty(n, dtype=np.int64)
-    lu_factor(q, piv, 0.0)
-    lu_solve(q, piv, r)
+    solve(q, piv, r)  # V - U is far from singular for ||x||_1 <= theta_m (Higham, sec. 2)
     for _ in range(sq):
         matmul(r, r, tmp)
         r[:, :] = tmp
@@ -319,5 +386,6 @@ def warm() -> None:
     c = a.astype(np.complex128)
     lu_factor(c, piv, 1e-300)
     lu_solve(c, piv, np.ones((2, 1), dtype=np.complex128))
+    solve(a.copy(), piv, np.eye(2))
     matmul(a, a, out)
     hessenberg_eigvals(a.copy(), 2, np.empty(2), np.empty(2))
