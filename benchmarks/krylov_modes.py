@@ -79,7 +79,8 @@ def main() -> None:
         fe._eigen.cache_clear()
         fe.elastic_model.cache_clear()
         t0 = time.perf_counter()
-        system = assemble_system(spec.system_to_si(request(n, "krylov", 2, 40).system, request(n, "krylov", 2, 40).operation))
+        req = request(n, "krylov", 2, 40)
+        system = assemble_system(spec.system_to_si(req.system, req.operation))
         fe_s = time.perf_counter() - t0
         modes = system.machine.count + system.workpiece.count
         k130, k130_s = timed(lambda: solve_lobes(request(n, "krylov", 100, 130)))

@@ -17,7 +17,8 @@ from ..spec import FiniteFloat, NonNegative, NotBool, Positive, _Model
 
 Point2 = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
 Point3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
-Vector3 = Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]], Field(min_length=3, max_length=3)]
+Vector3 = Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]],
+                    Field(min_length=3, max_length=3)]
 PositiveVector3 = Annotated[list[Positive], Field(min_length=3, max_length=3)]
 
 #: relative slack of the geometric checks (a pass ending exactly at the part's edge is inside)

@@ -34,7 +34,8 @@ def _limits(result) -> np.ndarray:
 
 
 def test_krylov_on_fifty_fe_modes_matches_fdm_and_sdm():
-    system = assemble_system(spec.system_to_si(_request("krylov", 50).system, _request("krylov", 50).operation))
+    req = _request("krylov", 50)
+    system = assemble_system(spec.system_to_si(req.system, req.operation))
     assert system.workpiece.count >= 45  # nearly all of the 50 modes move the cut point
     krylov = _limits(solve_lobes(_request("krylov", 50)))
     fdm = _limits(solve_lobes(_request("fdm", 50)))
@@ -47,5 +48,6 @@ def test_krylov_on_fifty_fe_modes_matches_fdm_and_sdm():
 def test_krylov_with_hundreds_of_modes_converges_in_the_mode_count():
     # the limit of the workpiece lobe, set by the bar's lowest modes, changes little past 100
     few, many = (_limits(solve_lobes(_request("krylov", n))) for n in (100, 300))
-    assert assemble_system(spec.system_to_si(_request("krylov", 300).system, _request("krylov", 300).operation)).workpiece.count > 250
+    req = _request("krylov", 300)
+    assert assemble_system(spec.system_to_si(req.system, req.operation)).workpiece.count > 250
     np.testing.assert_allclose(many, few, rtol=0.02)
