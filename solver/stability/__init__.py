@@ -40,7 +40,8 @@ METHODS: dict[str, str] = {
 MIN_STEPS_PER_VIBRATION = 10
 
 #: above this many modes, ``auto`` picks the matrix-free Floquet method (SDM's per-step
-#: exponential grows as n^3: ~6 s for 12 modes and 200 speeds, ~40 s for 20; krylov ~1-3 s)
+#: exponential grows as n^3: ~3 s of CPU for 12 modes and 200 speeds, ~12 s for 20; krylov ~3 s
+#: for 20)
 KRYLOV_MODES = 12
 
 
