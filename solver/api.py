@@ -9,13 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import spec
+from .dynamics.build import assemble_system, fit_thermal
 from .stability import LobeOptions, compute_lobes
 from .stability.problem import Progress
 
 
 def solve_lobes(request: spec.LobeRequest, progress: Progress | None = None) -> spec.LobeResult:
     """Run a lobe request (``millstab.lobes/1``) and return its result (``millstab.lobes-result/1``)."""
-    system = spec.system_to_si(request.system, request.operation)
+    system = assemble_system(spec.system_to_si(request.system, request.operation))
     omega = request.spindle_speed_rpm.values() * 2 * np.pi / 60.0
     options = LobeOptions(
         discretization=request.discretization,
@@ -54,7 +55,8 @@ def solve_simulation(
     (``millstab.simulation-result/1``)."""
     from .simulate import SensorModel, simulate_cut
 
-    system = spec.system_to_si(request.system, request.operation)
+    converted = spec.system_to_si(request.system, request.operation)
+    system = assemble_system(converted)
     sensor = None
     if request.sensor is not None:
         s = request.sensor
@@ -64,7 +66,7 @@ def solve_simulation(
         )
     if request.toolpath is not None:
         return _simulate_along_path(request, system, sensor, progress)
-    thermal = spec.thermal_to_si(request)
+    thermal = _lumped_thermal(request, converted)
     result = simulate_cut(
         system,
         request.spindle_speed_rpm * 2 * np.pi / 60.0,
@@ -82,6 +84,22 @@ def solve_simulation(
     return spec.simulation_result_from(result, list(request.record))
 
 
+def _lumped_thermal(request: spec.SimulationRequest, converted):
+    """The lumped heat balance of a request's ``thermal`` (None without one): its own capacity, or
+    one fitted to the finite-element workpiece of ``converted`` (the request's validation ensures
+    there is one)."""
+    from .simulate import ThermalModel
+
+    t = request.thermal
+    if t is None:
+        return None
+    if t.heat_capacity_j_per_k is not None:
+        return ThermalModel(heat_fraction=t.heat_fraction, heat_capacity=t.heat_capacity_j_per_k,
+                            conductance=t.conductance_w_per_k)
+    duration = request.revolutions * 60.0 / request.spindle_speed_rpm
+    return fit_thermal(converted.workpiece_fe, t.heat_fraction, duration)
+
+
 def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationResult:
     """A simulation request with a toolpath: the wall's modes updated as the tool advances, and
     with a thermal spec without a capacity the finite-element heat field under the moving heat."""
@@ -95,7 +113,7 @@ def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationRe
         field = FieldHeat(heat_fraction=t.heat_fraction, expansion_coefficient=(
             request.toolpath.workpiece.material.expansion_coefficient_per_k if t.expansion else None))
     elif t is not None:
-        thermal = spec.thermal_to_si(request)
+        thermal = _lumped_thermal(request, None)
 
     sim = simulate_along_path(
         request.toolpath, system, request.spindle_speed_rpm * 2 * np.pi / 60.0, request.axial_depth_mm * 1e-3,
