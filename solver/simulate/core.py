@@ -448,6 +448,9 @@ def _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, a
     cut = system.cut
     if cut is None:
         raise InvalidInputError("operation", None, "an operation (the cut)")
+    if system.workpiece_fe is not None:
+        raise ValueError("the finite-element workpiece is not reduced to modes: build the system "
+                         "with solver.dynamics.build.assemble_system")
     _check("spindle_speed", spindle_speed, math.isfinite(spindle_speed) and spindle_speed > 0, "> 0 rad/s")
     _check("axial_depth", depth, math.isfinite(depth) and depth > 0, "> 0 m")
     _check("revolutions", revolutions, int(revolutions) == revolutions and revolutions >= 1, "an integer >= 1")

@@ -232,6 +232,10 @@ def test_system_to_si_converts_without_solving(monkeypatch):
 
     with pytest.raises(ValueError, match="assemble_system"):
         build_problem(si)
+    from solver.simulate import simulate_cut
+
+    with pytest.raises(ValueError, match="assemble_system"):
+        simulate_cut(si, 1000.0, 1e-3, revolutions=2)
 
 
 def test_system_to_si_is_cached_by_geometry():
