@@ -127,7 +127,9 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
         app.mount("/static", StaticFiles(directory=DASHBOARD), name="static")
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes,
                        path_limits={"/v1/campaigns": settings.max_campaign_bytes})
-    app.add_middleware(RateLimit, rate_per_minute=settings.rate_limit_per_minute)
+    store = settings.resolved_store_url
+    app.add_middleware(RateLimit, rate_per_minute=settings.rate_limit_per_minute,
+                       redis_url=store if not settings.embedded and store.startswith("redis") else None)
     # outermost: the request id is set before a limit answers, and every answer is logged
     app.add_middleware(RequestLog, metrics=metrics)
     return app

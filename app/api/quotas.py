@@ -1,7 +1,9 @@
 """Limits on what one caller may ask of the service, each a setting (see docs/service.md):
 
 - ``MILLSTAB_RATE_LIMIT_PER_MINUTE``: requests per minute and API key (keyless calls: per client
-  address), a token bucket in each API process; beyond it 429 with ``Retry-After``;
+  address), a token bucket; beyond it 429 with ``Retry-After``. In the distributed mode the buckets
+  live in the job store's Redis, so every API replica draws on the same one; embedded, in the
+  process;
 - ``MILLSTAB_MAX_ACTIVE_JOBS_PER_KEY``: queued and running jobs per key, checked at submit
   (:class:`app.jobs.JobService`); beyond it 429 with ``Retry-After``;
 - ``MILLSTAB_MAX_CAMPAIGN_UNPACKED_BYTES`` and ``MILLSTAB_MAX_CAMPAIGN_MEMBERS``: what an uploaded
@@ -12,9 +14,11 @@ Every refusal is problem+json naming its setting, and stores nothing.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import io
 import json
+import logging
 import math
 import threading
 import time
@@ -54,6 +58,39 @@ class TokenBucket:
             return (1.0 - tokens) / self.rate_s
 
 
+class RedisTokenBucket:
+    """:class:`TokenBucket` kept in Redis (one hash per caller, updated by one script), shared by
+    every API process on that Redis. Where Redis does not answer, the process's own bucket
+    decides (logged), so an outage of the store never blocks the read routes."""
+
+    SCRIPT = """
+local cap, rate, now = tonumber(ARGV[1]), tonumber(ARGV[2]), tonumber(ARGV[3])
+local v = redis.call('HMGET', KEYS[1], 'tokens', 'ts')
+local tokens, ts = tonumber(v[1]) or cap, tonumber(v[2]) or now
+tokens = math.min(cap, tokens + math.max(now - ts, 0) * rate)
+local wait = 0
+if tokens >= 1 then tokens = tokens - 1 else wait = (1 - tokens) / rate end
+redis.call('HSET', KEYS[1], 'tokens', tostring(tokens), 'ts', tostring(now))
+redis.call('EXPIRE', KEYS[1], math.ceil(cap / rate) + 1)
+return tostring(wait)
+"""
+
+    def __init__(self, rate_per_minute: int, url: str):
+        import redis
+
+        self.local = TokenBucket(rate_per_minute)
+        self.capacity, self.rate_s = self.local.capacity, self.local.rate_s
+        self._r = redis.Redis.from_url(url, socket_timeout=1.0, socket_connect_timeout=1.0)
+        self._script = self._r.register_script(self.SCRIPT)
+
+    def take(self, caller: str) -> float:
+        try:
+            return float(self._script(keys=[f"ratelimit:{caller}"], args=[self.capacity, self.rate_s, time.time()]))
+        except Exception as exc:  # noqa: BLE001 - any Redis failure: this process's bucket decides
+            log_event(log, "ratelimit.store_unavailable", logging.WARNING, error=f"{type(exc).__name__}: {exc}")
+            return self.local.take(caller)
+
+
 class RateLimit:
     """ASGI middleware: per-caller request rate (``MILLSTAB_RATE_LIMIT_PER_MINUTE``). The caller
     is the X-API-Key (by its hash: the secret is never kept) or, without one, the client address.
@@ -61,9 +98,12 @@ class RateLimit:
 
     EXEMPT = ("/healthz", "/metrics")
 
-    def __init__(self, app, rate_per_minute: int):
+    def __init__(self, app, rate_per_minute: int, redis_url: str | None = None):
         self.app = app
-        self.bucket = TokenBucket(rate_per_minute) if rate_per_minute > 0 else None
+        self.bucket = None
+        if rate_per_minute > 0:
+            self.bucket = RedisTokenBucket(rate_per_minute, redis_url) if redis_url else TokenBucket(rate_per_minute)
+        self.shared = isinstance(self.bucket, RedisTokenBucket)
         self.rate = rate_per_minute
 
     async def __call__(self, scope, receive, send):
@@ -75,7 +115,10 @@ class RateLimit:
         else:
             client = scope.get("client")
             caller = "addr:" + (client[0] if client else "?")
-        wait_s = self.bucket.take(caller)
+        if self.shared:  # a network round trip: off the event loop
+            wait_s = await asyncio.to_thread(self.bucket.take, caller)
+        else:
+            wait_s = self.bucket.take(caller)
         if wait_s <= 0:
             return await self.app(scope, receive, send)
         retry = max(1, math.ceil(wait_s))

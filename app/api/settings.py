@@ -33,8 +33,9 @@ class ApiSettings(Settings):
     page_size_max: int = Field(100, ge=1, le=10000, description="Largest page of GET /v1/jobs.")
     rate_limit_per_minute: int = Field(
         1200, ge=0,
-        description="Requests per minute and API key (keyless calls: per client address) that one API "
-        "process accepts; more get 429 with Retry-After. 0: no limit.",
+        description="Requests per minute and API key (keyless calls: per client address) that the "
+        "service accepts (in the distributed mode counted in the job store's Redis, over every API "
+        "replica); more get 429 with Retry-After. 0: no limit.",
     )
     max_active_jobs_per_key: int = Field(
         50, ge=0,

@@ -200,3 +200,24 @@ def test_api_replicas_share_campaigns_through_the_job_store(cluster, redis_url):
     assert store.get_blob(hashlib.sha256(blob).hexdigest()) is None
     # neither replica wrote a campaign to its own folder
     assert not list(c.tmp.glob("api-*-data/campaigns"))
+
+
+def test_the_request_rate_is_one_budget_over_every_api_replica(cluster, redis_url):
+    """Two replicas on one Redis share a key's token bucket: what one has granted, the other
+    does not grant again; another key has its own."""
+    broker = f"{redis_url.rsplit('/', 1)[0]}/5"
+    c = cluster(broker, lease_s=3, rate_limit_per_minute=6)
+    c.worker("w1")  # the replicas' health checks run a probe job
+    _, url_a = c.replica("a")
+    _, url_b = c.replica("b")
+    k1, k2 = c.key(), c.key()
+    with httpx.Client(base_url=url_a, headers={"X-API-Key": k1}, timeout=30) as a1, \
+            httpx.Client(base_url=url_b, headers={"X-API-Key": k1}, timeout=30) as b1, \
+            httpx.Client(base_url=url_b, headers={"X-API-Key": k2}, timeout=30) as b2:
+        codes = [a1.get("/v1/jobs").status_code for _ in range(3)] + [b1.get("/v1/jobs").status_code for _ in range(3)]
+        assert codes == [200] * 6  # the burst, spent on both replicas together
+        refused = b1.get("/v1/jobs")
+        assert refused.status_code == 429 and int(refused.headers["retry-after"]) >= 1
+        assert refused.json()["limit"] == "MILLSTAB_RATE_LIMIT_PER_MINUTE"
+        assert a1.get("/v1/jobs").status_code == 429
+        assert b2.get("/v1/jobs").status_code == 200
