@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -1008,32 +1009,129 @@ def wall_mesh(g: Wall, boxes: tuple[Box, ...] = ()):
 
 #: modes found per shift of the spectrum slicing in :func:`lowest_modes`
 SLICE_MODES = 120
+#: vectors per block of the block Lanczos iteration of one slice
+LANCZOS_BLOCK = 24
+#: relative residual of a Ritz pair of the shift-inverted operator accepted as converged: the
+#: eigenvalue error is about its square, below 1e-12 relative
+LANCZOS_TOL = 1e-8
 
 
-def _shift_invert(K, M, sigma: float, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` eigenpairs nearest ``sigma`` (shift-invert Lanczos)."""
-    n = K.shape[0]
+@dataclass(frozen=True, eq=False)
+class _Factor:
+    """K - sigma M factorised with symmetric (diagonal) pivoting: an LDL^T in LU form."""
+
+    sigma: float
+    lu: object
+    #: eigenvalues below sigma (Sylvester's law of inertia: negative pivots of D), or -1 when
+    #: the factorisation pivoted off the diagonal and the count is not known
+    below: int
+
+
+def _factor(K, M, sigma: float) -> _Factor:
+    """Sparse factorisation of K - sigma M and the number of eigenvalues below sigma.
+
+    A fill-reducing symmetric ordering and diagonal pivots only: for the symmetric pencil this is
+    an LDL^T factorisation, whose negative pivots count the eigenvalues below sigma (Sylvester),
+    and it keeps the fill of the positive definite K. Threshold pivoting (SuperLU's default)
+    fills an indefinite K - sigma M eight times more and takes fifty times longer on the 140 mm
+    T-bar.
+    """
     A = sp.csc_matrix(K - sigma * M) if sigma != 0.0 else sp.csc_matrix(K)
-    # a fill-reducing symmetric ordering of the factor (the default column ordering fills a 3-D
-    # stiffness several times more)
-    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-    op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
-    # a fixed start vector: the same state gives the same modes to the last bit, run after run
-    v0 = np.full(n, 1.0 / math.sqrt(n))
-    return spla.eigsh(K, k=k, M=M, sigma=sigma, which="LM", OPinv=op, v0=v0,
-                      ncv=min(n - 1, max(2 * k + 1, k + 20)))
+    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True, "Equil": False})
+    symmetric = bool(np.array_equal(lu.perm_r, lu.perm_c))
+    below = int(np.count_nonzero(lu.U.diagonal() < 0)) if symmetric else -1
+    return _Factor(sigma=float(sigma), lu=lu, below=below)
+
+
+def _m_orthonormal(X: np.ndarray, MX: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Q, M Q and R with X = Q R and Q^T M Q = I, from X and M X (Cholesky QR, twice for
+    orthogonality to rounding; M Q follows from M X without another sparse product)."""
+    R = np.eye(X.shape[1])
+    for _ in range(2):
+        G = X.T @ MX
+        C = np.linalg.cholesky(0.5 * (G + G.T)).T  # upper triangular, G = C^T C
+        X = sla.solve_triangular(C, X.T, trans="T").T
+        MX = sla.solve_triangular(C, MX.T, trans="T").T
+        R = C @ R
+    return X, MX, R
+
+
+def _shift_invert(K, M, sigma: float, k: int, factor: _Factor | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` eigenpairs nearest ``sigma`` by block shift-invert Lanczos, mass-normalised.
+
+    The operator (K - sigma M)^-1 M is self-adjoint in the M inner product; its eigenvalues
+    theta = 1 / (lambda - sigma) are largest in modulus for the lambda nearest sigma. A block
+    Lanczos basis (blocks of :data:`LANCZOS_BLOCK` vectors from a fixed start block, so that a
+    state gives the same modes run after run; a block resolves eigenvalues of that multiplicity)
+    is fully reorthogonalised (twice, in blocks: matrix products, not vector loops) and grown
+    until the ``k`` Ritz pairs of largest |theta| have a relative residual below
+    :data:`LANCZOS_TOL` (Grimes, Lewis & Simon 1994, the shifted block Lanczos of structural
+    codes). If the basis reaches its largest size first, the converged leading pairs are
+    returned (fewer than ``k``; the slicing copes).
+
+    Returns
+    -------
+    lam : ndarray
+        Eigenvalues w^2, nearest ``sigma`` first [rad^2/s^2].
+    vectors : ndarray, shape (n, len(lam))
+        Mass-normalised eigenvectors.
+    """
+    f = _factor(K, M, sigma) if factor is None else factor
+    M = sp.csr_matrix(M)
+    n = K.shape[0]
+    b = min(LANCZOS_BLOCK, max(k, 4), n // 4)
+    size = max(min(n - b, 4 * k + 4 * b + 100), b)  # largest basis
+    V = np.empty((n, size))
+    MV = np.empty((n, size))  # M V: the M inner products without sparse products
+    T = np.zeros((size + b, size + b))  # the projected operator V^T M OP V (block tridiagonal)
+    X = np.random.default_rng(12345).standard_normal((n, b))
+    Q, MQ, _ = _m_orthonormal(X, M @ X)
+    j = 0
+    while True:
+        V[:, j:j + b] = Q
+        MV[:, j:j + b] = MQ
+        W = f.lu.solve(MQ)
+        for _ in range(2):  # full reorthogonalisation, repeated once (Daniel et al. 1976)
+            H = MV[:, :j + b].T @ W
+            W -= V[:, :j + b] @ H
+            T[:j + b, j:j + b] += H
+        J = j + b
+        try:
+            Q, MQ, R = _m_orthonormal(W, M @ W)
+            invariant = False
+        except np.linalg.LinAlgError:  # the basis spans an invariant subspace: its pairs are exact
+            R, invariant = np.zeros((b, b)), True
+        if invariant or (J >= k and ((J - k) // b % 2 == 0 or J + b > size)):
+            S = 0.5 * (T[:J, :J] + T[:J, :J].T)
+            theta, Y = sla.eigh(S)
+            near = np.argsort(-np.abs(theta))[:k]
+            theta, Y = theta[near], Y[:, near]
+            res = np.linalg.norm(R @ Y[J - b:J], axis=0) / np.abs(theta)
+            ok = res <= LANCZOS_TOL
+            if ok.all() or invariant or J + b > size:
+                m = int(np.argmin(ok)) if not ok.all() else k
+                theta, Y = theta[:m], Y[:, :m]
+                break
+        T[J:J + b, j:J] = R
+        j = J
+    return f.sigma + 1.0 / theta, V[:, :J] @ Y
 
 
 def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The lowest ``count`` modes of K phi = w^2 M phi, mass-normalised.
 
-    Up to :data:`SLICE_MODES` modes come from one shift-invert Lanczos run about zero. More are
-    found by spectrum slicing: each further run about a shift sigma above the modes found so far
-    returns the modes nearest sigma, i.e. every eigenvalue within a distance r of it; as long as
-    sigma - r lies at or below the highest eigenvalue already found, no eigenvalue between the
-    slices is missed (the next shift is placed so, and a slice that does not reach down is
-    repeated with a lower shift). Each slice costs one sparse factorisation and a short Lanczos
-    run instead of one Lanczos basis of twice ``count`` vectors.
+    Up to :data:`SLICE_MODES` modes come from one block shift-invert Lanczos run about zero
+    (:func:`_shift_invert`). More are found by spectrum slicing: each further run about a shift
+    sigma above the modes found so far returns the modes nearest sigma, i.e. every eigenvalue
+    within a distance r of it; as long as sigma - r lies at or below the highest eigenvalue
+    already found, no eigenvalue between the slices is missed (the next shift is placed so, and a
+    slice that does not reach down is repeated with a lower shift). Each slice costs one sparse
+    factorisation and a short Lanczos run instead of one Lanczos basis of twice ``count``
+    vectors. Completeness is then proved, not assumed: the factorisation of K - sigma M at every
+    shift counts the eigenvalues below it (Sylvester's law of inertia), and the modes found
+    below each shift, and below a last shift just above the highest mode returned, must match
+    those counts.
 
     Returns
     -------
@@ -1044,15 +1142,16 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
     """
     n = K.shape[0]
     if n <= 600:
-        import scipy.linalg as sla
-
         k = min(count, n)
         w2, V = sla.eigh(K.toarray(), M.toarray(), subset_by_index=[0, k - 1])
     else:
         count = min(count, n - 2)
         w2, V = _shift_invert(K, M, 0.0, min(count, SLICE_MODES))
+        if w2.size == 0:
+            raise RuntimeError("the shift-invert Lanczos iteration did not converge on the lowest mode")
         order = np.argsort(w2)
         w2, V = w2[order], V[:, order]
+        counts = []  # (shift, eigenvalues below it)
         while w2.size < count:
             top = w2[-1]
             k = min(SLICE_MODES, n - 2)
@@ -1061,20 +1160,31 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
             spacing = (w2[-1] - w2[-m]) / (m - 1)
             step = 0.4 * k * spacing  # the slice spans about k spacings around its shift
             for _ in range(20):
-                e, U = _shift_invert(K, M, top + step, k)
-                if e.min() <= top * (1 + 1e-9):
+                f = _factor(K, M, top + step)
+                e, U = _shift_invert(K, M, f.sigma, k, f)
+                if e.size and e.min() <= top * (1 + 1e-9):
                     break
                 step *= 0.5  # the slice did not reach down to the modes found: shift lower
             else:
                 raise RuntimeError("spectrum slicing did not close the gap above the modes found")
+            counts.append((f.sigma, f.below))
             new = e > top * (1 + 1e-9)
             # the slice's upper part may be incomplete (the nearest k lie on both sides): keep
             # only what lies below the slice's mirror of its lowest eigenvalue
-            reach = (top + step) + ((top + step) - e.min())
+            reach = f.sigma + (f.sigma - e.min())
             new &= e <= reach
             order = np.argsort(e[new])
             w2 = np.concatenate([w2, e[new][order]])
             V = np.concatenate([V, U[:, new][:, order]], axis=1)
+        # the last check: a shift between the highest mode returned and the next one found
+        above = w2[count] if w2.size > count else w2[count - 1] * (1 + 1e-9)
+        sigma = 0.5 * (w2[count - 1] + above)
+        counts.append((sigma, _factor(K, M, sigma).below))
+        for sigma, below in counts:
+            if below >= 0 and sigma <= above and int(np.count_nonzero(w2 < sigma)) != below:
+                raise RuntimeError(
+                    f"spectrum slicing found {int(np.count_nonzero(w2 < sigma))} modes below "
+                    f"{math.sqrt(sigma) / (2 * math.pi):.1f} Hz, the factorisation counts {below}")
         w2, V = w2[:count], V[:, :count]
     order = np.argsort(w2)
     w2, V = w2[order], V[:, order]
