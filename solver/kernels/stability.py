@@ -755,159 +755,198 @@ def monodromy_apply(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, vin, vo
 
 # ------------------------------------------------------------------- low-rank (many modes)
 @jit(inline="always")  # called per step: no call overhead
-def _reduce_pair(L, Lv, x, a, c):
-    """a = L x and c = Lv x in one pass over x (the reduced coordinates and their rates)."""
-    for l in range(L.shape[0]):
-        s = 0.0
-        sv = 0.0
-        for j in range(x.size):
-            s += L[l, j] * x[j]
-            sv += Lv[l, j] * x[j]
-        a[l] = s
-        c[l] = sv
-
-
-@jit(inline="always")  # called per step: no call overhead
-def _gain_pair(Kw, Kv, k, k1, a, c, K0, dK):
-    """K0 = Kw[k] a + Kv[k] c and dK = Kw[k1] a + Kv[k1] c - K0: the cutting gain at the two
-    ends of step k applied to the reduced coordinates ``a`` = L x and their rates ``c`` = Lv x."""
-    p = a.size
-    for i in range(p):
-        s0 = 0.0
-        s1 = 0.0
-        for l in range(p):
-            s0 += Kw[k, i, l] * a[l] + Kv[k, i, l] * c[l]
-            s1 += Kw[k1, i, l] * a[l] + Kv[k1, i, l] * c[l]
-        K0[i] = s0
-        dK[i] = s1 - s0
+def _gain_poly(G0, dG, poly, q, out, col):
+    """out[:, col:col + p] = poly[q] G0 + poly[q - 1] dG: the coefficient of (s/dt)^q of the
+    product of the gain G0 + (s/dt) dG, linear over the step, with an interpolation polynomial
+    ``poly`` (coefficients of (s/dt)^0..2)."""
+    a = poly[q] if q < poly.size else 0.0
+    c = poly[q - 1] if 0 < q <= poly.size else 0.0
+    for i in range(G0.shape[0]):
+        for j in range(G0.shape[1]):
+            out[i, col + j] = a * G0[i, j] + c * dG[i, j]
 
 
 @jit
-def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
-    """Per-step p x p matrices of the first-order full-discretization in low-rank form.
+def lowrank_assemble(b, Wc, Pc, Wd, LLPsi, cut, order, Ex, Em, D0, D1, G, Z):
+    """Per-step p x p gains of the full-discretization of ``order`` 1 or 2 in low-rank form.
 
-    The cutting terms of Ding et al. (2010a) are all of the form Psi_j (p x p) (p x 2n): only the
-    reduced coordinates L x, Lv x enter them. With U = [Psi_1, Psi_2] and V = [K_k; K_{k+1} - K_k]
-    (K = b (Wc L + Pc Lv)) the implicit term is (I - U V)^-1 = I + U (I - V U)^-1 V
-    (Sherman-Morrison-Woodbury): only the 2p x 2p matrix ``Zinv`` = (I - V U)^-1 is formed, from
-    ``LPsi[j] = L Psi_j`` and ``LvPsi[j] = Lv Psi_j``. Fills Kw = b Wc, Kv = b Pc, Wdl = -b Wd.
+    Ding et al. (2010a, eqs. 9-20; 2010b for the second order): over step k the cutting input
+    is a polynomial in s/dt, sum_q f_q (s/dt)^q, and the step is x_{k+1} = Phi0 x_k +
+    sum_q Psi_q f_q (``Psi_q = int_0^dt exp(A0 (dt - s)) E (s/dt)^q ds``). The gains are linear
+    between the step ends (regenerative Kw = b Wc, process damping Kv = b Pc, delayed
+    -b Wd); the reduced state [a; c] = [L x; Lv x] linearly (first order) or, for the
+    regenerative part, by the Lagrange polynomial through a_{k-1}, a_k, a_{k+1} (second order;
+    the process-damping part stays linear, as in :func:`fdm_assemble`); the delayed
+    coordinates linearly. So f_q = Ex_q [a_k; c_k] + Em_q a_{k-1} + sum_d (D0_q X0 + D1_q X1)
+    + G_q [a_{k+1}; c_{k+1}], and the implicit end values solve the 2p x 2p system
+    (I - sum_q [L; Lv] Psi_q G_q) [a; c]_{k+1} = [L; Lv] (Phi0 x_k + sum_q Psi_q f_q^explicit):
+    ``Z`` is its inverse (the Sherman-Morrison-Woodbury form of the implicit step), from
+    ``LLPsi[q] = [L; Lv] Psi_q`` (2p x p). Shapes: Ex, G (M, Q, p, 2p); Em (M, Q, p, p);
+    D0, D1 (M, groups, Q, p, p); Z (M, 2p, 2p); Q = 3 (first order) or 4.
     """
     M = Wc.shape[0]
     p = Wc.shape[1]
     nd = Wd.shape[1]
-    VU = np.empty((2 * p, 2 * p))
-    KP = np.empty((2, 2, p, p))  # [K_k, dK] x [Psi_1, Psi_2]
+    nq = Ex.shape[1]
+    if order == 2:
+        l0 = np.array([1.0, 0.0, -1.0])
+        l1 = np.array([0.0, 0.5, 0.5])
+        lm = np.array([0.0, -0.5, 0.5])
+    else:
+        l0 = np.array([1.0, -1.0, 0.0])
+        l1 = np.array([0.0, 1.0, 0.0])
+        lm = np.zeros(3)
+    lin0 = np.array([1.0, -1.0, 0.0])
+    lin1 = np.array([0.0, 1.0, 0.0])
+    K0 = np.empty((p, p))
+    dK = np.empty((p, p))
+    V0 = np.empty((p, p))
+    dV = np.empty((p, p))
+    A = np.empty((2 * p, 2 * p))
     piv = np.empty(2 * p, dtype=np.int64)
-    for k in range(M):
-        for i in range(p):
-            for j in range(p):
-                Kw[k, i, j] = b * Wc[k, i, j]
-                Kv[k, i, j] = b * Pc[k, i, j]
-                for d in range(nd):
-                    Wdl[k, d, i, j] = -b * Wd[k, d, i, j]
     for k in range(M):
         if not cut[k]:
             continue
-        for q in range(2):
+        k1 = (k + 1) % M
+        for i in range(p):
             for j in range(p):
-                _gain_pair(Kw, Kv, k, (k + 1) % M, LPsi[q + 1, :, j], LvPsi[q + 1, :, j],
-                           KP[0, q, :, j], KP[1, q, :, j])
-        for r in range(2):
-            for q in range(2):
-                for i in range(p):
-                    for j in range(p):
-                        VU[r * p + i, q * p + j] = -KP[r, q, i, j]
+                K0[i, j] = b * Wc[k, i, j]
+                dK[i, j] = b * (Wc[k1, i, j] - Wc[k, i, j])
+                V0[i, j] = b * Pc[k, i, j]
+                dV[i, j] = b * (Pc[k1, i, j] - Pc[k, i, j])
+        for q in range(nq):
+            _gain_poly(K0, dK, l0, q, Ex[k, q], 0)
+            _gain_poly(V0, dV, lin0, q, Ex[k, q], p)
+            _gain_poly(K0, dK, l1, q, G[k, q], 0)
+            _gain_poly(V0, dV, lin1, q, G[k, q], p)
+            _gain_poly(K0, dK, lm, q, Em[k, q], 0)
+        for d in range(nd):
+            for i in range(p):
+                for j in range(p):
+                    K0[i, j] = -b * Wd[k, d, i, j]
+                    dK[i, j] = -b * (Wd[k1, d, i, j] - Wd[k, d, i, j])
+            for q in range(nq):
+                _gain_poly(K0, dK, lin0, q, D0[k, d, q], 0)
+                _gain_poly(K0, dK, lin1, q, D1[k, d, q], 0)
         for i in range(2 * p):
-            VU[i, i] += 1.0
+            for j in range(2 * p):
+                s = 0.0
+                for q in range(nq):
+                    for l in range(p):
+                        s += LLPsi[q, i, l] * G[k, q, l, j]
+                A[i, j] = -s
+            A[i, i] += 1.0
         inv = np.eye(2 * p)
-        if lu_factor(VU, piv, 0.0) != 0:
+        if lu_factor(A, piv, 0.0) != 0:
             return SINGULAR
-        lu_solve(VU, piv, inv)
-        Zinv[k] = inv
+        lu_solve(A, piv, inv)
+        Z[k] = inv
     return OK
 
 
-@jit
-def lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, vin, vout, buf):
-    """One period of the first-order full-discretization map, cost O(n p) per step.
+@jit(fastmath={"reassoc", "contract"})  # lets the mode loops run in SIMD lanes (sums reordered)
+def lowrank_apply(ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G, Z, cut, kdel, fdel,
+                  hist_len, vin, vout, buf):
+    """One period of the full-discretization map in low-rank form, cost O(n p) per step.
 
-    State as in :func:`monodromy_apply`; ``ph`` (n, 2, 2) are the 2 x 2 blocks of exp(A0 dt)
-    (mode j couples entries j and n + j), ``Psi`` (3, 2n, p) the input integrals.
+    State as in :func:`monodromy_apply`. Per mode j (entries j and n + j of x): ``ph[:, j]``
+    the 2 x 2 block of exp(A0 dt) (row-major), ``PsQ[q p + l, j]``, ``PsV[q p + l, j]`` column l
+    of Psi_q, ``R4[r, :, j]`` row r of [L; Lv] exp(A0 dt). ``Lq``, ``Lvv`` (p, n): the non-zero
+    halves of L and Lv. Gains of :func:`lowrank_assemble`. Each step is one pass over the modes:
+    the reduced coordinates of the new state come from the implicit solve, and the pass
+    accumulates [L; Lv] exp(A0 dt) of the new state for the next step.
     """
-    n = ph.shape[0]
-    n2 = 2 * n
-    M = Kw.shape[0]
-    p = L.shape[0]
+    n = ph.shape[1]
+    M = Ex.shape[0]
+    nq = Ex.shape[1]
+    p = Lq.shape[0]
+    p2 = 2 * p
     nd = kdel.size
     H = hist_len
-    x = _load_history(vin, n2, H, buf)
-    y = np.empty(n2)
-    lx = np.empty(p)
-    lvx = np.empty(p)
-    Kx = np.empty(p)
-    dKx = np.empty(p)
-    al = np.empty(p)
-    be = np.empty(p)
-    ga = np.empty(p)
+    x = _load_history(vin, 2 * n, H, buf)
+    xn = np.empty(2 * n)
+    ac = np.empty(p2)  # [L x_k; Lv x_k]
+    g = np.empty(p2)  # [L; Lv] exp(A0 dt) x_k
+    h = np.empty(p2)
+    z = np.empty(p2)
+    f = np.empty(nq * p)
     X0 = np.empty(p)
     X1 = np.empty(p)
-    t0 = np.empty(p)
-    t1 = np.empty(p)
-    v2 = np.empty(2 * p)
-    z = np.empty(2 * p)
+    for r in range(p):
+        s = 0.0
+        sv = 0.0
+        for j in range(n):
+            s += Lq[r, j] * x[j]
+            sv += Lvv[r, j] * x[n + j]
+        ac[r] = s
+        ac[p + r] = sv
+    for r in range(p2):
+        s = 0.0
+        for j in range(n):
+            s += R4[r, 0, j] * x[j] + R4[r, 1, j] * x[n + j]
+        g[r] = s
     for k in range(M):
-        k1 = (k + 1) % M
         row = H + k
-        _reduce_pair(L, Lv, x, lx, lvx)
         for l in range(p):
-            buf[row, l] = lx[l]
+            buf[row, l] = ac[l]
+        on = cut[k]
+        if on:
+            for q in range(nq):
+                for i in range(p):
+                    s = 0.0
+                    for l in range(p2):
+                        s += Ex[k, q, i, l] * ac[l]
+                    for l in range(p):
+                        s += Em[k, q, i, l] * buf[row - 1, l]
+                    f[q * p + i] = s
+            for d in range(nd):
+                _delayed(buf, row, kdel[d], fdel[d], X0, X1)
+                for q in range(nq):
+                    for i in range(p):
+                        s = 0.0
+                        for l in range(p):
+                            s += D0[k, d, q, i, l] * X0[l] + D1[k, d, q, i, l] * X1[l]
+                        f[q * p + i] += s
+            for i in range(p2):
+                s = g[i]
+                for q in range(nq):
+                    for l in range(p):
+                        s += LLPsi[q, i, l] * f[q * p + l]
+                h[i] = s
+            for i in range(p2):
+                s = 0.0
+                for l in range(p2):
+                    s += Z[k, i, l] * h[l]
+                z[i] = s
+            for q in range(nq):
+                for i in range(p):
+                    s = 0.0
+                    for l in range(p2):
+                        s += G[k, q, i, l] * z[l]
+                    f[q * p + i] += s
         for j in range(n):
             a = x[j]
             c = x[n + j]
-            y[j] = ph[j, 0, 0] * a + ph[j, 0, 1] * c
-            y[n + j] = ph[j, 1, 0] * a + ph[j, 1, 1] * c
-        if not cut[k]:
-            x[:] = y
-            continue
-        _gain_pair(Kw, Kv, k, k1, lx, lvx, Kx, dKx)
-        for i in range(p):
-            al[i] = Kx[i]
-            be[i] = dKx[i] - Kx[i]
-            ga[i] = -dKx[i]
-        for d in range(nd):
-            _delayed(buf, row, kdel[d], fdel[d], X0, X1)
-            for i in range(p):
-                a0 = 0.0
-                a1 = 0.0
-                c0 = 0.0
-                c1 = 0.0
-                for l in range(p):
-                    wk = Wdl[k, d, i, l]
-                    dw = Wdl[k1, d, i, l] - wk
-                    a0 += wk * X0[l]
-                    a1 += dw * X0[l]
-                    c0 += wk * X1[l]
-                    c1 += dw * X1[l]
-                al[i] += a0
-                be[i] += a1 - a0 + c0
-                ga[i] += -a1 + c1
-        for i in range(n2):
-            s = 0.0
-            for l in range(p):
-                s += Psi[0, i, l] * al[l] + Psi[1, i, l] * be[l] + Psi[2, i, l] * ga[l]
-            y[i] += s
-        # Woodbury: x_{k+1} = y + [Psi_1, Psi_2] Zinv [K_k y; dK y]
-        _reduce_pair(L, Lv, y, t0, t1)
-        _gain_pair(Kw, Kv, k, k1, t0, t1, Kx, dKx)
-        for i in range(p):
-            v2[i] = Kx[i]
-            v2[p + i] = dKx[i]
-        _matvec(Zinv[k], v2, z)
-        for i in range(n2):
-            s = 0.0
-            for l in range(p):
-                s += Psi[1, i, l] * z[l] + Psi[2, i, l] * z[p + l]
-            x[i] = y[i] + s
+            xn[j] = ph[0, j] * a + ph[1, j] * c
+            xn[n + j] = ph[2, j] * a + ph[3, j] * c
+        if on:
+            for ql in range(nq * p):
+                fq = f[ql]
+                for j in range(n):
+                    xn[j] += PsQ[ql, j] * fq
+                    xn[n + j] += PsV[ql, j] * fq
+            for i in range(p2):
+                ac[i] = z[i]
+        else:
+            for i in range(p2):
+                ac[i] = g[i]
+        if k + 1 < M:
+            for r in range(p2):
+                s = 0.0
+                for j in range(n):
+                    s += R4[r, 0, j] * xn[j] + R4[r, 1, j] * xn[n + j]
+                g[r] = s
+        x, xn = xn, x
     _store_history(x, buf, H, M, vout)
 
 
@@ -935,20 +974,23 @@ def _ritz_vector(H, k, mr, mi):
 def arnoldi_dominant(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, v0, ncv, tol,
                      max_restarts, out, xvec):
     """Dominant multiplier of the map of dense step matrices (:func:`monodromy_apply`)."""
-    e2 = np.empty((0, 0, 0))
+    e2 = np.empty((0, 0))
+    e3 = np.empty((0, 0, 0))
     e4 = np.empty((0, 0, 0, 0))
-    return _arnoldi(0, P, R0, R1, Rp, use_rp, e2, e2, e2, e2, e4, e2, L, cut, kdel, fdel, L,
-                    hist_len, v0, ncv, tol, max_restarts, out, xvec)
+    e5 = np.empty((0, 0, 0, 0, 0))
+    return _arnoldi(0, P, R0, R1, Rp, use_rp, e2, e2, e2, e3, e2, e2, e3, e4, e4, e5, e5, e4, e3,
+                    cut, kdel, fdel, L, hist_len, v0, ncv, tol, max_restarts, out, xvec)
 
 
 @jit
-def arnoldi_lowrank(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, v0, ncv, tol,
-                    max_restarts, out, xvec):
+def arnoldi_lowrank(ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G, Z, cut, kdel, fdel,
+                    hist_len, v0, ncv, tol, max_restarts, out, xvec):
     """Dominant multiplier of the low-rank full-discretization map (:func:`lowrank_apply`)."""
+    e2 = np.empty((0, 0))
     e3 = np.empty((0, 0, 0))
     e4 = np.empty((0, 0, 0, 0))
-    return _arnoldi(1, e3, e4, e4, e3, False, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, kdel, fdel, L,
-                    hist_len, v0, ncv, tol, max_restarts, out, xvec)
+    return _arnoldi(1, e3, e4, e4, e3, False, ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1,
+                    G, Z, cut, kdel, fdel, Lq, hist_len, v0, ncv, tol, max_restarts, out, xvec)
 
 
 @jit
@@ -964,8 +1006,8 @@ def _start_norm(v0):
 
 
 @jit
-def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, kdel, fdel, L,
-             hist_len, v0, ncv, tol, max_restarts, out, xvec):
+def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G,
+             Z, cut, kdel, fdel, L, hist_len, v0, ncv, tol, max_restarts, out, xvec):
     """Dominant eigenvalue of the monodromy map by restarted Arnoldi on its action.
 
     ``v0`` (state size) is the start vector and receives the real form of the dominant Ritz vector
@@ -975,7 +1017,7 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
     """
     N = v0.size
     n2 = xvec.size
-    M = P.shape[0] if kind == 0 else Kw.shape[0]
+    M = P.shape[0] if kind == 0 else Ex.shape[0]
     k_max = min(ncv, N)
     V = np.empty((k_max + 1, N))
     H = np.zeros((k_max + 1, k_max))
@@ -999,8 +1041,8 @@ def _arnoldi(kind, P, R0, R1, Rp, use_rp, ph, Psi, Kw, Kv, Wdl, Zinv, Lv, cut, k
             if kind == 0:
                 monodromy_apply(P, R0, R1, Rp, cut, use_rp, kdel, fdel, L, hist_len, V[j], w, buf)
             else:
-                lowrank_apply(ph, Psi, Kw, Kv, Wdl, Zinv, cut, kdel, fdel, L, Lv, hist_len, V[j],
-                              w, buf)
+                lowrank_apply(ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G, Z, cut, kdel,
+                              fdel, hist_len, V[j], w, buf)
             # modified Gram-Schmidt, repeated once (Daniel-Gragg-Kaufman-Stewart) for orthogonality
             for rep in range(2):
                 for i in range(j + 1):
@@ -1103,13 +1145,17 @@ def warm() -> None:
     xv = np.empty(n2, dtype=np.complex128)
     arnoldi_dominant(P, R0, R1, Rp, cut, True, np.array([M]), np.array([0.0]), L, M, v0, 4,
                      1e-8, 1, out, xv)
-    Kw = np.empty((M, p, p))
-    Kv = np.empty((M, p, p))
-    Wdl = np.empty((M, nd, p, p))
-    Zinv = np.empty((M, 2 * p, 2 * p))
-    LPsi = np.full((3, p, p), 0.01)
-    lowrank_assemble(0.5, Wc, Pc, Wdr, LPsi, LPsi, cut, Kw, Kv, Wdl, Zinv)
-    ph = np.zeros((1, 2, 2))
-    ph[0] = P0
-    arnoldi_lowrank(ph, Psi[:3].copy(), Kw, Kv, Wdl, Zinv, cut, np.array([M]), np.array([0.0]), L,
-                    Lv, M, v0, 4, 1e-8, 1, out, xv)
+    for order, nq in ((1, 3), (2, 4)):
+        LLPsi = np.full((nq, 2 * p, p), 0.01)
+        Ex = np.zeros((M, nq, p, 2 * p))
+        G = np.zeros((M, nq, p, 2 * p))
+        Em = np.zeros((M, nq, p, p))
+        D0 = np.zeros((M, nd, nq, p, p))
+        D1 = np.zeros((M, nd, nq, p, p))
+        Z = np.zeros((M, 2 * p, 2 * p))
+        lowrank_assemble(0.5, Wc, Pc, Wdr, LLPsi, cut, order, Ex, Em, D0, D1, G, Z)
+        ph = np.ascontiguousarray(P0.reshape(4, 1))
+        PsQ = np.full((nq * p, 1), 0.01)
+        R4 = np.full((2 * p, 2, 1), 0.5)
+        arnoldi_lowrank(ph, PsQ, PsQ, R4, L[:, :1].copy(), Lv[:, 1:].copy(), LLPsi, Ex, Em, D0,
+                        D1, G, Z, cut, np.array([M]), np.array([0.0]), M, v0, 4, 1e-8, 1, out, xv)

@@ -32,61 +32,73 @@ KRYLOV_DIM = 30
 
 
 class KrylovEngine(FloquetEngine):
-    """First-order full-discretization map applied matrix-free in O(n p) per step."""
+    """The full-discretization map of ``order`` 1 or 2 applied matrix-free in O(n p) per step."""
 
     averaged = False
 
-    def __init__(self, dde, **kwargs):
+    def __init__(self, dde, order: int = 1, **kwargs):
+        if order not in (1, 2):
+            raise InvalidInputError("order", order, "1 or 2")
         kwargs.setdefault("krylov_dim", KRYLOV_DIM)
         super().__init__(dde, **kwargs)
+        self.order = int(order)
         M, p, nd = dde.steps, dde.p, dde.group_pitch.size
-        self.Kw = np.empty((M, p, p))
-        self.Kv = np.empty((M, p, p))
-        self.Wdl = np.empty((M, nd, p, p))
-        self.Zinv = np.empty((M, 2 * p, 2 * p))
+        nq = 3 if self.order == 1 else 4  # powers of s/dt in the step's cutting input
+        self.Ex = np.zeros((M, nq, p, 2 * p))
+        self.G = np.zeros((M, nq, p, 2 * p))
+        self.Em = np.zeros((M, nq, p, p))
+        self.D0 = np.zeros((M, nd, nq, p, p))
+        self.D1 = np.zeros((M, nd, nq, p, p))
+        self.Z = np.zeros((M, 2 * p, 2 * p))
         self.active = np.zeros(M, dtype=np.bool_)
+        n = dde.n
+        self.Lq = np.ascontiguousarray(dde.L[:, :n])
+        self.Lvv = np.ascontiguousarray(dde.Lv[:, n:])
 
     def prepare(self) -> None:
         d = self.dde
         Phi0, Psi = d.step_integrals(self.dt)
-        n = d.n
+        n, p = d.n, d.p
+        nq = self.Ex.shape[1]
         idx = np.arange(n)
+        # per mode j, the 2 x 2 block of entries (j, n + j), laid out along the modes
         self.ph = np.ascontiguousarray(np.stack([
-            np.stack([Phi0[idx, idx], Phi0[idx, n + idx]], axis=-1),
-            np.stack([Phi0[n + idx, idx], Phi0[n + idx, n + idx]], axis=-1),
-        ], axis=1))
-        self.Psi = np.ascontiguousarray(Psi[:3])
-        self.LPsi = np.ascontiguousarray(np.einsum("pi,jiq->jpq", d.L, self.Psi))
-        self.LvPsi = np.ascontiguousarray(np.einsum("pi,jiq->jpq", d.Lv, self.Psi))
+            Phi0[idx, idx], Phi0[idx, n + idx], Phi0[n + idx, idx], Phi0[n + idx, n + idx]]))
+        Psi = Psi[:nq]
+        self.PsQ = np.ascontiguousarray(Psi[:, :n, :].transpose(0, 2, 1).reshape(nq * p, n))
+        self.PsV = np.ascontiguousarray(Psi[:, n:, :].transpose(0, 2, 1).reshape(nq * p, n))
+        LL = np.vstack([d.L, d.Lv])  # (2p, 2n)
+        LPhi = LL @ Phi0
+        self.R4 = np.ascontiguousarray(np.stack([LPhi[:, :n], LPhi[:, n:]], axis=1))
+        self.LLPsi = np.ascontiguousarray(np.einsum("ri,qil->qrl", LL, Psi))
 
     def assemble(self, depth: float) -> None:
         d, Pc = self.cutting(depth)
         self.active[:] = d.cut_at_either_end
-        st = kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LPsi, self.LvPsi, self.active,
-                                   self.Kw, self.Kv, self.Wdl, self.Zinv)
+        st = kern.lowrank_assemble(depth, d.Wc, Pc, d.Wd, self.LLPsi, self.active, self.order,
+                                   self.Ex, self.Em, self.D0, self.D1, self.G, self.Z)
         self.check_assembly(st, depth)
 
+    def _operator(self) -> tuple:
+        return (self.ph, self.PsQ, self.PsV, self.R4, self.Lq, self.Lvv, self.LLPsi, self.Ex,
+                self.Em, self.D0, self.D1, self.G, self.Z, self.active, self.dde.kdel,
+                self.dde.fdel, self.dde.hist_len)
+
     def arnoldi(self, dim: int) -> int:
-        d = self.dde
-        return kern.arnoldi_lowrank(
-            self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active, d.kdel, d.fdel,
-            d.L, d.Lv, d.hist_len, self.v0, dim, self.tol, self.max_restarts, self._out,
-            self._xvec,
-        )
+        return kern.arnoldi_lowrank(*self._operator(), self.v0, dim, self.tol, self.max_restarts,
+                                    self._out, self._xvec)
 
     def run(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = self.dde
         out = np.empty(d.state_size)
         buf = np.empty((d.hist_len + d.steps, d.p))
-        kern.lowrank_apply(self.ph, self.Psi, self.Kw, self.Kv, self.Wdl, self.Zinv, self.active,
-                           d.kdel, d.fdel, d.L, d.Lv, d.hist_len,
-                           np.ascontiguousarray(v, dtype=float), out, buf)
+        kern.lowrank_apply(*self._operator(), np.ascontiguousarray(v, dtype=float), out, buf)
         return out, buf
 
 
 def lobes_krylov(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth: float,
                  options, progress: Progress | None = None) -> StabilityLobes:
-    """Stability boundary by matrix-free Floquet analysis of the first-order FDM map.
+    """Stability boundary by matrix-free Floquet analysis of the FDM map (first or second order).
 
     Parameters
     ----------
@@ -95,17 +107,18 @@ def lobes_krylov(problem: StabilityProblem, omega_spindle: np.ndarray, max_depth
         modes): the problem, the spindle speeds [rad/s], the largest axial depth searched [m],
         the progress callback.
     options : LobeOptions
-        ``discretization``, ``axial_slices``, ``spectral_map_depths``; ``order`` must be 1.
+        ``discretization``, ``order`` (1 or 2: the map of ``fdm`` of that order),
+        ``axial_slices``, ``spectral_map_depths``.
 
     Returns
     -------
     StabilityLobes
     """
-    if options.order != 1:
-        raise InvalidInputError("order", options.order, "1 for method krylov (first-order FDM map)")
+    if options.order not in (1, 2):
+        raise InvalidInputError("order", options.order, "1 or 2 for method krylov")
     return time_domain_lobes(
         "krylov", problem, omega_spindle, max_depth, options, progress,
-        lambda dde: KrylovEngine(dde, krylov_dim=min(KRYLOV_DIM, dde.state_size)),
+        lambda dde: KrylovEngine(dde, order=options.order, krylov_dim=min(KRYLOV_DIM, dde.state_size)),
     )
 
 
