@@ -561,7 +561,9 @@ class LobeRequest(_Model):
     discretization: Annotated[int, Field(ge=4, le=1000)] = Field(
         40, description="Time intervals per tooth period (sdm, fdm, krylov)."
     )
-    order: Literal[1, 2] = Field(1, description="Interpolation order of fdm (1 or 2).")
+    order: Literal[1, 2] = Field(
+        1, description="Interpolation order of the state in fdm and krylov (1 or 2; the same map in both)."
+    )
     axial_slices: Annotated[int, Field(ge=1, le=200)] | None = Field(
         None, description="Axial slices for a helical cutter; default chosen from the helix."
     )

@@ -516,3 +516,62 @@ def test_heat_conduction_in_an_imported_tet_bar_is_exact_for_the_1d_steady_state
     r = ft.thermal_response(g, ALU, cut_radius=0.01)
     assert r.resistance == pytest.approx(L_BEAM / (KAPPA * a * a), rel=1e-9)
     assert r.mean_time == pytest.approx(L_BEAM**2 / (3 * alpha), rel=1e-9)
+
+
+# ------------------------------------------------------------------------- the modal solve
+def _small_wall():
+    wall = fw.Wall(length=0.120, height=0.040, thickness=0.003, element_size=0.015)
+    _, _, K, M = fw._state_matrices(wall, ALU, fw.wall_mesh(wall))
+    assert K.shape[0] > 600  # the sparse path, not the dense one
+    return K, M
+
+
+def test_block_lanczos_equals_the_arpack_solve_it_replaced():
+    # the previous path for up to 120 modes: one ARPACK shift-invert run about zero on SuperLU's
+    # threshold-pivoted factor; the block Lanczos on the diagonally pivoted factor must give the
+    # same frequencies and, mode by mode, the same mass-normalised shapes (up to sign)
+    import scipy.sparse.linalg as spla
+
+    K, M = _small_wall()
+    count = 40
+    omega, V = fw.lowest_modes(K, M, count)
+    lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
+    n = K.shape[0]
+    w2, U = spla.eigsh(K, k=count, M=M, sigma=0.0, which="LM", OPinv=op, v0=np.full(n, n ** -0.5), ncv=2 * count + 1)
+    order = np.argsort(w2)
+    w2, U = w2[order], U[:, order]
+    np.testing.assert_allclose(omega, np.sqrt(w2), rtol=1e-6)
+    assert np.abs(omega / np.sqrt(w2) - 1).max() < 1e-10  # in fact to rounding
+    gaps = np.diff(w2) / w2[1:]
+    separated = np.concatenate([[gaps[0]], np.minimum(gaps[:-1], gaps[1:]), [gaps[-1]]]) > 1e-6
+    overlap = np.abs(np.einsum("ij,ij->j", V, M @ U))
+    np.testing.assert_allclose(overlap[separated], 1.0, atol=1e-6)
+
+
+def test_factorisation_counts_the_eigenvalues_below_the_shift():
+    import scipy.linalg as sla
+
+    K, M = _small_wall()
+    w2 = sla.eigh(K.toarray(), M.toarray(), eigvals_only=True, subset_by_index=[0, 199])
+    for i in (0, 17, 90, 180):
+        sigma = 0.5 * (w2[i] + w2[i + 1])
+        assert fw._factor(K, M, sigma).below == i + 1
+
+
+def test_a_mode_lost_by_a_slice_is_caught_by_the_inertia_count(monkeypatch):
+    K, M = _small_wall()
+    monkeypatch.setattr(fw, "SLICE_MODES", 20)
+    real = fw._shift_invert
+    calls = []
+
+    def lossy(K, M, sigma, k, factor=None):
+        lam, V = real(K, M, sigma, k, factor)
+        calls.append(sigma)
+        if len(calls) == 3:  # the third slice loses the mode nearest its shift
+            return lam[1:], V[:, 1:]
+        return lam, V
+
+    monkeypatch.setattr(fw, "_shift_invert", lossy)
+    with pytest.raises(RuntimeError, match="the factorisation counts"):
+        fw.lowest_modes(K, M, 80)

@@ -43,10 +43,11 @@ def rad(rpm):
     return np.asarray(rpm, dtype=float) * 2 * np.pi / 60
 
 
+@pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("kwargs", [dict(), dict(pitch=[110.0, 120.0, 130.0], process_damping=2e4)])
-def test_low_rank_map_equals_the_dense_full_discretization(kwargs):
+def test_low_rank_map_equals_the_dense_full_discretization(kwargs, order):
     dde = build_dde(build_problem(system(8, **kwargs)), 20)
-    kry, fdm = KrylovEngine(dde), FdmEngine(dde)
+    kry, fdm = KrylovEngine(dde, order=order), FdmEngine(dde, order=order)
     for e in (kry, fdm):
         e.set_speed(float(rad(9000)))
         e.assemble(0.0015)
@@ -91,9 +92,47 @@ def test_auto_picks_krylov_for_many_modes_and_matches_sdm():
     np.testing.assert_allclose(auto.depth_limit, sdm.depth_limit, rtol=0.05)
 
 
-def test_only_first_order():
-    with pytest.raises(InvalidInputError):
-        compute_lobes(system(4), rad([9000.0]), 0.01, "krylov", LobeOptions(order=2))
+def test_second_order_boundary_equals_second_order_fdm_for_twenty_modes():
+    sys_ = system(20)
+    omega = rad(np.linspace(6000, 14000, 12))
+    kry = compute_lobes(sys_, omega, 0.01, "krylov", LobeOptions(discretization=30, order=2))
+    fdm = compute_lobes(sys_, omega, 0.01, "fdm", LobeOptions(discretization=30, order=2))
+    assert np.isfinite(kry.depth_limit).all()
+    np.testing.assert_allclose(kry.depth_limit, fdm.depth_limit, rtol=3e-4)
+    np.testing.assert_allclose(kry.chatter_freq, fdm.chatter_freq, rtol=1e-6)
+
+
+def test_second_order_converges_with_a_smaller_error_on_the_analytic_slot():
+    # the benchmark mode in a 4-flute slot, whose boundary is known in closed form: at every m
+    # the second-order map's largest error is under half the first order's (measured 0.32,
+    # 0.32, 0.42 at m = 10, 20, 40), both falling about fourfold per doubling of m (the
+    # delayed state is interpolated linearly in both, which bounds the rate; Ding et al. 2010b)
+    from _slot_exact import analytic_slot_boundary
+
+    s = spec.System.model_validate({
+        "tool": {"diameter_mm": 10.0, "flutes": 4},
+        "cutting": {"kt_n_per_mm2": 600.0, "kr_n_per_mm2": 200.0},
+        "machine": {"modes": [{"frequency_hz": 922.0, "damping_ratio": 0.011,
+                               "stiffness_n_per_m": 1340049.6, "direction": "x"}]},
+    })
+    sys_ = spec.system_to_si(s, spec.Operation(radial_depth_mm=10.0, feed_per_tooth_mm=0.1,
+                                               milling="down"))
+    rpm = np.array([4200.0, 5300.0, 6100.0, 7700.0, 9500.0, 11800.0])
+    exact = analytic_slot_boundary(rpm)
+    err = {}
+    for order in (1, 2):
+        err[order] = np.array([
+            np.abs(compute_lobes(sys_, rad(rpm), 0.02, "krylov", LobeOptions(discretization=m, order=order))
+                   .depth_limit / exact - 1).max() for m in (10, 20, 40)])
+    assert np.all(err[2] < 0.5 * err[1]), err
+    for order in (1, 2):
+        assert np.all(np.log2(err[order][:-1] / err[order][1:]) > 1.5), err
+    assert err[2][-1] < 0.015
+
+
+def test_order_must_be_one_or_two():
+    with pytest.raises(InvalidInputError, match="order"):
+        compute_lobes(system(4), rad([9000.0]), 0.01, "krylov", LobeOptions(order=3))
 
 
 def test_asymmetric_pitch_slot_agrees_with_multifrequency():
