@@ -52,14 +52,15 @@ def run(modes_kept: int, order: int) -> dict:
     req = request(modes_kept, "krylov", 100, 130)
     req = req.model_copy(update={"order": order})
     clear_caches()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     system = spec.system_to_si(req.system, req.operation)
-    fe_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    fe_s, fe_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t1, c1 = time.perf_counter(), time.process_time()
     result = solve_lobes(req)  # the finite-element solution now comes from the cache
-    lobes_s = time.perf_counter() - t1
+    lobes_s, lobes_cpu = time.perf_counter() - t1, time.process_time() - c1
     return {"kept": modes_kept, "modes": system.machine.count + system.workpiece.count, "fe_s": fe_s,
-            "lobes_s": lobes_s, "min_mm": smallest(result), "warnings": result.warnings}
+            "fe_cpu": fe_cpu, "lobes_s": lobes_s, "lobes_cpu": lobes_cpu, "min_mm": smallest(result),
+            "warnings": result.warnings}
 
 
 def arpack_slicing(K, M, count: int) -> np.ndarray:
@@ -96,34 +97,40 @@ def main() -> None:
     solve_lobes(request(4, "krylov", 2, 20))  # warm-up: numba kernels
     rows = [run(1000, args.order), run(500, args.order)]
     print(f"krylov order {args.order}, 130 steps per tooth, 100 speeds 15000-20000 rpm")
-    print("kept  modes  FE solve [s]  lobes [s]  total [s]  smallest limit [mm]")
+    print("wall-clock seconds (CPU seconds of this process in brackets: on a loaded machine the wall")
+    print("time is the CPU time stretched by the share of a core the process got)")
+    print("kept  modes  FE solve [s]    lobes [s]      total [s]      smallest limit [mm]")
     for r in rows:
-        print(f"{r['kept']:4d} {r['modes']:6d} {r['fe_s']:12.1f} {r['lobes_s']:10.1f} "
-              f"{r['fe_s'] + r['lobes_s']:10.1f}  {r['min_mm']:.4f}")
+        print(f"{r['kept']:4d} {r['modes']:6d}  {r['fe_s']:6.1f} ({r['fe_cpu']:5.1f})  {r['lobes_s']:6.1f} ({r['lobes_cpu']:5.1f})  "
+              f"{r['fe_s'] + r['lobes_s']:6.1f} ({r['fe_cpu'] + r['lobes_cpu']:5.1f})  {r['min_mm']:.4f}")
     diff = rows[0]["min_mm"] / rows[1]["min_mm"] - 1
     print(f"smallest limit, 1000 against 500 modes kept: {100 * diff:+.3f} %")
     if rows[0]["warnings"]:
         print("warnings (1000 modes):", *rows[0]["warnings"], sep="\n  ")
     if not args.no_baseline:
         m = fe.elastic_model(fe.TBar(0.140, 0.010, 0.100, 0.050, 0.020), fe.Material(71.7e9, 0.33, 2810.0, 90.0, 1.5e-6))
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         new = fe.lowest_modes(m.K, m.M, 1000)[0]
-        new_s = time.perf_counter() - t
-        t = time.perf_counter()
+        new_s, new_cpu = time.perf_counter() - t, time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
         old = arpack_slicing(m.K, m.M, 1000)
-        old_s = time.perf_counter() - t
-        print(f"modal solve of 1000 modes ({m.K.shape[0]} dofs): {new_s:.1f} s; previous (ARPACK slices, "
-              f"threshold pivoting) {old_s:.1f} s: {old_s / new_s:.1f} x; largest frequency difference "
-              f"{np.abs(new / old - 1).max():.1e} relative")
+        old_s, old_cpu = time.perf_counter() - t, time.process_time() - c
+        print(f"modal solve of 1000 modes ({m.K.shape[0]} dofs): {new_s:.1f} s ({new_cpu:.1f} CPU); previous "
+              f"(ARPACK slices, threshold pivoting) {old_s:.1f} s ({old_cpu:.1f} CPU): {old_cpu / new_cpu:.1f} x "
+              f"in CPU time; largest frequency difference {np.abs(new / old - 1).max():.1e} relative")
     if args.cli:
         req = request(1000, "krylov", 100, 130).model_copy(update={"order": args.order})
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "t_bar_140mm_1000_modes.json"
             path.write_text(json.dumps(req.model_dump(mode="json")), encoding="utf-8")
             t = time.perf_counter()
+            usage = os.times()
             subprocess.run([sys.executable, "-m", "app.cli.main", "lobes", str(path), "--out", str(Path(tmp) / "out.json")],
                            cwd=ROOT, check=True, stderr=subprocess.DEVNULL)
-            print(f"millstab lobes (fresh process, 1000 modes kept): {time.perf_counter() - t:.1f} s wall")
+            after = os.times()
+            cpu = (after.children_user - usage.children_user) + (after.children_system - usage.children_system)
+            print(f"millstab lobes (fresh process, 1000 modes kept): {time.perf_counter() - t:.1f} s wall, "
+                  f"{cpu:.1f} s CPU")
 
 
 if __name__ == "__main__":

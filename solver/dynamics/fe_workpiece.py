@@ -1067,8 +1067,9 @@ def _shift_invert(K, M, sigma: float, k: int, factor: _Factor | None = None) -> 
     is fully reorthogonalised (twice, in blocks: matrix products, not vector loops) and grown
     until the ``k`` Ritz pairs of largest |theta| have a relative residual below
     :data:`LANCZOS_TOL` (Grimes, Lewis & Simon 1994, the shifted block Lanczos of structural
-    codes). If the basis reaches its largest size first, the converged leading pairs are
-    returned (fewer than ``k``; the slicing copes).
+    codes). All the leading pairs converged by then are returned, which may be more than ``k``;
+    if the basis reaches its largest size first, fewer (the slicing copes with either: a slice
+    is the set of eigenvalues nearest its shift, whatever its size).
 
     Returns
     -------
@@ -1105,12 +1106,14 @@ def _shift_invert(K, M, sigma: float, k: int, factor: _Factor | None = None) -> 
         if invariant or (J >= k and ((J - k) // b % 2 == 0 or J + b > size)):
             S = 0.5 * (T[:J, :J] + T[:J, :J].T)
             theta, Y = sla.eigh(S)
-            near = np.argsort(-np.abs(theta))[:k]
+            near = np.argsort(-np.abs(theta))
             theta, Y = theta[near], Y[:, near]
             res = np.linalg.norm(R @ Y[J - b:J], axis=0) / np.abs(theta)
             ok = res <= LANCZOS_TOL
-            if ok.all() or invariant or J + b > size:
-                m = int(np.argmin(ok)) if not ok.all() else k
+            # the leading pairs that converged: at least the k wanted once done, and every
+            # further one nearest sigma that converged with them (they cost nothing more)
+            m = J if ok.all() else int(np.argmin(ok))
+            if m >= k or invariant or J + b > size:
                 theta, Y = theta[:m], Y[:, :m]
                 break
         T[J:J + b, j:J] = R
