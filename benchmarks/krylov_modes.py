@@ -71,11 +71,11 @@ def svg_plot(rows: list[dict], path: str) -> None:
     """Seconds per speed against modes, log-log, as a self-contained SVG (no plotting library)."""
     import math
 
-    series = [("krylov, 130 steps", "#1f77b4", [(r["modes"], r["krylov130_cpu"] / 100) for r in rows]),
+    series = [("krylov, 130 steps", "#1f77b4", [(r["modes"], r["krylov130_s"] / 100) for r in rows]),
               ("krylov, 40 steps", "#17becf", [(r["modes"], r["krylov40_s"] / 10) for r in rows]),
               ("sdm, 40 steps", "#d62728", [(r["modes"], r["sdm_s"] / 10) for r in rows if r["sdm_s"] is not None]),
               ("fdm, 40 steps", "#ff7f0e", [(r["modes"], r["fdm_s"] / 10) for r in rows if r["fdm_s"] is not None]),
-              ("finite-element solve (whole)", "#7f7f7f", [(r["modes"], r["fe_cpu"]) for r in rows])]
+              ("finite-element solve (whole)", "#7f7f7f", [(r["modes"], r["fe_s"]) for r in rows])]
     pts = [p for _, _, ps in series for p in ps]
     x0, x1 = math.log10(min(p[0] for p in pts)) - 0.1, math.log10(max(p[0] for p in pts)) + 0.1
     y0 = math.floor(math.log10(min(p[1] for p in pts)))
