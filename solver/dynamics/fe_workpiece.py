@@ -1027,18 +1027,22 @@ class _Factor:
     below: int
 
 
-def _factor(K, M, sigma: float) -> _Factor:
+def _factor(K, M, sigma: float, pivoting: bool = False) -> _Factor:
     """Sparse factorisation of K - sigma M and the number of eigenvalues below sigma.
 
     A fill-reducing symmetric ordering and diagonal pivots only: for the symmetric pencil this is
     an LDL^T factorisation, whose negative pivots count the eigenvalues below sigma (Sylvester),
-    and it keeps the fill of the positive definite K. Threshold pivoting (SuperLU's default)
+    and it keeps the fill of the positive definite K. Threshold pivoting (SuperLU's default,
+    ``pivoting``: the fallback when a pivot grows too small for the diagonal one to be accurate)
     fills an indefinite K - sigma M eight times more and takes fifty times longer on the 140 mm
     T-bar.
     """
     A = sp.csc_matrix(K - sigma * M) if sigma != 0.0 else sp.csc_matrix(K)
-    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True, "Equil": False})
+    if pivoting:
+        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    else:
+        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True, "Equil": False})
     symmetric = bool(np.array_equal(lu.perm_r, lu.perm_c))
     below = int(np.count_nonzero(lu.U.diagonal() < 0)) if symmetric else -1
     return _Factor(sigma=float(sigma), lu=lu, below=below)
@@ -1121,6 +1125,20 @@ def _shift_invert(K, M, sigma: float, k: int, factor: _Factor | None = None) -> 
     return f.sigma + 1.0 / theta, V[:, :J] @ Y
 
 
+#: largest relative residual |K u - lambda M u| / |K u| of a mode accepted from a slice without
+#: refactorising with pivoting (converged pairs reach 1e-11 to 2e-6: the Lanczos residual's high
+#: frequency content is amplified by K; a spoilt solve is off by far more)
+MAX_RESIDUAL = 1e-4
+
+
+def _residual(K, M, lam: np.ndarray, U: np.ndarray) -> float:
+    """Largest relative residual of the eigenpairs (lam, U) of K u = lam M u [-]."""
+    if lam.size == 0:
+        return 0.0
+    KU = K @ U
+    return float(np.max(np.linalg.norm(KU - (M @ U) * lam, axis=0) / np.linalg.norm(KU, axis=0)))
+
+
 def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The lowest ``count`` modes of K phi = w^2 M phi, mass-normalised.
 
@@ -1165,6 +1183,10 @@ def lowest_modes(K: sp.spmatrix, M: sp.spmatrix, count: int) -> tuple[np.ndarray
             for _ in range(20):
                 f = _factor(K, M, top + step)
                 e, U = _shift_invert(K, M, f.sigma, k, f)
+                if _residual(K, M, e, U) > MAX_RESIDUAL:
+                    # a small pivot spoilt the diagonally pivoted solve: pivot for stability
+                    f = _factor(K, M, f.sigma, pivoting=True)
+                    e, U = _shift_invert(K, M, f.sigma, k, f)
                 if e.size and e.min() <= top * (1 + 1e-9):
                     break
                 step *= 0.5  # the slice did not reach down to the modes found: shift lower

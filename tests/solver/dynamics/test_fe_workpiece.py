@@ -575,3 +575,10 @@ def test_a_mode_lost_by_a_slice_is_caught_by_the_inertia_count(monkeypatch):
     monkeypatch.setattr(fw, "_shift_invert", lossy)
     with pytest.raises(RuntimeError, match="the factorisation counts"):
         fw.lowest_modes(K, M, 80)
+
+
+def test_residual_of_the_slices_modes_is_small_and_flags_a_wrong_pair():
+    K, M = _small_wall()
+    lam, U = fw._shift_invert(K, M, 0.0, 30)
+    assert fw._residual(K, M, lam, U) < 0.1 * fw.MAX_RESIDUAL
+    assert fw._residual(K, M, lam * (1 + 1e-2), U) > fw.MAX_RESIDUAL
