@@ -108,7 +108,8 @@ def main() -> None:
     if rows[0]["warnings"]:
         print("warnings (1000 modes):", *rows[0]["warnings"], sep="\n  ")
     if not args.no_baseline:
-        m = fe.elastic_model(fe.TBar(0.140, 0.010, 0.100, 0.050, 0.020), fe.Material(71.7e9, 0.33, 2810.0, 90.0, 1.5e-6))
+        alu = fe.Material(71.7e9, 0.33, 2810.0, 90.0, 1.5e-6)
+        m = fe.elastic_model(fe.TBar(0.140, 0.010, 0.100, 0.050, 0.020), alu)
         t, c = time.perf_counter(), time.process_time()
         new = fe.lowest_modes(m.K, m.M, 1000)[0]
         new_s, new_cpu = time.perf_counter() - t, time.process_time() - c
@@ -125,8 +126,8 @@ def main() -> None:
             path.write_text(json.dumps(req.model_dump(mode="json")), encoding="utf-8")
             t = time.perf_counter()
             usage = os.times()
-            subprocess.run([sys.executable, "-m", "app.cli.main", "lobes", str(path), "--out", str(Path(tmp) / "out.json")],
-                           cwd=ROOT, check=True, stderr=subprocess.DEVNULL)
+            command = [sys.executable, "-m", "app.cli.main", "lobes", str(path), "--out", str(Path(tmp) / "out.json")]
+            subprocess.run(command, cwd=ROOT, check=True, stderr=subprocess.DEVNULL)
             after = os.times()
             cpu = (after.children_user - usage.children_user) + (after.children_system - usage.children_system)
             print(f"millstab lobes (fresh process, 1000 modes kept): {time.perf_counter() - t:.1f} s wall, "

@@ -538,7 +538,8 @@ def test_block_lanczos_equals_the_arpack_solve_it_replaced():
     lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
     op = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
     n = K.shape[0]
-    w2, U = spla.eigsh(K, k=count, M=M, sigma=0.0, which="LM", OPinv=op, v0=np.full(n, n ** -0.5), ncv=2 * count + 1)
+    w2, U = spla.eigsh(K, k=count, M=M, sigma=0.0, which="LM", OPinv=op, v0=np.full(n, n ** -0.5),
+                       ncv=2 * count + 1)
     order = np.argsort(w2)
     w2, U = w2[order], U[:, order]
     np.testing.assert_allclose(omega, np.sqrt(w2), rtol=1e-6)
