@@ -8,9 +8,10 @@ part of its section 2.4: a vertical bar (height H, width W, depth D) standing on
 (scikit-fem ``ElementHex2``). Quadratic elements bend without shear locking, so one element
 through the thickness of a thin bar is enough.
 
-The generalized eigenproblem K phi = w^2 M phi is solved for the lowest modes by shift-invert
-Lanczos; with mass-normalised phi_j and Rayleigh damping C = alpha M + beta K (classical damping,
-so the modes decouple exactly) the receptance between the force resultant and the mean
+The generalized eigenproblem K phi = w^2 M phi is solved for the lowest modes by block
+shift-invert Lanczos with spectrum slicing (:func:`lowest_modes`); with mass-normalised phi_j
+and Rayleigh damping C = alpha M + beta K (classical damping, so the modes decouple exactly) the
+receptance between the force resultant and the mean
 displacement of the cut region P is
 
     G(w) = sum_j phi_j(P) phi_j(P)^T / (w_j^2 - w^2 + 2 i zeta_j w_j w),
@@ -29,6 +30,8 @@ feed runs along the bar (a slot along its top edge), pi/2 across it.
 References
 ----------
 Seed paper, sections 2.4 (T-shaped workpieces) and 3.3 (eqs. 2-7).
+Grimes, R.G., Lewis, J.G., Simon, H.D. (1994). A shifted block Lanczos algorithm for solving
+sparse symmetric generalized eigenproblems. SIAM J. Matrix Anal. Appl. 15:228-272.
 """
 
 from __future__ import annotations

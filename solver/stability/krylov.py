@@ -2,18 +2,20 @@
 
 For a finite-element workpiece reduced to many modes, the monodromy matrix of the time-domain
 methods is large (2n + p m) and dense, and forming it costs O(n^3) per step. Here it is never
-formed: the first-order full-discretization map (Ding et al. 2010a; see :mod:`.fdm`) is applied
-to vectors in low-rank form. The cutting force couples the modes only through the p <= 2 reduced
-coordinates of the relative displacement, and A0 is block diagonal in modal coordinates, so one
-step costs O(n p) and the implicit term is inverted by the Sherman-Morrison-Woodbury identity on a
-2p x 2p matrix. The dominant multipliers come from restarted Arnoldi iterations on this action
-(Saad 2011, ch. 6), warm-started from the previous depth's dominant vector; the boundary from the
-shared tracer.
+formed: the full-discretization map of the first or the second order (Ding et al. 2010a, 2010b;
+the map of :mod:`.fdm`) is applied to vectors in low-rank form. The cutting force couples the
+modes only through the p <= 2 reduced coordinates of the relative displacement, and A0 is block
+diagonal in modal coordinates, so one step costs O(n p) and the implicit term is inverted by the
+Sherman-Morrison-Woodbury identity on a 2p x 2p matrix. The dominant multipliers come from
+restarted Arnoldi iterations on this action (Saad 2011, ch. 6), warm-started from the previous
+depth's dominant vector; the boundary from the shared tracer.
 
 References
 ----------
-Ding, Y., Zhu, L.M., Zhang, X.J., Ding, H. (2010). A full-discretization method for prediction of
-milling stability. Int. J. Mach. Tools Manuf. 50:502-509.
+Ding, Y., Zhu, L.M., Zhang, X.J., Ding, H. (2010a). A full-discretization method for prediction
+of milling stability. Int. J. Mach. Tools Manuf. 50:502-509.
+Ding, Y., Zhu, L.M., Zhang, X.J., Ding, H. (2010b). Second-order full-discretization method for
+milling stability prediction. Int. J. Mach. Tools Manuf. 50:926-932.
 Saad, Y. (2011). Numerical Methods for Large Eigenvalue Problems, 2nd ed. SIAM.
 """
 
