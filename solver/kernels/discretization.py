@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .linalg import BLAS_MIN_SIZE, matmul, solve
+from .linalg import BLAS_MIN_SIZE, lu_factor, lu_solve, matmul, solve
 from .status import OK, SINGULAR
 
 
@@ -383,61 +383,92 @@ def fdm_assemble(b, Phi0, Psi, L, Lv, Wc, Pc, Wd, order, P, R0, R1, Rp, cut):
 
 # ------------------------------------------------------------------- low-rank FDM (many modes)
 @jit(inline="always")  # called per step: no call overhead
-def gain_pair(Kw, Kv, k, k1, a, c, K0, dK):
-    """K0 = Kw[k] a + Kv[k] c and dK = Kw[k1] a + Kv[k1] c - K0: the cutting gain at the two
-    ends of step k applied to the reduced coordinates ``a`` = L x and their rates ``c`` = Lv x."""
-    p = a.size
-    for i in range(p):
-        s0 = 0.0
-        s1 = 0.0
-        for l in range(p):
-            s0 += Kw[k, i, l] * a[l] + Kv[k, i, l] * c[l]
-            s1 += Kw[k1, i, l] * a[l] + Kv[k1, i, l] * c[l]
-        K0[i] = s0
-        dK[i] = s1 - s0
+def _gain_poly(G0, dG, poly, q, out, col):
+    """out[:, col:col + p] = poly[q] G0 + poly[q - 1] dG: the coefficient of (s/dt)^q of the
+    product of the gain G0 + (s/dt) dG, linear over the step, with an interpolation polynomial
+    ``poly`` (coefficients of (s/dt)^0..2)."""
+    a = poly[q] if q < poly.size else 0.0
+    c = poly[q - 1] if 0 < q <= poly.size else 0.0
+    for i in range(G0.shape[0]):
+        for j in range(G0.shape[1]):
+            out[i, col + j] = a * G0[i, j] + c * dG[i, j]
 
 
 @jit
-def lowrank_assemble(b, Wc, Pc, Wd, LPsi, LvPsi, cut, Kw, Kv, Wdl, Zinv):
-    """Per-step p x p matrices of the first-order full-discretization in low-rank form.
+def lowrank_assemble(b, Wc, Pc, Wd, LLPsi, cut, order, Ex, Em, D0, D1, G, Z):
+    """Per-step p x p gains of the full-discretization of ``order`` 1 or 2 in low-rank form.
 
-    The cutting terms of Ding et al. (2010a) are all of the form Psi_j (p x p) (p x 2n): only the
-    reduced coordinates L x, Lv x enter them. With U = [Psi_1, Psi_2] and V = [K_k; K_{k+1} - K_k]
-    (K = b (Wc L + Pc Lv)) the implicit term is (I - U V)^-1 = I + U (I - V U)^-1 V
-    (Sherman-Morrison-Woodbury): only the 2p x 2p matrix ``Zinv`` = (I - V U)^-1 is formed, from
-    ``LPsi[j] = L Psi_j`` and ``LvPsi[j] = Lv Psi_j``. Fills Kw = b Wc, Kv = b Pc, Wdl = -b Wd.
+    Ding et al. (2010a, eqs. 9-20; 2010b for the second order): over step k the cutting input
+    is a polynomial in s/dt, sum_q f_q (s/dt)^q, and the step is x_{k+1} = Phi0 x_k +
+    sum_q Psi_q f_q (``Psi_q = int_0^dt exp(A0 (dt - s)) E (s/dt)^q ds``). The gains are linear
+    between the step ends (regenerative Kw = b Wc, process damping Kv = b Pc, delayed
+    -b Wd); the reduced state [a; c] = [L x; Lv x] linearly (first order) or, for the
+    regenerative part, by the Lagrange polynomial through a_{k-1}, a_k, a_{k+1} (second order;
+    the process-damping part stays linear, as in :func:`fdm_assemble`); the delayed
+    coordinates linearly. So f_q = Ex_q [a_k; c_k] + Em_q a_{k-1} + sum_d (D0_q X0 + D1_q X1)
+    + G_q [a_{k+1}; c_{k+1}], and the implicit end values solve the 2p x 2p system
+    (I - sum_q [L; Lv] Psi_q G_q) [a; c]_{k+1} = [L; Lv] (Phi0 x_k + sum_q Psi_q f_q^explicit):
+    ``Z`` is its inverse (the Sherman-Morrison-Woodbury form of the implicit step), from
+    ``LLPsi[q] = [L; Lv] Psi_q`` (2p x p). Shapes: Ex, G (M, Q, p, 2p); Em (M, Q, p, p);
+    D0, D1 (M, groups, Q, p, p); Z (M, 2p, 2p); Q = 3 (first order) or 4.
     """
     M = Wc.shape[0]
     p = Wc.shape[1]
     nd = Wd.shape[1]
-    VU = np.empty((2 * p, 2 * p))
-    KP = np.empty((2, 2, p, p))  # [K_k, dK] x [Psi_1, Psi_2]
+    nq = Ex.shape[1]
+    if order == 2:
+        l0 = np.array([1.0, 0.0, -1.0])
+        l1 = np.array([0.0, 0.5, 0.5])
+        lm = np.array([0.0, -0.5, 0.5])
+    else:
+        l0 = np.array([1.0, -1.0, 0.0])
+        l1 = np.array([0.0, 1.0, 0.0])
+        lm = np.zeros(3)
+    lin0 = np.array([1.0, -1.0, 0.0])
+    lin1 = np.array([0.0, 1.0, 0.0])
+    K0 = np.empty((p, p))
+    dK = np.empty((p, p))
+    V0 = np.empty((p, p))
+    dV = np.empty((p, p))
+    A = np.empty((2 * p, 2 * p))
     piv = np.empty(2 * p, dtype=np.int64)
-    for k in range(M):
-        for i in range(p):
-            for j in range(p):
-                Kw[k, i, j] = b * Wc[k, i, j]
-                Kv[k, i, j] = b * Pc[k, i, j]
-                for d in range(nd):
-                    Wdl[k, d, i, j] = -b * Wd[k, d, i, j]
     for k in range(M):
         if not cut[k]:
             continue
-        for q in range(2):
+        k1 = (k + 1) % M
+        for i in range(p):
             for j in range(p):
-                gain_pair(Kw, Kv, k, (k + 1) % M, LPsi[q + 1, :, j], LvPsi[q + 1, :, j],
-                           KP[0, q, :, j], KP[1, q, :, j])
-        for r in range(2):
-            for q in range(2):
-                for i in range(p):
-                    for j in range(p):
-                        VU[r * p + i, q * p + j] = -KP[r, q, i, j]
+                K0[i, j] = b * Wc[k, i, j]
+                dK[i, j] = b * (Wc[k1, i, j] - Wc[k, i, j])
+                V0[i, j] = b * Pc[k, i, j]
+                dV[i, j] = b * (Pc[k1, i, j] - Pc[k, i, j])
+        for q in range(nq):
+            _gain_poly(K0, dK, l0, q, Ex[k, q], 0)
+            _gain_poly(V0, dV, lin0, q, Ex[k, q], p)
+            _gain_poly(K0, dK, l1, q, G[k, q], 0)
+            _gain_poly(V0, dV, lin1, q, G[k, q], p)
+            _gain_poly(K0, dK, lm, q, Em[k, q], 0)
+        for d in range(nd):
+            for i in range(p):
+                for j in range(p):
+                    K0[i, j] = -b * Wd[k, d, i, j]
+                    dK[i, j] = -b * (Wd[k1, d, i, j] - Wd[k, d, i, j])
+            for q in range(nq):
+                _gain_poly(K0, dK, lin0, q, D0[k, d, q], 0)
+                _gain_poly(K0, dK, lin1, q, D1[k, d, q], 0)
         for i in range(2 * p):
-            VU[i, i] += 1.0
+            for j in range(2 * p):
+                s = 0.0
+                for q in range(nq):
+                    for l in range(p):
+                        s += LLPsi[q, i, l] * G[k, q, l, j]
+                A[i, j] = -s
+            A[i, i] += 1.0
         inv = np.eye(2 * p)
-        if solve(VU, piv, inv) != 0:
+        if lu_factor(A, piv, 0.0) != 0:
             return SINGULAR
-        Zinv[k] = inv
+        lu_solve(A, piv, inv)
+        Z[k] = inv
     return OK
 
 
@@ -468,6 +499,8 @@ def warm() -> None:
     Psi = np.zeros((4, n2, p))
     Psi[0, 1, 0] = 0.1
     fdm_assemble(0.5, P0, Psi, L, Lv, Wc, Pc, Wdr, 2, P, R0, R1, Rp, cut)
-    LPsi = np.full((3, p, p), 0.01)
-    lowrank_assemble(0.5, Wc, Pc, Wdr, LPsi, LPsi, cut, np.empty((M, p, p)), np.empty((M, p, p)),
-                     np.empty((M, nd, p, p)), np.empty((M, 2 * p, 2 * p)))
+    for order, nq in ((1, 3), (2, 4)):
+        LLPsi = np.full((nq, 2 * p, p), 0.01)
+        lowrank_assemble(0.5, Wc, Pc, Wdr, LLPsi, cut, order, np.zeros((M, nq, p, 2 * p)),
+                         np.zeros((M, nq, p, p)), np.zeros((M, nd, nq, p, p)), np.zeros((M, nd, nq, p, p)),
+                         np.zeros((M, nq, p, 2 * p)), np.zeros((M, 2 * p, 2 * p)))

@@ -13,9 +13,9 @@ the kernels unpack them at no cost):
 - ``dense = (P, R0, R1, Rp, use_rp)``: the step matrices of the SDM or FDM,
   P (M, 2n, 2n), R0 and R1 (M, nd, 2n, p), Rp (M, 2n, p), ``use_rp``: whether Rp enters (the
   second-order FDM);
-- ``lowrank = (ph, Psi, Kw, Kv, Wdl, Zinv, Lv)``: the low-rank first-order FDM
-  (:func:`.discretization.lowrank_assemble`), ph (n, 2, 2), Psi (3, 2n, p), Kw and Kv (M, p, p),
-  Wdl (M, nd, p, p), Zinv (M, 2p, 2p), Lv (p, 2n);
+- ``lowrank = (ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G, Z)``: the low-rank FDM of
+  the first or the second order, laid out along the modes (:func:`lowrank_apply`; the gains
+  from :func:`.discretization.lowrank_assemble`);
 
 and one tuple for the delays both share:
 
@@ -31,7 +31,6 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .discretization import gain_pair
 from .linalg import hessenberg_eigvals, lu_factor, lu_solve
 from .status import NOT_CONVERGED, OK, OVERFLOW, QR_FAILED
 
@@ -128,106 +127,113 @@ def monodromy_apply(dense, delays, vin, vout, buf):
 
 
 # ------------------------------------------------------------------- low-rank (many modes)
-@jit(inline="always")  # called per step: no call overhead
-def _reduce_pair(L, Lv, x, a, c):
-    """a = L x and c = Lv x in one pass over x (the reduced coordinates and their rates)."""
-    for l in range(L.shape[0]):
-        s = 0.0
-        sv = 0.0
-        for j in range(x.size):
-            s += L[l, j] * x[j]
-            sv += Lv[l, j] * x[j]
-        a[l] = s
-        c[l] = sv
-
-
-@jit
+@jit(fastmath={"reassoc", "contract"})  # lets the mode loops run in SIMD lanes (sums reordered)
 def lowrank_apply(lowrank, delays, vin, vout, buf):
-    """One period of the low-rank first-order full-discretization map, cost O(n p) per step.
+    """One period of the full-discretization map in low-rank form, cost O(n p) per step.
 
-    State as in :func:`monodromy_apply`; ``ph`` (n, 2, 2) are the 2 x 2 blocks of exp(A0 dt)
-    (mode j couples entries j and n + j), ``Psi`` (3, 2n, p) the input integrals.
+    State as in :func:`monodromy_apply`. Per mode j (entries j and n + j of x): ``ph[:, j]``
+    the 2 x 2 block of exp(A0 dt) (row-major), ``PsQ[q p + l, j]``, ``PsV[q p + l, j]`` column l
+    of Psi_q, ``R4[r, :, j]`` row r of [L; Lv] exp(A0 dt). ``Lq``, ``Lvv`` (p, n): the non-zero
+    halves of L and Lv. Gains of :func:`lowrank_assemble`. Each step is one pass over the modes:
+    the reduced coordinates of the new state come from the implicit solve, and the pass
+    accumulates [L; Lv] exp(A0 dt) of the new state for the next step.
     """
-    ph, Psi, Kw, Kv, Wdl, Zinv, Lv = lowrank
-    cut, kdel, fdel, L, hist_len = delays
-    n = ph.shape[0]
-    n2 = 2 * n
-    M = Kw.shape[0]
-    p = L.shape[0]
+    ph, PsQ, PsV, R4, Lq, Lvv, LLPsi, Ex, Em, D0, D1, G, Z = lowrank
+    cut, kdel, fdel, _, hist_len = delays
+    n = ph.shape[1]
+    M = Ex.shape[0]
+    nq = Ex.shape[1]
+    p = Lq.shape[0]
+    p2 = 2 * p
     nd = kdel.size
     H = hist_len
-    x = _load_history(vin, n2, H, buf)
-    y = np.empty(n2)
-    lx = np.empty(p)
-    lvx = np.empty(p)
-    Kx = np.empty(p)
-    dKx = np.empty(p)
-    al = np.empty(p)
-    be = np.empty(p)
-    ga = np.empty(p)
+    x = _load_history(vin, 2 * n, H, buf)
+    xn = np.empty(2 * n)
+    ac = np.empty(p2)  # [L x_k; Lv x_k]
+    g = np.empty(p2)  # [L; Lv] exp(A0 dt) x_k
+    h = np.empty(p2)
+    z = np.empty(p2)
+    f = np.empty(nq * p)
     X0 = np.empty(p)
     X1 = np.empty(p)
-    t0 = np.empty(p)
-    t1 = np.empty(p)
-    v2 = np.empty(2 * p)
-    z = np.empty(2 * p)
+    for r in range(p):
+        s = 0.0
+        sv = 0.0
+        for j in range(n):
+            s += Lq[r, j] * x[j]
+            sv += Lvv[r, j] * x[n + j]
+        ac[r] = s
+        ac[p + r] = sv
+    for r in range(p2):
+        s = 0.0
+        for j in range(n):
+            s += R4[r, 0, j] * x[j] + R4[r, 1, j] * x[n + j]
+        g[r] = s
     for k in range(M):
-        k1 = (k + 1) % M
         row = H + k
-        _reduce_pair(L, Lv, x, lx, lvx)
         for l in range(p):
-            buf[row, l] = lx[l]
+            buf[row, l] = ac[l]
+        on = cut[k]
+        if on:
+            for q in range(nq):
+                for i in range(p):
+                    s = 0.0
+                    for l in range(p2):
+                        s += Ex[k, q, i, l] * ac[l]
+                    for l in range(p):
+                        s += Em[k, q, i, l] * buf[row - 1, l]
+                    f[q * p + i] = s
+            for d in range(nd):
+                _delayed(buf, row, kdel[d], fdel[d], X0, X1)
+                for q in range(nq):
+                    for i in range(p):
+                        s = 0.0
+                        for l in range(p):
+                            s += D0[k, d, q, i, l] * X0[l] + D1[k, d, q, i, l] * X1[l]
+                        f[q * p + i] += s
+            for i in range(p2):
+                s = g[i]
+                for q in range(nq):
+                    for l in range(p):
+                        s += LLPsi[q, i, l] * f[q * p + l]
+                h[i] = s
+            for i in range(p2):
+                s = 0.0
+                for l in range(p2):
+                    s += Z[k, i, l] * h[l]
+                z[i] = s
+            for q in range(nq):
+                for i in range(p):
+                    s = 0.0
+                    for l in range(p2):
+                        s += G[k, q, i, l] * z[l]
+                    f[q * p + i] += s
         for j in range(n):
             a = x[j]
             c = x[n + j]
-            y[j] = ph[j, 0, 0] * a + ph[j, 0, 1] * c
-            y[n + j] = ph[j, 1, 0] * a + ph[j, 1, 1] * c
-        if not cut[k]:
-            x[:] = y
-            continue
-        gain_pair(Kw, Kv, k, k1, lx, lvx, Kx, dKx)
-        for i in range(p):
-            al[i] = Kx[i]
-            be[i] = dKx[i] - Kx[i]
-            ga[i] = -dKx[i]
-        for d in range(nd):
-            _delayed(buf, row, kdel[d], fdel[d], X0, X1)
-            for i in range(p):
-                a0 = 0.0
-                a1 = 0.0
-                c0 = 0.0
-                c1 = 0.0
-                for l in range(p):
-                    wk = Wdl[k, d, i, l]
-                    dw = Wdl[k1, d, i, l] - wk
-                    a0 += wk * X0[l]
-                    a1 += dw * X0[l]
-                    c0 += wk * X1[l]
-                    c1 += dw * X1[l]
-                al[i] += a0
-                be[i] += a1 - a0 + c0
-                ga[i] += -a1 + c1
-        for i in range(n2):
-            s = 0.0
-            for l in range(p):
-                s += Psi[0, i, l] * al[l] + Psi[1, i, l] * be[l] + Psi[2, i, l] * ga[l]
-            y[i] += s
-        # Woodbury: x_{k+1} = y + [Psi_1, Psi_2] Zinv [K_k y; dK y]
-        _reduce_pair(L, Lv, y, t0, t1)
-        gain_pair(Kw, Kv, k, k1, t0, t1, Kx, dKx)
-        for i in range(p):
-            v2[i] = Kx[i]
-            v2[p + i] = dKx[i]
-        _matvec(Zinv[k], v2, z)
-        for i in range(n2):
-            s = 0.0
-            for l in range(p):
-                s += Psi[1, i, l] * z[l] + Psi[2, i, l] * z[p + l]
-            x[i] = y[i] + s
+            xn[j] = ph[0, j] * a + ph[1, j] * c
+            xn[n + j] = ph[2, j] * a + ph[3, j] * c
+        if on:
+            for ql in range(nq * p):
+                fq = f[ql]
+                for j in range(n):
+                    xn[j] += PsQ[ql, j] * fq
+                    xn[n + j] += PsV[ql, j] * fq
+            for i in range(p2):
+                ac[i] = z[i]
+        else:
+            for i in range(p2):
+                ac[i] = g[i]
+        if k + 1 < M:
+            for r in range(p2):
+                s = 0.0
+                for j in range(n):
+                    s += R4[r, 0, j] * xn[j] + R4[r, 1, j] * xn[n + j]
+                g[r] = s
+        x, xn = xn, x
     _store_history(x, buf, H, M, vout)
 
 
-# ------------------------------------------------------------------------------------ Arnoldi
 @jit
 def _ritz_vector(H, k, mr, mi):
     """Null vector of (H_k - mu I) by two steps of inverse iteration (complex LU)."""
@@ -251,8 +257,11 @@ def _ritz_vector(H, k, mr, mi):
 def arnoldi_dominant(dense, delays, v0, ncv, tol, max_restarts, out, xvec):
     """Dominant multiplier of the map of dense step matrices (:func:`monodromy_apply`); the
     arguments after ``delays`` as in :func:`_arnoldi`."""
+    e2 = np.empty((0, 0))
     e3 = np.empty((0, 0, 0))
-    lowrank = (e3, e3, e3, e3, np.empty((0, 0, 0, 0)), e3, np.empty((0, 0)))
+    e4 = np.empty((0, 0, 0, 0))
+    e5 = np.empty((0, 0, 0, 0, 0))
+    lowrank = (e2, e2, e2, e3, e2, e2, e3, e4, e4, e5, e5, e4, e3)
     return _arnoldi(0, dense, lowrank, delays, v0, ncv, tol, max_restarts, out, xvec)
 
 
@@ -402,10 +411,12 @@ def warm() -> None:
     dense = (P, R, R.copy(), Rp, True)
     monodromy_apply(dense, delays, v0.copy(), np.empty_like(v0), buf)
     arnoldi_dominant(dense, delays, v0, 4, 1e-8, 1, out, xv)
-    ph = P0.reshape(1, 2, 2).copy()
-    Psi = np.full((3, n2, p), 0.01)
-    Kw = np.full((M, p, p), 0.05)
-    lowrank = (ph, Psi, Kw, np.zeros((M, p, p)), np.full((M, nd, p, p), -0.05),
-               np.ones((M, 2 * p, 2 * p)), np.array([[0.0, 1.0]]))
-    lowrank_apply(lowrank, delays, v0.copy(), np.empty_like(v0), buf)
-    arnoldi_lowrank(lowrank, delays, v0, 4, 1e-8, 1, out, xv)
+    ph = np.ascontiguousarray(P0.reshape(4, 1))
+    R4 = np.full((2 * p, 2, 1), 0.5)
+    for nq in (3, 4):  # the first- and the second-order map
+        PsQ = np.full((nq * p, 1), 0.01)
+        lowrank = (ph, PsQ, PsQ.copy(), R4, np.array([[1.0]]), np.array([[1.0]]), np.full((nq, 2 * p, p), 0.01),
+                   np.full((M, nq, p, 2 * p), 0.05), np.zeros((M, nq, p, p)), np.full((M, nd, nq, p, p), -0.05),
+                   np.zeros((M, nd, nq, p, p)), np.zeros((M, nq, p, 2 * p)), np.ones((M, 2 * p, 2 * p)))
+        lowrank_apply(lowrank, delays, v0.copy(), np.empty_like(v0), buf)
+        arnoldi_lowrank(lowrank, delays, v0, 4, 1e-8, 1, out, xv)

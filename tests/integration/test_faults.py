@@ -420,3 +420,75 @@ def test_worker_killed_before_its_first_heartbeat_the_job_runs_elsewhere(cluster
         assert final["claimed_by"].startswith("celery:") and final["attempts"] == 1
     finally:
         service.close()
+
+
+def _running_unit(rows_of, client, location: str, job_id: str, timeout: float = 60.0) -> dict:
+    """The job's one chunk once it runs and has reported progress."""
+    deadline = time.monotonic() + timeout
+    while not ((u := rows_of(job_id)[0])["state"] == "running" and client.get(location).json()["progress"] > 0.1):
+        assert time.monotonic() < deadline and u["state"] in ("queued", "running"), u
+        time.sleep(0.05)
+    return u
+
+
+def test_distributed_pool_child_killed_mid_job_the_job_finishes_once(cluster, redis_url):
+    """R1: SIGKILL to the Celery pool process running a chunk (its worker's main process lives
+    on and starts a new pool process): the chunk runs again and the job succeeds, once."""
+    import os
+    import signal
+
+    from worker.redis_store import RedisStore
+
+    broker = f"{redis_url.rsplit('/', 1)[0]}/9"
+    c = cluster(broker, lease_s=2)
+    w1 = c.worker("w1")
+    c.serve()
+    body = benchmark_lobe_request(count=1500, method="sdm")  # several seconds of work
+    body["discretization"] = 120
+    store = RedisStore(broker)
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": c.key()}, timeout=30) as client:
+        r = client.post("/v1/lobes", json=body)
+        assert r.status_code == 202, r.text
+        first = _running_unit(store.unit_rows, client, r.headers["location"], r.json()["id"])
+        child = int(first["claimed_by"].rsplit(":", 1)[1])
+        assert child != w1.pid and os.getpgid(child) == w1.pid  # the pool process of the worker we started
+        os.kill(child, signal.SIGKILL)
+        job = wait_job(client, r.headers["location"], timeout=180)
+        assert job["state"] == "succeeded", job
+        result = client.get(r.headers["location"] + "/result").json()
+    assert w1.popen.poll() is None  # the worker itself lives on
+    unit = store.unit_rows(r.json()["id"])[0]
+    assert unit["claimed_by"] != first["claimed_by"] and unit["attempts"] == 2
+    assert len(result["boundary"]) == 1500
+
+
+def test_embedded_worker_process_killed_mid_job_the_job_finishes_once(cluster):
+    """R1 embedded: SIGKILL to the server's worker process running a chunk: the supervisor
+    gives the chunk back and starts a new worker process, which completes the job once."""
+    import json
+    import os
+    import signal
+
+    from worker.store import Store
+
+    c = cluster(None, workers=1, lease_s=2)
+    server = c.serve()
+    body = benchmark_lobe_request(count=1500, method="sdm")
+    body["discretization"] = 120
+    store = Store(c.tmp / "data" / "jobs.sqlite3")
+    with httpx.Client(base_url=c.url, timeout=30) as client:
+        r = client.post("/v1/lobes", json=body)
+        assert r.status_code == 202, r.text
+        first = _running_unit(store.unit_rows, client, r.headers["location"], r.json()["id"])
+        started = [json.loads(line) for line in server.log.read_text(errors="replace").splitlines()
+                   if line.startswith("{") and '"worker.started"' in line]
+        pid = next(e["pid"] for e in started if e.get("worker") == first["claimed_by"])
+        assert pid != server.pid
+        os.kill(pid, signal.SIGKILL)
+        job = wait_job(client, r.headers["location"], timeout=180)
+        assert job["state"] == "succeeded", job
+        result = client.get(r.headers["location"] + "/result").json()
+    assert server.popen.poll() is None  # the server lives on
+    unit = store.unit_rows(r.json()["id"])[0]
+    assert unit["claimed_by"] != first["claimed_by"] and unit["attempts"] == 2
+    assert len(result["boundary"]) == 1500
