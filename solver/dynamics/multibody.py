@@ -131,6 +131,11 @@ class JointFit:
     initial_cost, final_cost : float
         RMS of the log-magnitude and phase residuals before and after [-].
     evaluations : int
+    log_sd : dict of str to float
+        Standard deviation of the natural log of each identified value (about its relative
+        standard deviation when small) from the Jacobian at the solution, s² (JᵀJ)⁻¹ with s² the
+        residual variance; inf when the measurements do not determine the parameters (JᵀJ
+        singular) [-].
     """
 
     model: "MultibodyModel"
@@ -138,6 +143,7 @@ class JointFit:
     initial_cost: float
     final_cost: float
     evaluations: int
+    log_sd: dict[str, float] = field(default_factory=dict)
 
 
 def _skew(r: np.ndarray) -> np.ndarray:
@@ -258,12 +264,9 @@ class MultibodyModel:
         """
         mats = self.assemble(positions)
         T = self.point_map(body, point, positions)
-        w = 2 * np.pi * np.asarray(freq, dtype=float)
-        out = np.empty((w.size, 3, 3), dtype=complex)
-        for k, wk in enumerate(w):
-            D = mats.K - wk**2 * mats.M + 1j * wk * mats.C
-            out[k] = T @ np.linalg.solve(D, T.T)
-        return out
+        w = 2 * np.pi * np.asarray(freq, dtype=float)[:, None, None]
+        D = mats.K - w**2 * mats.M + 1j * w * mats.C
+        return T @ np.linalg.solve(D, np.broadcast_to(T.T.astype(complex), (w.shape[0], *T.T.shape)))
 
     def modes(self, body: str, point, positions: dict[str, float] | None = None, f_max: float = 10000.0,
               min_compliance_fraction: float = 1e-3) -> ModalSet:
@@ -407,8 +410,13 @@ def identify_joints(
     def resid(x):
         mdl = model.with_parameters(dict(zip(free, np.exp(x))))
         parts = []
+        # measurements at one point, position and frequency grid share one 3 x 3 FRF
+        frfs: dict[tuple, np.ndarray] = {}
         for m in measurements:
-            h = mdl.frf(m.body, m.point, m.freq, m.positions)[:, _AX[m.response], _AX[m.excitation]]
+            key = (m.body, tuple(m.point), tuple(sorted(m.positions.items())), m.freq.tobytes())
+            if key not in frfs:
+                frfs[key] = mdl.frf(m.body, m.point, m.freq, m.positions)
+            h = frfs[key][:, _AX[m.response], _AX[m.excitation]]
             parts.append(np.log(h / m.receptance))
         r = np.concatenate(parts)
         # log-magnitude and phase (wrapped) errors: far smoother in the parameters than the
@@ -422,8 +430,22 @@ def identify_joints(
     return JointFit(
         model=model.with_parameters(values), values={k: float(v) for k, v in values.items()},
         initial_cost=float(np.sqrt(r0 @ r0 / n)), final_cost=float(np.sqrt(sol.fun @ sol.fun / n)),
-        evaluations=int(sol.nfev),
+        evaluations=int(sol.nfev), log_sd=dict(zip(free, _log_sd(sol.jac, sol.fun))),
     )
+
+
+def _log_sd(jac: np.ndarray, fun: np.ndarray) -> list[float]:
+    """Standard deviations of the parameters from the Jacobian of the residuals at the solution
+    (linearised least squares: cov = s² (JᵀJ)⁻¹, s² = |r|² / (m - p)); inf when JᵀJ is singular."""
+    m, p = jac.shape
+    s2 = float(fun @ fun) / max(m - p, 1)
+    A = jac.T @ jac
+    # scale to unit diagonal so that the condition test sees the correlations, not the units
+    d = np.sqrt(np.diag(A))
+    if not np.all(d > 0) or np.linalg.cond(A / np.outer(d, d)) > 1e12:
+        return [float("inf")] * p
+    cov = s2 * np.linalg.inv(A / np.outer(d, d)) / np.outer(d, d)
+    return [float(v) for v in np.sqrt(np.maximum(np.diag(cov), 0.0))]
 
 
 #: the tool tip of :func:`seed_machine` (body, point at home position [m])

@@ -11,7 +11,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .. import spec
-from ..spec import NotBool
+from ..atlas.spec import MultibodySpec, Point3
+from ..spec import FiniteFloat, NotBool
 
 CAMPAIGN_FORMAT = "millstab.campaign/1"
 
@@ -57,6 +58,24 @@ class FrfEntry(_Model):
     quantity: Literal["receptance", "mobility", "accelerance"] = Field(
         "receptance", description="What the file holds; converted to receptance on reading."
     )
+    axes_mm: dict[Literal["x", "y", "z"], FiniteFloat] | None = Field(
+        None, description="Machine axis positions during the measurement [mm] (needs machine_multibody); "
+        "axes not given are at 0.")
+    body: Ident | None = Field(
+        None, description="Body of machine_multibody that carries the measurement point; null: its tool_body.")
+    point_mm: Point3 | None = Field(
+        None, description="Measurement point at the home position of the axes [mm]; null: the tool point "
+        "(when body is null or the tool body).")
+
+
+class IdentifySettings(_Model):
+    """What ``millstab identify`` fits beyond the defaults."""
+
+    free_joint_parameters: list[Annotated[str, Field(min_length=3, max_length=200)]] | None = Field(
+        None, min_length=1, max_length=600,
+        description='Joint parameters of machine_multibody to fit, "<joint>.k<i>" (stiffness) or '
+        '"<joint>.c<i>" (damping), i = 0-2 translations along x, y, z, 3-5 rotations about x, y, z; '
+        "null: every stiffness and damping of every joint.")
 
 
 class SignalsEntry(_Model):
@@ -90,6 +109,10 @@ class Campaign(_Model):
     format: Literal["millstab.campaign/1"] = CAMPAIGN_FORMAT
     title: str = ""
     model: NominalModel | None = Field(None, description="Nominal model (system + default operation).")
+    machine_multibody: MultibodySpec | None = Field(
+        None, description="Nominal multi-body machine (the atlas's machine.multibody); with FRFs at axis "
+        "positions, identify fits its joints.")
+    identify: IdentifySettings | None = Field(None, description="Settings of the identification.")
     workpieces: dict[Ident, WorkpieceVariant] = Field(default_factory=dict)
     frfs: list[FrfEntry] = Field(default_factory=list, max_length=10000)
     cuts: list[CutEntry] = Field(default_factory=list, max_length=100000)
@@ -106,6 +129,15 @@ class Campaign(_Model):
             return spec.Operation.model_validate(base)
         except ValueError:
             return None
+
+    def free_joint_parameters(self) -> list[str]:
+        """The joint parameters identify fits: those named in ``identify``, else every stiffness and
+        damping of every joint of ``machine_multibody`` (empty without one)."""
+        if self.machine_multibody is None:
+            return []
+        if self.identify is not None and self.identify.free_joint_parameters is not None:
+            return list(self.identify.free_joint_parameters)
+        return [f"{j.name}.{p}{i}" for j in self.machine_multibody.joints for p in "kc" for i in range(6)]
 
 
 def reference_problems(doc: dict) -> list[tuple[str, str]]:
@@ -156,4 +188,52 @@ def consistency_problems(c: Campaign) -> list[tuple[str, str]]:
                 (f"cuts[{i}].workpiece_temperature_degc",
                  f"got {cut.workpiece_temperature_degc}, expected > 0 degC with a temperature_law")
             )
+    return out + _multibody_problems(c)
+
+
+def joint_parameter_problem(mb: MultibodySpec, key: str) -> str | None:
+    """Why ``key`` is not a joint parameter of ``mb`` (None when it is)."""
+    name, _, par = key.rpartition(".")
+    joints = [j.name for j in mb.joints]
+    if name not in joints:
+        return f"got {key!r}, expected \"<joint>.k<0-5>\" or \"<joint>.c<0-5>\" with a joint of machine_multibody ({', '.join(joints)})"
+    if len(par) != 2 or par[0] not in "kc" or par[1] not in "012345":
+        return f"got {key!r}, expected the parameter k0-k5 (stiffness) or c0-c5 (damping) of joint {name!r}"
+    return None
+
+
+def _multibody_problems(c: Campaign) -> list[tuple[str, str]]:
+    """FRFs at axis positions, measurement bodies and free joint parameters against the multi-body
+    machine."""
+    out: list[tuple[str, str]] = []
+    mb = c.machine_multibody
+    for i, f in enumerate(c.frfs):
+        for name in ("axes_mm", "body", "point_mm"):
+            if getattr(f, name) is not None and mb is None:
+                out.append((f"frfs[{i}].{name}", f"got {getattr(f, name)!r}, expected a machine_multibody in the "
+                            "campaign to place it"))
+        if mb is None:
+            continue
+        moved = {a for part in (*mb.bodies, *mb.joints) for a in part.moves_with}
+        for axis in sorted(f.axes_mm or {}):
+            if axis not in moved:
+                out.append((f"frfs[{i}].axes_mm.{axis}", f"got axis {axis!r}, expected one of the axes that move "
+                            f"machine_multibody ({', '.join(sorted(moved)) or 'none'})"))
+        bodies = [b.name for b in mb.bodies]
+        if f.body is not None and f.body not in bodies:
+            out.append((f"frfs[{i}].body", f"got {f.body!r}, expected a body of machine_multibody ({', '.join(bodies)})"))
+        if f.body not in (None, mb.tool_body) and f.point_mm is None:
+            out.append((f"frfs[{i}].point_mm", f"missing, expected the measurement point on body {f.body!r}"))
+    free = c.identify.free_joint_parameters if c.identify is not None else None
+    if free is not None and mb is None:
+        out.append(("identify.free_joint_parameters", "given, expected a machine_multibody in the campaign"))
+    elif free is not None:
+        seen: set[str] = set()
+        for i, key in enumerate(free):
+            why = joint_parameter_problem(mb, key)
+            if why is None and key in seen:
+                why = f"duplicate parameter {key!r}"
+            seen.add(key)
+            if why is not None:
+                out.append((f"identify.free_joint_parameters[{i}]", why))
     return out
