@@ -123,6 +123,21 @@ class MultibodySpec(_Model):
             raise ValueError(f"tool_body: got {self.tool_body!r}, expected one of the bodies")
         return self
 
+    @classmethod
+    def from_model(cls, model, tool_body: str, tool_point, max_frequency_hz: float = 10000.0) -> "MultibodySpec":
+        """The wire form of an SI :class:`~solver.dynamics.multibody.MultibodyModel` with its tool
+        point [m]."""
+        mm = lambda v: [float(x) * 1e3 for x in v]  # noqa: E731
+        return cls(
+            bodies=[BodySpec(name=b.name, mass_kg=b.mass, inertia_kg_m2=list(b.inertia), center_mm=mm(b.center),
+                             moves_with=list(b.moves_with)) for b in model.bodies],
+            joints=[JointSpec(name=j.name, parent=j.parent, child=j.child, point_mm=mm(j.point),
+                              stiffness_n_per_m=list(j.stiffness[:3]), rotational_stiffness_nm_per_rad=list(j.stiffness[3:]),
+                              damping_ns_per_m=list(j.damping[:3]), rotational_damping_nms_per_rad=list(j.damping[3:]),
+                              moves_with=list(j.moves_with)) for j in model.joints],
+            tool_body=tool_body, tool_point_mm=mm(tool_point), max_frequency_hz=max_frequency_hz,
+        )
+
     def to_model(self):
         """The SI :class:`~solver.dynamics.multibody.MultibodyModel`."""
         from ..dynamics.multibody import Body, Joint, MultibodyModel

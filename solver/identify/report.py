@@ -25,6 +25,7 @@ from ..io.models import Campaign
 from ..dynamics.modal_fit import fit_modes
 from .calibrate import calibrate_campaign
 from .classify import agreement
+from .joints import JointsSection, identify_campaign_joints
 from .coefficients import (
     COEFFICIENTS,
     MeanForceSample,
@@ -163,6 +164,8 @@ class IdentificationReport(_Model):
 
     format: Literal["millstab.identification/1"] = REPORT_FORMAT
     machine: MachineSection | None = None
+    joints: JointsSection | None = Field(
+        None, description="Joint parameters of the campaign's multi-body machine fitted to its FRFs at axis positions.")
     cutting: CuttingSection | None = None
     temperature_law: TemperatureLawSection | None = None
     cuts: list[CutReport] = Field(default_factory=list)
@@ -217,7 +220,14 @@ def solve_identification(
     tick(0.0)
 
     machine = None
-    tool_frfs = [f for f in c.frfs if f.location == "tool"]
+    tool_frfs = [f for f in c.frfs if f.location == "tool" and f.body is None and f.point_mm is None]
+    at = sorted({tuple(sorted((f.axes_mm or {}).items())) for f in tool_frfs})
+    if len(at) > 1:
+        # the tool-point modes change with the axes: one modal fit is of one position
+        first = tool_frfs[0].axes_mm or {}
+        tool_frfs = [f for f in tool_frfs if (f.axes_mm or {}) == first]
+        notes.append(f"machine: tool-point FRFs at {len(at)} axis positions; the modes are fitted at the first "
+                     f"({', '.join(f'{a} = {v:g} mm' for a, v in sorted(first.items())) or 'home'})")
     if tool_frfs:
         try:
             fit = fit_modes([data.frfs[f.id] for f in tool_frfs])
@@ -239,6 +249,17 @@ def solve_identification(
             )
     else:
         notes.append("machine: no tool-point FRF in the campaign")
+    tick(0.2)
+
+    joints = None
+    if c.machine_multibody is not None:
+        try:
+            joints = identify_campaign_joints(data)
+        except InvalidInputError as exc:
+            notes.append(f"joints: fit failed ({exc})")
+        else:
+            if joints is None:
+                notes.append("joints: no FRF gives the axis positions of its measurement (frfs[].axes_mm)")
     tick(0.3)
 
     cal = calibrate_campaign(data)
@@ -306,7 +327,7 @@ def solve_identification(
         notes.append("predicted_stability: the campaign has no model to predict with")
     tick(1.0)
     return IdentificationReport(
-        machine=machine, cutting=cutting, temperature_law=law_section, cuts=reports, agreement=agree,
+        machine=machine, joints=joints, cutting=cutting, temperature_law=law_section, cuts=reports, agreement=agree,
         predicted_stability=predicted, nominal_stability=nominal, notes=notes,
     )
 

@@ -224,3 +224,55 @@ def recording_from_simulation(
             x += noise_n * rng.standard_normal(n)
         channels[name] = x
     return Recording(sample_rate=fs, channels=channels)
+
+
+def multibody_campaign(
+    truth, nominal, tool_body: str, tool_point, positions_mm: list[dict[str, float]],
+    freq: np.ndarray, pairs=(("x", "x"), ("y", "y")), noise: float = 0.02, seed: int = 0,
+    free: list[str] | None = None, title: str = "synthetic multi-body campaign",
+) -> CampaignData:
+    """A campaign of tool-point FRFs at several axis positions from a known multi-body machine.
+
+    Parameters
+    ----------
+    truth, nominal : MultibodyModel
+        The machine that gives the FRFs, and the one the campaign believes in (its
+        ``machine_multibody``).
+    tool_body : str
+    tool_point : sequence of 3 float
+        The tool point at the home position [m].
+    positions_mm : list of dict
+        Axis positions of the measurements [mm]; each gets one FRF per pair.
+    freq : ndarray
+        [Hz].
+    pairs : sequence of (excitation, response)
+    noise : float
+        Relative complex Gaussian noise, H (1 + noise (n1 + i n2) / sqrt 2) [-].
+    seed : int
+    free : list of str, optional
+        ``identify.free_joint_parameters``; None: the default (every joint parameter).
+    title : str
+
+    Returns
+    -------
+    CampaignData
+    """
+    from ..atlas.spec import MultibodySpec
+
+    rng = np.random.default_rng(seed)
+    entries, frfs = [], {}
+    axis = {"x": 0, "y": 1, "z": 2}
+    for k, pos in enumerate(positions_mm):
+        H = truth.frf(tool_body, tool_point, freq, {a: v * 1e-3 for a, v in pos.items()})
+        for exc, resp in pairs:
+            h = H[:, axis[resp], axis[exc]]
+            h = h * (1 + noise * (rng.standard_normal(h.size) + 1j * rng.standard_normal(h.size)) / np.sqrt(2))
+            fid = f"p{k}_{resp}{exc}"
+            entries.append(FrfEntry(id=fid, excitation=exc, response=resp, file=f"frf/{fid}.csv", axes_mm=pos))
+            frfs[fid] = Frf(excitation=exc, response=resp, freq=np.asarray(freq, float), receptance=h)
+    camp = Campaign(
+        title=title, frfs=entries,
+        machine_multibody=MultibodySpec.from_model(nominal, tool_body, tool_point),
+        identify=None if free is None else {"free_joint_parameters": free},
+    )
+    return CampaignData(campaign=camp, frfs=frfs)
