@@ -51,6 +51,10 @@ def identification_summary(report: dict) -> str:
     if machine:
         freqs = ", ".join(f"{m['frequency_hz']:.0f}" for m in machine["modes"])
         parts.append(f"{len(machine['modes'])} modes ({freqs} Hz)")
+    joints = report.get("joints")
+    if joints:
+        parts.append(f"{len(joints['parameters'])} joint parameters (cost {joints['initial_cost']:.3g} -> "
+                     f"{joints['final_cost']:.3g} at {len(joints['positions'])} axis positions)")
     cutting = report.get("cutting")
     if cutting:
         parts.append(f"Kt {cutting['kt_n_per_mm2']:.0f}, Kr {cutting['kr_n_per_mm2']:.0f} N/mm^2")

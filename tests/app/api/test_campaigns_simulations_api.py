@@ -215,3 +215,32 @@ async def test_simulation_job_matches_the_direct_solver_and_serves_its_figures(c
         assert other.status_code == 200 and other.json()["data"], name
         assert "bdata" not in other.text
     assert (await client.get(f"{loc}/chart", params={"figure": "nope"})).status_code == 404
+
+
+def multibody_zip(free: list[str]) -> bytes:
+    import numpy as np
+
+    from solver.dynamics.multibody import TOOL_TIP, seed_machine
+    from solver.identify.synthetic import multibody_campaign
+    from solver.io.campaign import campaign_zip_bytes
+
+    nominal = seed_machine()
+    data = multibody_campaign(nominal.with_parameters({"shrink_fit.k3": 1.8e4}), nominal, *TOOL_TIP,
+                              [{"x": -100.0, "y": 0.0}, {"x": 100.0, "y": 200.0}], np.linspace(1500, 4000, 40),
+                              pairs=(("y", "y"),), noise=0.02, free=free)
+    return campaign_zip_bytes(data)
+
+
+async def test_an_identification_fits_the_joints_of_an_uploaded_multibody_campaign(client):
+    r = await client.post("/v1/campaigns", content=multibody_zip(["shrink_fit.k3"]), headers=ZIP)
+    assert r.status_code == 201, r.text
+    r = await client.post("/v1/identifications", json={"campaign_id": r.json()["id"]})
+    assert r.status_code == 202, r.text
+    job = await wait_done(client, r.headers["location"])
+    assert job["state"] == "succeeded", job
+    joints = (await client.get(f"{r.headers['location']}/result")).json()["joints"]
+    assert [p["name"] for p in joints["parameters"]] == ["shrink_fit.k3"]
+    assert joints["parameters"][0]["identified"] == pytest.approx(1.8e4, rel=0.05)
+    bad = await client.post("/v1/campaigns", content=multibody_zip(["shrink_fit.x3"]), headers=ZIP)
+    assert bad.status_code == 422 and bad.headers["content-type"].startswith(PROBLEM)
+    assert "identify.free_joint_parameters[0]" in bad.text

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
 from solver.io import write_campaign
@@ -147,3 +148,36 @@ def test_identify_holds_unidentified_edge_terms_at_zero(tmp_path):
     assert c["edge_terms_identified"] is False and c["kte_n_per_mm"] == 0.0
     assert c["intervals_95"]["kte_n_per_mm"] == [0.0, 0.0]
     assert any("edge terms held at zero" in n for n in rep["notes"])
+
+
+def _multibody_campaign(tmp_path):
+    from solver.dynamics.multibody import TOOL_TIP, seed_machine
+    from solver.identify.synthetic import multibody_campaign
+
+    truth = {"shrink_fit.k3": 1.8e4, "shrink_fit.k4": 1.3e4}
+    nominal = seed_machine()
+    data = multibody_campaign(nominal.with_parameters(truth), nominal, *TOOL_TIP,
+                              [{"x": -100.0, "y": 0.0}, {"x": 100.0, "y": 200.0}], np.linspace(1500, 4000, 60),
+                              noise=0.02, free=list(truth))
+    return write_campaign(data, tmp_path / "mb"), truth
+
+
+def test_identify_fits_the_joints_of_a_multibody_campaign(tmp_path):
+    camp, truth = _multibody_campaign(tmp_path)
+    out = tmp_path / "report.json"
+    p = _run("identify", str(camp), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "2 joint parameters" in p.stderr
+    joints = json.loads(out.read_text())["joints"]
+    got = {q["name"]: q["identified"] for q in joints["parameters"]}
+    assert got == pytest.approx(truth, rel=0.05)
+    assert joints["multibody"]["tool_body"] == "cutter"
+
+
+def test_identify_refuses_joint_parameters_of_no_joint_with_exit_2(tmp_path):
+    camp, _ = _multibody_campaign(tmp_path)
+    doc = json.loads((camp / "campaign.json").read_text())
+    doc["identify"]["free_joint_parameters"] = ["spindle.k3"]
+    (camp / "campaign.json").write_text(json.dumps(doc))
+    p = _run("identify", str(camp))
+    assert p.returncode == 2 and "identify.free_joint_parameters[0]" in p.stderr and "Traceback" not in p.stderr
