@@ -397,6 +397,13 @@ def identify_joints(
     The residual is log(H_model / H_measured) of every measurement and frequency (log-magnitude
     and phase errors), so points of different compliance weigh alike; ``scipy.optimize.least_squares``
     (method ``"lm"``) minimises it (seed paper section 3.3: identification by Gauss-Newton).
+
+    The Jacobian is analytical: a joint's stiffness k_i enters the dynamic stiffness D = K - ω²M
+    + iωC as k_i b bᵀ, b the joint's i-th row of relative motion, so ∂H/∂k_i = -(T D⁻¹ b)(T D⁻¹
+    b)ᵀ (D is complex symmetric) and ∂H/∂c_i = iω ∂H/∂k_i, from the solve that gives H. A weak
+    prior, ``PRIOR_WEIGHT`` (log p - log p_nominal) per parameter, holds the parameters that the
+    measurements do not determine at their nominal values; it moves a determined one by far less
+    than the noise does.
     """
     if not measurements:
         raise InvalidInputError("measurements", "[]", "at least one measured FRF")
@@ -406,46 +413,109 @@ def identify_joints(
     for i, m in enumerate(measurements):
         if not np.all(np.abs(m.receptance) > 0) or not np.all(np.isfinite(m.receptance)):
             raise InvalidInputError(f"measurements[{i}].receptance", "zero or non-finite values", "finite, non-zero values")
+    state: dict[str, object] = {}
 
-    def resid(x):
-        mdl = model.with_parameters(dict(zip(free, np.exp(x))))
-        parts = []
-        # measurements at one point, position and frequency grid share one 3 x 3 FRF
-        frfs: dict[tuple, np.ndarray] = {}
-        for m in measurements:
-            key = (m.body, tuple(m.point), tuple(sorted(m.positions.items())), m.freq.tobytes())
-            if key not in frfs:
-                frfs[key] = mdl.frf(m.body, m.point, m.freq, m.positions)
-            h = frfs[key][:, _AX[m.response], _AX[m.excitation]]
-            parts.append(np.log(h / m.receptance))
-        r = np.concatenate(parts)
-        # log-magnitude and phase (wrapped) errors: far smoother in the parameters than the
-        # complex difference, whose lightly damped peaks make the cost surface rugged
-        return np.concatenate([r.real, np.angle(np.exp(1j * r.imag))])
+    def evaluate(x):
+        if state.get("x") is None or not np.array_equal(state["x"], x):
+            r, J = joint_residuals(model, measurements, free, x)
+            state.update(x=np.array(x), r=np.concatenate([r, PRIOR_WEIGHT * (x - x0)]),
+                         J=np.vstack([J, PRIOR_WEIGHT * np.eye(len(free))]))
+        return state["r"], state["J"]
 
-    r0 = resid(x0)
-    sol = least_squares(resid, x0, method="lm", x_scale=1.0, diff_step=1e-6)
+    n_data = 2 * sum(m.freq.size for m in measurements)
+    r0 = evaluate(x0)[0][:n_data]
+    sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1], method="lm", x_scale=1.0)
     values = dict(zip(free, np.exp(sol.x)))
-    n = r0.size / 2
+    fun = sol.fun[:n_data]
+    n = n_data / 2
     return JointFit(
         model=model.with_parameters(values), values={k: float(v) for k, v in values.items()},
-        initial_cost=float(np.sqrt(r0 @ r0 / n)), final_cost=float(np.sqrt(sol.fun @ sol.fun / n)),
-        evaluations=int(sol.nfev), log_sd=dict(zip(free, _log_sd(sol.jac, sol.fun))),
+        initial_cost=float(np.sqrt(r0 @ r0 / n)), final_cost=float(np.sqrt(fun @ fun / n)),
+        evaluations=int(sol.nfev), log_sd=dict(zip(free, _log_sd(evaluate(sol.x)[1][:n_data], fun))),
     )
+
+
+def joint_residuals(model: MultibodyModel, measurements: Sequence[MeasuredPointFrf], free: Sequence[str],
+                    x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals of :func:`identify_joints` at log-parameters ``x`` and their Jacobian.
+
+    Returns
+    -------
+    r : ndarray
+        Real parts of log(H_model / H_measured) of every measurement and line, then the wrapped
+        imaginary parts (phase errors) [-].
+    J : ndarray, shape (r.size, len(free))
+        ∂r / ∂x, analytical (see :func:`identify_joints`).
+    """
+    joints = {j.name: j for j in model.joints}
+    where = [(joints[k.rsplit(".", 1)[0]], k.rsplit(".", 1)[1]) for k in free]
+    # measurements at one point, position and frequency grid share one solve
+    groups: dict[tuple, list[int]] = {}
+    for i, m in enumerate(measurements):
+        groups.setdefault((m.body, tuple(m.point), tuple(sorted(m.positions.items())), m.freq.tobytes()), []).append(i)
+    values = np.exp(x)
+    mdl = model.with_parameters(dict(zip(free, values)))
+    logs = [None] * len(measurements)
+    grads = [None] * len(measurements)
+    for idx in groups.values():
+        m0 = measurements[idx[0]]
+        mats = mdl.assemble(m0.positions)
+        T = mdl.point_map(m0.body, m0.point, m0.positions)
+        w = 2 * np.pi * np.asarray(m0.freq, float)
+        D = mats.K - w[:, None, None] ** 2 * mats.M + 1j * w[:, None, None] * mats.C
+        X = np.linalg.solve(D, np.broadcast_to(T.T.astype(complex), (w.size, *T.T.shape)))  # D⁻¹ Tᵀ
+        H = T @ X
+        U = np.empty((len(free), w.size, 3), dtype=complex)  # bᵀ D⁻¹ Tᵀ of each parameter
+        for q, (jt, par) in enumerate(where):
+            p = np.asarray(jt.point, float) + _shift(jt.moves_with, m0.positions)
+            B = mdl._joint_map(jt.child, p, m0.positions)
+            if jt.parent is not None:
+                B = B - mdl._joint_map(jt.parent, p, m0.positions)
+            U[q] = np.einsum("n,fnr->fr", B[int(par[1:])], X)
+            if par[0] == "c":
+                U[q] *= np.sqrt(1j * w)[:, None]
+        for i in idx:
+            m = measurements[i]
+            r, e = _AX[m.response], _AX[m.excitation]
+            h = H[:, r, e]
+            logs[i] = np.log(h / m.receptance)
+            # d log h / d log p = p (∂h/∂p) / h
+            grads[i] = -(U[:, :, r] * U[:, :, e]) * values[:, None] / h
+    res = np.concatenate(logs)
+    G = np.concatenate(grads, axis=1).T
+    # log-magnitude and phase (wrapped) errors: far smoother in the parameters than the
+    # complex difference, whose lightly damped peaks make the cost surface rugged
+    return np.concatenate([res.real, np.angle(np.exp(1j * res.imag))]), np.vstack([G.real, G.imag])
+
+
+#: weight of the prior residual on log(p / p_nominal) [-], against residuals of order the noise
+#: (0.01-0.1) on hundreds of lines
+PRIOR_WEIGHT = 1e-3
 
 
 def _log_sd(jac: np.ndarray, fun: np.ndarray) -> list[float]:
     """Standard deviations of the parameters from the Jacobian of the residuals at the solution
-    (linearised least squares: cov = s² (JᵀJ)⁻¹, s² = |r|² / (m - p)); inf when JᵀJ is singular."""
+    (linearised least squares: cov = s² (JᵀJ)⁻¹, s² = |r|² / (m - p)); inf for a parameter that
+    takes part in a direction the measurements do not determine (an eigenvalue of the
+    correlation matrix below 1e-12 of its largest)."""
     m, p = jac.shape
     s2 = float(fun @ fun) / max(m - p, 1)
     A = jac.T @ jac
-    # scale to unit diagonal so that the condition test sees the correlations, not the units
     d = np.sqrt(np.diag(A))
-    if not np.all(d > 0) or np.linalg.cond(A / np.outer(d, d)) > 1e12:
-        return [float("inf")] * p
-    cov = s2 * np.linalg.inv(A / np.outer(d, d)) / np.outer(d, d)
-    return [float(v) for v in np.sqrt(np.maximum(np.diag(cov), 0.0))]
+    out = np.full(p, np.inf)
+    ok = d > 0
+    if not ok.any():
+        return out.tolist()
+    # scale to unit diagonal so that the test sees the correlations, not the units
+    R = A[np.ix_(ok, ok)] / np.outer(d[ok], d[ok])
+    ev, V = np.linalg.eigh(R)
+    good = ev > 1e-12 * ev[-1]
+    cov = (V[:, good] / ev[good]) @ V[:, good].T
+    loose = np.any(np.abs(V[:, ~good]) > 1e-3, axis=1) if (~good).any() else np.zeros(R.shape[0], bool)
+    sd = np.sqrt(s2 * np.maximum(np.diag(cov), 0.0)) / d[ok]
+    sd[loose] = np.inf
+    out[ok] = sd
+    return out.tolist()
 
 
 #: the tool tip of :func:`seed_machine` (body, point at home position [m])

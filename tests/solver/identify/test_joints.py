@@ -151,3 +151,22 @@ def test_free_parameters_without_a_multibody_machine_are_refused(tmp_path, fitte
             f["axes_mm"] = None
     msg = _bad(tmp_path, fitted, edit)
     assert "identify.free_joint_parameters" in msg
+
+
+def test_the_analytical_jacobian_equals_central_differences(fitted):
+    from solver.dynamics.multibody import MeasuredPointFrf, joint_residuals
+
+    truth, data, _ = fitted
+    nominal = seed_machine()
+    freq = np.linspace(100.0, 3500.0, 25)
+    meas = [MeasuredPointFrf(*TOOL_TIP, e, r, freq, truth.frf(*TOOL_TIP, freq, pos)[:, "xyz".index(r), "xyz".index(e)],
+                             pos) for pos in ({"x": -0.1}, {"x": 0.05, "y": 0.2}) for e, r in (("x", "x"), ("y", "x"))]
+    free = list(TRUTH) + ["headstock_mount.c1", "y_guides.k2"]
+    x = np.log([nominal.parameter(k) for k in free])
+    _, J = joint_residuals(nominal, meas, free, x)
+    h = 1e-6
+    for q in range(len(free)):
+        step = np.zeros(len(free))
+        step[q] = h
+        fd = (joint_residuals(nominal, meas, free, x + step)[0] - joint_residuals(nominal, meas, free, x - step)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, q], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max() + 1e-12, err_msg=free[q])
