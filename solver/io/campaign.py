@@ -303,9 +303,10 @@ def summarize(data: CampaignData) -> CampaignSummary:
     frfs = []
     for f in c.frfs:
         m = data.frfs[f.id]
+        at = "" if f.axes_mm is None else " at " + ", ".join(f"{a} = {v:g}" for a, v in sorted(f.axes_mm.items())) + " mm"
         frfs.append(
             f"{f.id}: {f.location} {f.response}/{f.excitation}, {m.freq.size} lines, "
-            f"{m.freq[0]:g}-{m.freq[-1]:g} Hz ({f.quantity} in {f.file})"
+            f"{m.freq[0]:g}-{m.freq[-1]:g} Hz ({f.quantity} in {f.file}){at}"
         )
     temps = sorted({t for t in (_temperature(c, cut) for cut in c.cuts) if t is not None})
     return CampaignSummary(

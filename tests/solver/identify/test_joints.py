@@ -86,6 +86,13 @@ def test_the_campaign_round_trips_through_its_files(tmp_path, fitted):
     np.testing.assert_allclose(back.frfs["p1_xx"].receptance, data.frfs["p1_xx"].receptance, rtol=1e-12)
 
 
+def test_the_campaign_summary_names_each_frfs_axis_positions(fitted):
+    from solver.io.campaign import summarize
+
+    _, data, _ = fitted
+    assert summarize(data).frfs[2] == "p1_xx: tool x/x, 100 lines, 50-4000 Hz (receptance in frf/p1_xx.csv) at x = 100, y = 200 mm"
+
+
 def test_the_default_frees_every_joint_stiffness_and_damping(fitted):
     _, data, _ = fitted
     c = data.campaign.model_copy(update={"identify": None})
