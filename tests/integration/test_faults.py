@@ -440,7 +440,7 @@ def test_distributed_pool_child_killed_mid_job_the_job_finishes_once(cluster, re
     from worker.redis_store import RedisStore
 
     broker = f"{redis_url.rsplit('/', 1)[0]}/9"
-    c = cluster(broker, lease_s=2)
+    c = cluster(broker, lease_s=2, chunk_speeds=5000)  # one chunk
     w1 = c.worker("w1")
     c.serve()
     body = benchmark_lobe_request(count=1500, method="sdm")  # several seconds of work
@@ -471,7 +471,7 @@ def test_embedded_worker_process_killed_mid_job_the_job_finishes_once(cluster):
 
     from worker.store import Store
 
-    c = cluster(None, workers=1, lease_s=2)
+    c = cluster(None, workers=1, lease_s=2, chunk_speeds=5000)  # one chunk
     server = c.serve()
     body = benchmark_lobe_request(count=1500, method="sdm")
     body["discretization"] = 120
