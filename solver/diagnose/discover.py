@@ -15,14 +15,13 @@ from . import hypotheses as H
 from .simulated import (
     BIC_EVIDENCE,
     INCONCLUSIVE_BIC,
-    Scatter,
     Simulator,
     calibrate,
     cut_loglik,
+    force_scatter,
     harmonic_chi2,
     observe_cases,
     profile_coefficients,
-    stable_force_cuts,
 )
 
 log = logging.getLogger(__name__)
@@ -60,14 +59,9 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         K = np.array([base.system["cutting"]["kt_n_per_mm2"] * 1e6, base.system["cutting"]["kr_n_per_mm2"] * 1e6,
                       base.system["cutting"]["kte_n_per_mm"] * 1e3, base.system["cutting"]["kre_n_per_mm"] * 1e3])
         tick(0.2)
-        # the scatter of mean forces between recording and calibrated simulation (offsets,
-        # drift, calibration error): a robust scale over the stable reference cuts
-        ref = [i for i in stable_force_cuts(cases, t_ref) if sims0.get(i) is not None and not sims0[i].chatter]
-        res = np.array([cases[i].features.mean_force - sims0[i].mean_force for i in ref]).ravel()
-        scale = 1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0
-        scatter = Scatter(force=max(scale, 0.05), force_rel=0.02)
+        scatter, n_ref = force_scatter(cases, sims0, t_ref)
         notes.append(f"mean-force scatter of a channel between recordings and the calibrated simulation: "
-                     f"{scatter.force:.2f} N + 2 % (robust, over {len(ref)} stable reference cuts)")
+                     f"{scatter.force:.2f} N + 2 % (robust, over {n_ref} stable reference cuts)")
         ll0 = np.array([cut_loglik(cases[i], sims0[i], scatter, flutes) for i in all_idx])
         ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K)
         n = len(cases)

@@ -485,6 +485,16 @@ def calibrate(data: CampaignData, cases: list[Case], t_ref: float,
     return State(system), ff, [a for _, a in angles]
 
 
+def force_scatter(cases: list[Case], sims: dict, t_ref: float) -> tuple[Scatter, int]:
+    """The scatter of mean forces between recordings and simulations ``sims`` (offsets, drift,
+    calibration error): a robust scale over the stable reference cuts at ``t_ref``, plus 2 %;
+    and the number of cuts it was taken over."""
+    ref = [i for i in stable_force_cuts(cases, t_ref) if sims.get(i) is not None and not sims[i].chatter]
+    res = np.array([cases[i].features.mean_force - sims[i].mean_force for i in ref]).ravel()
+    scale = 1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0
+    return Scatter(force=max(scale, 0.05), force_rel=0.02), len(ref)
+
+
 #: steps along the calibration's least-determined direction of (Kt, Kr), in its standard deviations
 NUISANCE_STEPS = (-2.0, -1.0, 1.0, 2.0)
 
@@ -515,11 +525,7 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
     if not sd > 0.01 * K0[0]:  # a tight calibration: nothing to profile
         return base, sims0
     all_idx = [i for i, k in enumerate(cases) if abs(k.temperature - t_ref) < 1e-9]
-    # the likelihood's force scatter of the calibrated model, held fixed over the steps
-    ref = [i for i in stable_force_cuts(cases, t_ref) if sims0.get(i) is not None and not sims0[i].chatter]
-    res = np.array([cases[i].features.mean_force - sims0[i].mean_force for i in ref]).ravel()
-    scatter = Scatter(force=max(1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0, 0.05),
-                      force_rel=0.02)
+    scatter, _ = force_scatter(cases, sims0, t_ref)  # the calibrated model's, held fixed over the steps
 
     def state(t):
         st = base.copy()
