@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -272,7 +273,32 @@ KINDS: dict[str, JobKind] = {
 
 
 def dumps(obj: Any) -> str:
-    """Compact JSON text of a result or request (pydantic models or plain data)."""
+    """Compact JSON text of a result or request (pydantic models or plain data).
+
+    JSON has no NaN or infinity (pydantic would write ``null`` and the stored result could not be
+    read back): a non-finite number raises :class:`ValueError` naming its field, so that the job
+    fails with that message instead of storing what cannot be read.
+    """
     if hasattr(obj, "model_dump_json"):
+        where = _non_finite(obj.model_dump(mode="python"), "")
+        if where is not None:
+            raise ValueError(f"the result field {where[0]} is {where[1]!r}, not a finite number")
         return obj.model_dump_json()
     return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+
+
+def _non_finite(value: Any, path: str) -> tuple[str, float] | None:
+    """(path, value) of the first NaN or infinite float in plain data, or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else (path or "(root)", value)
+    if isinstance(value, dict):
+        items = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+    elif isinstance(value, (list, tuple)):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for p, v in items:
+        found = _non_finite(v, p)
+        if found is not None:
+            return found
+    return None

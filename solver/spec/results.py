@@ -32,7 +32,8 @@ class LobeCurve(_Model):
 class SpectralMap(_Model):
     spindle_speed_rpm: list[float]
     axial_depth_mm: list[float]
-    spectral_radius: list[list[float]] = Field(description="[speed][depth]")
+    spectral_radius: list[list[float]] = Field(
+        description="[speed][depth]; capped at 5.2e21 (e^50), which also stands for a map that overflowed")
 
 
 class Provenance(_Model):

@@ -361,6 +361,9 @@ def spectral_map(
         Largest depth of the grid [m].
     count : int
         Number of depths (>= 2).
+
+    A radius above ``exp(LOG_RHO_CAP)`` (about 5e21), or one the map overflowed on, is given as
+    that cap.
     """
     if count < 2:
         raise InvalidInputError("spectral_map_depths", count, "an integer >= 2")
@@ -372,6 +375,10 @@ def spectral_map(
         radius = radius_at(i)
         for j, b in enumerate(depths):
             rho[i, j] = radius(float(b)).rho
+    # an overflowing map (rho = inf, or NaN from its eigenvalues) is very unstable: the same cap
+    # as the boundary tracer's, so that the map stays a finite number everywhere
+    cap = math.exp(LOG_RHO_CAP)
+    rho = np.where(np.isfinite(rho), np.minimum(rho, cap), cap)
     if progress is not None:
         progress(1.0)
     return SpectralMap(omega_spindle=omega_spindle.copy(), depth=depths, spectral_radius=rho)

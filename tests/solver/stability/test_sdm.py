@@ -356,3 +356,18 @@ def test_asymmetric_pitch_converges_to_multifrequency_at_second_order():
                .depth_limit[0] / ref - 1) for m in (20, 40, 80, 160)]
     assert all(b < a / 3.0 for a, b in zip(err, err[1:])), err
     assert err[-1] < 0.003
+
+
+def test_spectral_map_of_an_overflowing_map_is_capped_and_survives_json():
+    # 300 rpm and 1 m of depth: the monodromy matrix of the slow speed overflows to infinity
+    from solver.spec.results import LobeResult, lobe_result_from
+    from solver.stability.tracer import LOG_RHO_CAP
+
+    r = compute_lobes(system(), rad([15000.0, 300.0]), 1.0, "sdm", LobeOptions(spectral_map_depths=4))
+    rho = r.spectral_map.spectral_radius
+    assert np.all(np.isfinite(rho))
+    assert rho[1, -1] == pytest.approx(math.exp(LOG_RHO_CAP))
+    assert rho[0, 0] < 1.0  # the finite radii are kept as they are
+    text = lobe_result_from(r).model_dump_json()
+    again = LobeResult.model_validate_json(text)
+    assert np.allclose(again.spectral_map.spectral_radius, rho)
