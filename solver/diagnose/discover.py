@@ -164,7 +164,8 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
             chatter_frequency_hz=float(k.chatter_freq) if np.isfinite(k.chatter_freq) else None,
             limit_before_mm=None, limit_after_mm=None,
             predicted_before=sims0[i].label if sims0[i] is not None else "chatter",
-            predicted_after=sims1[i].label if sims1[i] is not None else "chatter"))
+            predicted_after=sims1[i].label if sims1[i] is not None else "chatter",
+            simulated_frequency_before_hz=_peak(sims0[i]), simulated_frequency_after_hz=_peak(sims1[i])))
     notes.append(f"{sim.simulations} time-domain cut simulations")
     untested = []
     for note in notes:
@@ -178,6 +179,10 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                        after=metrics(sims1, ll1, held_labels)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
         boundaries=[], method="time-domain", untested=untested, notes=notes)
+
+
+def _peak(sim) -> float | None:
+    return float(sim.peak_freq) if sim is not None and np.isfinite(sim.peak_freq) else None
 
 
 def _where(cases, sims0, scatter, flutes):

@@ -104,15 +104,16 @@ def folds(n: int, idx, k: int = FOLDS, seed: int = 0) -> list[list[int]]:
     return [sorted(int(v) for v in perm[j::k]) for j in range(k)]
 
 
-def analytic_cv(ctx: Context, fit: Callable[[list[int]], tuple[State, dict] | None], pool: list[int],
+def analytic_cv(ctx: Context, fit: Callable[[list[int], list[int]], tuple[State, dict] | None], pool: list[int],
                 affected: list[int]) -> tuple[np.ndarray, dict[int, str]]:
     """Held-out per-cut log-likelihood and predicted label: every affected cut simulated with the
-    effect fitted without its fold (the other cuts keep the baseline's)."""
+    effect fitted without its fold (the other cuts keep the baseline's). ``fit(train, held)`` fits
+    on the ``train`` cuts of ``pool``; ``held`` are the fold's cuts, which no part of it may use."""
     cv = ctx.ll0.copy()
     labels = ctx.labels(ctx.sims0)
     for test in folds(len(ctx.cases), affected):
         train = [i for i in pool if i not in test]
-        res = fit(train)
+        res = fit(train, test)
         if res is None:
             continue
         ll = ctx.evaluate(res[0], test)
@@ -130,7 +131,7 @@ def temperature_softening(ctx: Context, notes: list[str]) -> tuple[Outcome | Non
         notes.append("temperature_softening: not tested (stable cuts with signals at one temperature only)")
         return None, None, [], []
 
-    def fit(train):
+    def fit(train, held=()):
         x, y = [], []
         for i in train:
             s = ctx.sims0.get(i)
@@ -179,9 +180,15 @@ def edge_forces(ctx: Context, notes: list[str]):
         _set_cutting(st.system, ff.K)
         return st, ff
 
-    def fit(train):
-        st, _ = fit_with(train)
-        return None if st is None else (st, parameters(st))
+    def fit(train, held=()):
+        # a fold's fit is profiled on the fold's own cuts, as the full fit is on all of them
+        st, ff = fit_with(train)
+        if st is None:
+            return None
+        among = [i for i in range(len(ctx.cases)) if i not in held]
+        st, _ = profile_coefficients(ctx.sim, ctx.cases, st, ctx.sim.run(st, among), ff, ctx.flutes, ctx.t_ref,
+                                     [], what="edge_forces", among=among)
+        return st, parameters(st)
 
     st, ff = fit_with(ref)
     if st is None:
@@ -225,7 +232,7 @@ def runout(ctx: Context, notes: list[str]):
             tot += float(np.sum((meas - pred) ** 2)) / max(float(np.sum(meas**2)), 1e-12)
         return tot
 
-    def fit(train):
+    def fit(train, held=()):
         train = [i for i in train if i in geo]
         if not train:
             return None
@@ -288,7 +295,7 @@ def sensor_dynamics(ctx: Context, notes: list[str]):
         notes.append("sensor_dynamics: not tested (no stable cut with signals)")
         return None, None, [], []
 
-    def fit(train):
+    def fit(train, held=()):
         r = _transfer_fit(ctx, train)
         if r is None:
             return None

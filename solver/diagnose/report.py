@@ -129,6 +129,12 @@ class CutDiagnosis(_Model):
     limit_after_mm: float | None
     predicted_before: Literal["stable", "chatter"]
     predicted_after: Literal["stable", "chatter"]
+    simulated_frequency_before_hz: float | None = Field(
+        None, description="Frequency of the largest component off the forced harmonics in the "
+        "simulation of the cut with the calibrated model, as its chatter frequency is read from a "
+        "recording [Hz] (time-domain diagnosis; null where there is none).")
+    simulated_frequency_after_hz: float | None = Field(
+        None, description="The same with the selected effects [Hz].")
 
 
 class BoundarySection(_Model):

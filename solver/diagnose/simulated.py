@@ -497,39 +497,103 @@ def force_scatter(cases: list[Case], sims: dict, t_ref: float) -> tuple[Scatter,
 
 #: steps along the calibration's least-determined direction of (Kt, Kr), in its standard deviations
 NUISANCE_STEPS = (-2.0, -1.0, 1.0, 2.0)
+#: relative step of Kt and Kr for the gradient of the zero-order limits [-]
+GRADIENT_STEP = 0.01
+#: depth up to which the zero-order limits are sought for that gradient [m]
+GRADIENT_DEPTH = 0.05
+#: a calibration that fixes the limits to within this (standard deviation of their log) needs no profile [-]
+TIGHT_LIMIT = 0.01
+
+
+def limit_gradient(cases: list[Case], state: State, idx: list[int]) -> np.ndarray | None:
+    """Gradient with respect to (Kt, Kr) [m²/N] of the mean log zero-order limit over the speeds
+    and engagements of the cuts ``idx`` under ``state``, by forward differences of
+    :data:`GRADIENT_STEP`; None where no cut has a limit up to :data:`GRADIENT_DEPTH` or the
+    model is outside the solver's domain.
+
+    The limits are what the labels and chatter of the cuts observe of the coefficients: under a
+    Gaussian calibration of covariance S, one such observation moves the coefficients along
+    S grad (the gain of a linearised update), the direction :func:`profile_coefficients` steps."""
+    from ..stability import compute_lobes
+
+    groups: dict[tuple, tuple] = {}
+    for i in idx:
+        c = cases[i]
+        op = c.operation
+        key = (c.variant, op.radial_depth_mm, op.feed_per_tooth_mm, op.milling)
+        groups.setdefault(key, (c.variant, op, set()))[2].add(float(c.rpm))
+    cut0 = state.system["cutting"]
+    K0 = np.array([cut0["kt_n_per_mm2"], cut0["kr_n_per_mm2"]]) * 1e6
+
+    def limits(K):
+        out = []
+        for variant, op, rpms in groups.values():
+            doc = copy.deepcopy(state.system_doc(variant))
+            doc["cutting"]["kt_n_per_mm2"], doc["cutting"]["kr_n_per_mm2"] = float(K[0] * 1e-6), float(K[1] * 1e-6)
+            si = assemble_system(spec.system_to_si(spec.System.model_validate(doc), op))
+            omega = np.array(sorted(rpms)) * 2 * math.pi / 60.0
+            out.append(compute_lobes(si, omega, GRADIENT_DEPTH, "zoa").depth_limit)
+        return np.concatenate(out) if out else np.array([])
+
+    try:
+        b0 = limits(K0)
+        steps = [limits(K0 + GRADIENT_STEP * K0[j] * np.eye(2)[j]) for j in range(2)]
+    except (InvalidInputError, ValueError) as exc:
+        log.warning("zero-order limits for the profile direction failed: %s", exc)
+        return None
+    ok = np.isfinite(b0) & np.all([np.isfinite(b) for b in steps], axis=0) & (b0 > 0)
+    if not ok.any() or not K0[0] > 0 or not K0[1] > 0:
+        return None
+    g0 = float(np.mean(np.log(b0[ok])))
+    return np.array([(float(np.mean(np.log(steps[j][ok]))) - g0) / (GRADIENT_STEP * K0[j]) for j in range(2)])
 
 
 def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: dict, ff: ForceFit | None,
-                         flutes: int, t_ref: float, notes: list[str], what: str = "calibration"):
+                         flutes: int, t_ref: float, notes: list[str], what: str = "calibration",
+                         among: list[int] | None = None):
     """The calibrated model with its cutting coefficients moved, within their uncertainty, to the
     value the whole campaign supports best (a profile over the nuisance).
 
     Mean forces fix one combination of Kt and Kr well and leave the other loose (a campaign's
     offsets and drift are several newtons); the limits and chatter of every cut depend on both.
-    The coefficients are stepped along the least-determined eigenvector of the calibration's
-    covariance, each step simulated on every cut at the reference temperature ``t_ref`` (the
+    The coefficients are stepped along S g, S the calibration's covariance of (Kt, Kr) and g the
+    gradient of the cuts' mean log zero-order limit (:func:`limit_gradient`; the least-determined
+    eigenvector of S where no cut has a limit), in steps of the standard deviation that S gives
+    the limits (or that direction), each step simulated on every cut at the reference temperature ``t_ref`` (the
     calibration's own domain; other temperatures are the softening hypothesis's), and the best
     step under the cut likelihood plus the calibration's Gaussian prior is the baseline. A coefficient error inside the calibration's
     interval then never reads as an effect. Fitted edge terms follow the step by their
     regression on Kt and Kr (the conditional mean of the fit's Gaussian), so the mean forces stay
-    explained. Returns the profiled state and its simulations of every cut."""
+    explained. Returns the profiled state and its simulations of every cut.
+
+    ``among`` restricts the profile to those cuts (a cross-validation fold's training cuts); the
+    simulations returned are then those of ``among`` alone."""
     if ff is None or not np.all(np.isfinite(ff.cov[:2, :2])):
         return base, sims0
-    w, V = np.linalg.eigh(ff.cov[:2, :2])
-    sd, v = math.sqrt(max(w[-1], 0.0)), V[:, -1]
+    S = ff.cov[:2, :2]
     cut0 = base.system["cutting"]
     K0 = np.array([cut0["kt_n_per_mm2"] * 1e6, cut0["kr_n_per_mm2"] * 1e6])
     E0 = np.array([cut0["kte_n_per_mm"] * 1e3, cut0["kre_n_per_mm"] * 1e3])
     edges = np.any(np.diag(ff.cov)[2:] > 0)
-    gain = ff.cov[2:, :2] @ np.linalg.pinv(ff.cov[:2, :2]) if edges else np.zeros((2, 2))
-    if not sd > 0.01 * K0[0]:  # a tight calibration: nothing to profile
+    gain = ff.cov[2:, :2] @ np.linalg.pinv(S) if edges else np.zeros((2, 2))
+    pool = range(len(cases)) if among is None else among
+    all_idx = [i for i in pool if abs(cases[i].temperature - t_ref) < 1e-9]
+    g = limit_gradient(cases, base, all_idx)
+    sd_g = math.sqrt(max(float(g @ S @ g), 0.0)) if g is not None else 0.0
+    if sd_g > 0:
+        direction, how = S @ g / sd_g, "the direction that moves the cuts' zero-order limits"
+        tight = sd_g < TIGHT_LIMIT
+    else:
+        w, V = np.linalg.eigh(S)
+        direction, how = math.sqrt(max(w[-1], 0.0)) * V[:, -1], "their least-determined direction"
+        tight = not np.linalg.norm(direction) > 0.01 * K0[0]
+    if tight:  # a tight calibration: nothing to profile
         return base, sims0
-    all_idx = [i for i, k in enumerate(cases) if abs(k.temperature - t_ref) < 1e-9]
     scatter, _ = force_scatter(cases, sims0, t_ref)  # the calibrated model's, held fixed over the steps
 
     def state(t):
         st = base.copy()
-        dK = t * sd * v
+        dK = t * direction
         (Kt, Kr), E = K0 + dK, E0 + gain @ dK
         if Kt <= 0 or Kr < 0:
             return None
@@ -563,9 +627,9 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
                 if tried[tv][2] > tried[best][2]:
                     best = tv
     st, _, sc = tried[best]
-    sims = sims0 if best == 0.0 else sim.run(st, list(range(len(cases))))
+    sims = sims0 if best == 0.0 else sim.run(st, list(pool))
     c = st.system["cutting"]
-    notes.append(f"{what}: Kt and Kr profiled along their least-determined direction over the cuts at "
+    notes.append(f"{what}: Kt and Kr profiled along {how} over the cuts at "
                  f"{t_ref:g} degC ({best:+.2f} standard deviations, log-likelihood gain {sc - tried[0.0][2]:.1f}): "
                  f"Kt {c['kt_n_per_mm2']:.1f}, Kr {c['kr_n_per_mm2']:.1f} N/mm2 is the baseline")
     return st, sims

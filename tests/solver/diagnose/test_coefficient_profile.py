@@ -41,8 +41,10 @@ def profile(monkeypatch):
     monkeypatch.setattr(simulated, "stable_force_cuts", lambda cases, t_ref=None: [])
     cases = [SimpleNamespace(temperature=25.0) for _ in range(6)] + [SimpleNamespace(temperature=100.0)]
 
-    def run(K0, cov, edges=(0.0, 0.0)):
-        sim = FakeSimulator(cases)
+    def run(K0, cov, edges=(0.0, 0.0), gradient=None, target=None):
+        # gradient: that of the cuts' mean log limit (None: no cut has a limit, the eigenvector is stepped)
+        monkeypatch.setattr(simulated, "limit_gradient", lambda cases, state, idx: gradient)
+        sim = FakeSimulator(cases) if target is None else target(cases)
         base = _base(*K0)
         base.system["cutting"].update(kte_n_per_mm=edges[0] * 1e-3, kre_n_per_mm=edges[1] * 1e-3)
         sims0 = sim.run(base, range(len(cases)))
@@ -96,3 +98,50 @@ def test_fitted_edge_terms_follow_the_step_by_their_regression(profile):
     dK = K - K0
     assert abs(K[0] - KT_TRUE) < 0.3 * 90e6
     np.testing.assert_allclose(profile.edges, [E0[0] + slope * dK[0], E0[1]], rtol=1e-6)
+
+
+class KtOnlySimulator(FakeSimulator):
+    """Cuts that observe Kt alone (their limits), as chatter cuts of one direction do."""
+
+    def run(self, state, idx):
+        self.runs += 1
+        kt = state.system["cutting"]["kt_n_per_mm2"] * 1e6
+        return {i: -(((kt - KT_TRUE) / 30e6) ** 2) for i in idx}
+
+
+def test_an_even_calibration_is_stepped_where_the_limits_look(profile):
+    # forces leave Kt and Kr equally loose (no least-determined eigenvector); the limits depend on
+    # Kt alone: the step goes along S grad = Kt, and finds the true Kt
+    cov = (80e6) ** 2 * np.eye(2)
+    K0 = np.array([KT_TRUE + 100e6, KR_TRUE + 50e6])
+    K, _, notes, _ = profile(K0, cov, gradient=np.array([-1.0 / KT_TRUE, 0.0]), target=KtOnlySimulator)
+    assert abs(K[0] - KT_TRUE) < 0.3 * 100e6
+    assert K[1] == pytest.approx(K0[1])  # Kr, which the limits do not see, keeps its calibration
+    assert any("zero-order limits" in n for n in notes)
+
+
+def test_limits_the_calibration_fixes_tightly_are_not_profiled(profile):
+    # a calibration sd of 0.1 % of Kt moves the limits by far less than 1 %
+    cov = (0.9e6) ** 2 * np.eye(2)
+    K0 = np.array([KT_TRUE, KR_TRUE])
+    K, _, notes, sim = profile(K0, cov, gradient=np.array([-1.0 / KT_TRUE, 0.0]))
+    np.testing.assert_allclose(K, K0)
+    assert sim.runs == 1 and not notes
+
+
+def test_the_limit_gradient_obeys_the_scaling_of_the_zero_order_limit():
+    # scaling Kt and Kr together by s scales every zero-order limit by 1/s: grad . K = -1
+    from solver import spec
+
+    doc = {"tool": {"diameter_mm": 12.0, "flutes": 2},
+           "cutting": {"kt_n_per_mm2": 800.0, "kr_n_per_mm2": 240.0},
+           "machine": {"modes": [{"frequency_hz": 900.0, "damping_ratio": 0.03, "stiffness_n_per_m": 8e6,
+                                  "direction": "x"},
+                                 {"frequency_hz": 950.0, "damping_ratio": 0.03, "stiffness_n_per_m": 9e6,
+                                  "direction": "y"}]}}
+    op = spec.Operation(radial_depth_mm=6.0, feed_per_tooth_mm=0.1, milling="down")
+    cases = [SimpleNamespace(variant="block", operation=op, rpm=rpm) for rpm in (3000.0, 5200.0, 8000.0)]
+    g = simulated.limit_gradient(cases, State(doc), [0, 1, 2])
+    K = np.array([800e6, 240e6])
+    assert g is not None and g @ K == pytest.approx(-1.0, abs=0.02)
+    assert g[0] < 0  # a larger Kt lowers the limits
