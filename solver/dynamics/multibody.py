@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import eig
+from scipy.linalg import eig, qr
 from scipy.optimize import least_squares
 
 from ..errors import InvalidInputError
@@ -136,6 +136,9 @@ class JointFit:
         standard deviation when small) from the Jacobian at the solution, s² (JᵀJ)⁻¹ with s² the
         residual variance; inf when the measurements do not determine the parameters (JᵀJ
         singular) [-].
+    converged : bool
+        False when the search stopped at its evaluation limit (``max_evaluations``) before a
+        convergence test held: the values are the last iterate's, not a minimum.
     """
 
     model: "MultibodyModel"
@@ -144,6 +147,27 @@ class JointFit:
     final_cost: float
     evaluations: int
     log_sd: dict[str, float] = field(default_factory=dict)
+    converged: bool = True
+
+
+@dataclass(frozen=True)
+class ParameterSelection:
+    """Result of :func:`identifiable_parameters`.
+
+    Parameters
+    ----------
+    free : list of str
+        The identifiable subset, in the order of the candidates.
+    held : list of str
+        The other candidates, in their order.
+    pivots : dict of str to float
+        Each candidate's pivot |R_jj| of the column-pivoted QR, as a fraction of the largest, in
+        pivot order; 0 for the candidates past the numerical rank [-].
+    """
+
+    free: list[str]
+    held: list[str]
+    pivots: dict[str, float]
 
 
 def _skew(r: np.ndarray) -> np.ndarray:
@@ -375,8 +399,9 @@ class MultibodyModel:
 
 def identify_joints(
     model: MultibodyModel, measurements: Sequence[MeasuredPointFrf], free: Sequence[str],
+    max_evaluations: int | None = None,
 ) -> JointFit:
-    """Identify free joint parameters from measured FRFs by Gauss-Newton / Levenberg-Marquardt.
+    """Identify free joint parameters from measured FRFs by Gauss-Newton in a trust region.
 
     Parameters
     ----------
@@ -387,6 +412,9 @@ def identify_joints(
     free : sequence of str
         Parameters to identify (``"joint.k3"``, ``"joint.c0"``); searched in log scale, so they
         stay positive.
+    max_evaluations : int, optional
+        Most evaluations of the residuals (each with its Jacobian); the search stops there and
+        the result says ``converged=False``. Default ``MAX_EVALUATIONS``.
 
     Returns
     -------
@@ -396,43 +424,130 @@ def identify_joints(
     -----
     The residual is log(H_model / H_measured) of every measurement and frequency (log-magnitude
     and phase errors), so points of different compliance weigh alike; ``scipy.optimize.least_squares``
-    (method ``"lm"``) minimises it (seed paper section 3.3: identification by Gauss-Newton).
+    (method ``"trf"``, exact trust-region subproblem) minimises it over x = log(p / p_nominal)
+    (seed paper section 3.3: identification by Gauss-Newton). The search starts at x = 0 with a
+    trust region of radius 1, so its first step changes the parameters together by at most a
+    factor e: the Gauss-Newton step from the nominal model can be several times longer and land
+    past the next resonance, where the search then stalls (Levenberg-Marquardt, whose first step
+    is bounded only by 100 |x|, did so on 21 parameters of :func:`seed_machine`: a cost of
+    0.043 for 0.025 noise, where this search ends at the noise in 10 evaluations).
 
     The Jacobian is analytical: a joint's stiffness k_i enters the dynamic stiffness D = K - ω²M
     + iωC as k_i b bᵀ, b the joint's i-th row of relative motion, so ∂H/∂k_i = -(T D⁻¹ b)(T D⁻¹
     b)ᵀ (D is complex symmetric) and ∂H/∂c_i = iω ∂H/∂k_i, from the solve that gives H. A weak
-    prior, ``PRIOR_WEIGHT`` (log p - log p_nominal) per parameter, holds the parameters that the
-    measurements do not determine at their nominal values; it moves a determined one by far less
-    than the noise does.
+    prior, ``PRIOR_WEIGHT`` x per parameter, holds the parameters that the measurements do not
+    determine near their nominal values; it moves a determined one by far less than the noise
+    does. It does not make a fit of many undetermined parameters end: the search then creeps
+    along the directions the data do not see, which ``max_evaluations`` stops; free the
+    :func:`identifiable_parameters` instead.
     """
     if not measurements:
         raise InvalidInputError("measurements", "[]", "at least one measured FRF")
     if not free:
         raise InvalidInputError("free", "[]", "at least one free parameter")
-    x0 = np.log([model.parameter(k) for k in free])
-    for i, m in enumerate(measurements):
-        if not np.all(np.abs(m.receptance) > 0) or not np.all(np.isfinite(m.receptance)):
-            raise InvalidInputError(f"measurements[{i}].receptance", "zero or non-finite values", "finite, non-zero values")
+    limit = MAX_EVALUATIONS if max_evaluations is None else int(max_evaluations)
+    if limit < 1:
+        raise InvalidInputError("max_evaluations", max_evaluations, "at least 1")
+    _check_receptances(measurements)
+    p0 = np.log([model.parameter(k) for k in free])
     state: dict[str, object] = {}
 
     def evaluate(x):
         if state.get("x") is None or not np.array_equal(state["x"], x):
-            r, J = joint_residuals(model, measurements, free, x)
-            state.update(x=np.array(x), r=np.concatenate([r, PRIOR_WEIGHT * (x - x0)]),
+            r, J = joint_residuals(model, measurements, free, p0 + x)
+            state.update(x=np.array(x), r=np.concatenate([r, PRIOR_WEIGHT * x]),
                          J=np.vstack([J, PRIOR_WEIGHT * np.eye(len(free))]))
         return state["r"], state["J"]
 
     n_data = 2 * sum(m.freq.size for m in measurements)
+    x0 = np.zeros(len(free))
     r0 = evaluate(x0)[0][:n_data]
-    sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1], method="lm", x_scale=1.0)
-    values = dict(zip(free, np.exp(sol.x)))
+    sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1], method="trf",
+                        tr_solver="exact", x_scale=1.0, max_nfev=limit)
+    values = dict(zip(free, np.exp(p0 + sol.x)))
     fun = sol.fun[:n_data]
     n = n_data / 2
     return JointFit(
         model=model.with_parameters(values), values={k: float(v) for k, v in values.items()},
         initial_cost=float(np.sqrt(r0 @ r0 / n)), final_cost=float(np.sqrt(fun @ fun / n)),
         evaluations=int(sol.nfev), log_sd=dict(zip(free, _log_sd(evaluate(sol.x)[1][:n_data], fun))),
+        converged=bool(sol.status > 0),
     )
+
+
+def identifiable_parameters(
+    model: MultibodyModel, measurements: Sequence[MeasuredPointFrf], candidates: Sequence[str],
+    min_pivot_fraction: float | None = None, max_count: int | None = None,
+) -> ParameterSelection:
+    """The subset of candidate joint parameters that the measurements determine at the model.
+
+    Parameters
+    ----------
+    model : MultibodyModel
+        The model at which the sensitivities are taken (the nominal one).
+    measurements : sequence of MeasuredPointFrf
+    candidates : sequence of str
+        ``"joint.k3"`` / ``"joint.c0"``.
+    min_pivot_fraction : float, optional
+        Keep a parameter while its pivot is at least this fraction of the largest. Default
+        ``MIN_PIVOT_FRACTION``.
+    max_count : int, optional
+        Keep at most this many. Default ``MAX_IDENTIFIABLE``.
+
+    Returns
+    -------
+    ParameterSelection
+
+    Notes
+    -----
+    Subset selection by QR with column pivoting (Businger and Golub 1965; Golub and Van Loan,
+    *Matrix Computations*, 4th ed., sec. 5.4.2) of the Jacobian J of the residuals of
+    :func:`identify_joints` with respect to log(p) at the model, without the prior. The columns
+    are relative sensitivities, comparable across stiffnesses and dampings of any unit, so J is
+    not scaled further. Each pivot |R_jj| is the sensitivity of the residuals to the j-th chosen
+    parameter that the parameters chosen before it do not reproduce: with a noise σ per residual,
+    that parameter's log is determined to about σ / |R_jj|. Parameters are kept in pivot order
+    while |R_jj| >= ``min_pivot_fraction`` |R_11| and their count is below ``max_count``; the
+    least-determined kept one is then known at most 1 / ``min_pivot_fraction`` times less
+    precisely than the best, and the kept columns have a condition number of that order (QR
+    with column pivoting reveals the rank up to a modest factor). Pivots within
+    ``PAIR_TOLERANCE`` (0.1 %) of each other, the x and y of a nearly symmetric structure, are
+    kept or left out together: when the limit falls between them both are left out, unless that
+    would leave none.
+    """
+    if not measurements:
+        raise InvalidInputError("measurements", "[]", "at least one measured FRF")
+    if not candidates:
+        raise InvalidInputError("candidates", "[]", "at least one candidate parameter")
+    frac = MIN_PIVOT_FRACTION if min_pivot_fraction is None else float(min_pivot_fraction)
+    if not 0 < frac <= 1:
+        raise InvalidInputError("min_pivot_fraction", min_pivot_fraction, "a fraction in (0, 1]")
+    cap = MAX_IDENTIFIABLE if max_count is None else int(max_count)
+    if cap < 1:
+        raise InvalidInputError("max_count", max_count, "at least 1")
+    _check_receptances(measurements)
+    candidates = list(candidates)
+    x = np.log([model.parameter(k) for k in candidates])
+    _, J = joint_residuals(model, measurements, candidates, x)
+    _, R, perm = qr(J, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rel = d / d[0] if d.size and d[0] > 0 else np.zeros(d.size)
+    pivots = {candidates[j]: float(rel[i]) if i < rel.size else 0.0 for i, j in enumerate(perm)}
+    n = 0
+    while n < min(rel.size, cap) and rel[n] >= frac:
+        n += 1
+    # a pivot equal to the first one left out (its mirror in a symmetric structure) goes with it
+    while 1 < n < rel.size and abs(rel[n] - rel[n - 1]) <= PAIR_TOLERANCE * rel[n - 1]:
+        n -= 1
+    keep = {candidates[j] for j in perm[:n]}
+    return ParameterSelection(free=[k for k in candidates if k in keep],
+                              held=[k for k in candidates if k not in keep], pivots=pivots)
+
+
+def _check_receptances(measurements: Sequence[MeasuredPointFrf]) -> None:
+    for i, m in enumerate(measurements):
+        if not np.all(np.abs(m.receptance) > 0) or not np.all(np.isfinite(m.receptance)):
+            raise InvalidInputError(f"measurements[{i}].receptance", "zero or non-finite values", "finite, non-zero values")
 
 
 def joint_residuals(model: MultibodyModel, measurements: Sequence[MeasuredPointFrf], free: Sequence[str],
@@ -491,6 +606,20 @@ def joint_residuals(model: MultibodyModel, measurements: Sequence[MeasuredPointF
 #: weight of the prior residual on log(p / p_nominal) [-], against residuals of order the noise
 #: (0.01-0.1) on hundreds of lines
 PRIOR_WEIGHT = 1e-3
+
+#: default evaluation limit of :func:`identify_joints` [-]: the fits of identifiable parameters
+#: end in 5-40 evaluations; one evaluation of 84 parameters on 600 lines takes about 0.06 s
+MAX_EVALUATIONS = 200
+
+#: :func:`identifiable_parameters` keeps a parameter while its pivot is at least this fraction of
+#: the largest [-]
+MIN_PIVOT_FRACTION = 1e-2
+
+#: and at most this many (two joints' stiffnesses and dampings) [-]
+MAX_IDENTIFIABLE = 24
+
+#: pivots closer than this fraction of each other are kept or left out together [-]
+PAIR_TOLERANCE = 1e-3
 
 
 def _log_sd(jac: np.ndarray, fun: np.ndarray) -> list[float]:

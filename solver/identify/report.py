@@ -260,6 +260,8 @@ def solve_identification(
         else:
             if joints is None:
                 notes.append("joints: no FRF gives the axis positions of its measurement (frfs[].axes_mm)")
+            elif joints.note is not None:
+                notes.append(f"joints: {joints.note}")
     tick(0.3)
 
     cal = calibrate_campaign(data)

@@ -75,7 +75,8 @@ class IdentifySettings(_Model):
         None, min_length=1, max_length=600,
         description='Joint parameters of machine_multibody to fit, "<joint>.k<i>" (stiffness) or '
         '"<joint>.c<i>" (damping), i = 0-2 translations along x, y, z, 3-5 rotations about x, y, z; '
-        "null: every stiffness and damping of every joint.")
+        "null: of every stiffness and damping of every joint, the subset that the FRFs determine at the "
+        "nominal machine.")
 
 
 class SignalsEntry(_Model):
@@ -131,8 +132,9 @@ class Campaign(_Model):
             return None
 
     def free_joint_parameters(self) -> list[str]:
-        """The joint parameters identify fits: those named in ``identify``, else every stiffness and
-        damping of every joint of ``machine_multibody`` (empty without one)."""
+        """The candidate joint parameters of identify: those named in ``identify``, all of them
+        fitted, else every stiffness and damping of every joint of ``machine_multibody``, of which
+        identify fits the subset that the FRFs determine (empty without a machine)."""
         if self.machine_multibody is None:
             return []
         if self.identify is not None and self.identify.free_joint_parameters is not None:
