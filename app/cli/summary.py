@@ -53,8 +53,11 @@ def identification_summary(report: dict) -> str:
         parts.append(f"{len(machine['modes'])} modes ({freqs} Hz)")
     joints = report.get("joints")
     if joints:
-        parts.append(f"{len(joints['parameters'])} joint parameters (cost {joints['initial_cost']:.3g} -> "
-                     f"{joints['final_cost']:.3g} at {len(joints['positions'])} axis positions)")
+        n, held = len(joints["parameters"]), len(joints.get("held_at_nominal") or [])
+        count = f"{n} of {n + held} joint parameters" if held else f"{n} joint parameters"
+        stopped = ", not converged" if joints.get("converged") is False else ""
+        parts.append(f"{count} (cost {joints['initial_cost']:.3g} -> {joints['final_cost']:.3g} at "
+                     f"{len(joints['positions'])} axis positions{stopped})")
     cutting = report.get("cutting")
     if cutting:
         parts.append(f"Kt {cutting['kt_n_per_mm2']:.0f}, Kr {cutting['kr_n_per_mm2']:.0f} N/mm^2")

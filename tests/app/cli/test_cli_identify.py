@@ -150,7 +150,7 @@ def test_identify_holds_unidentified_edge_terms_at_zero(tmp_path):
     assert any("edge terms held at zero" in n for n in rep["notes"])
 
 
-def _multibody_campaign(tmp_path):
+def _multibody_campaign(tmp_path, named=True):
     from solver.dynamics.multibody import TOOL_TIP, seed_machine
     from solver.identify.synthetic import multibody_campaign
 
@@ -158,7 +158,7 @@ def _multibody_campaign(tmp_path):
     nominal = seed_machine()
     data = multibody_campaign(nominal.with_parameters(truth), nominal, *TOOL_TIP,
                               [{"x": -100.0, "y": 0.0}, {"x": 100.0, "y": 200.0}], np.linspace(1500, 4000, 60),
-                              noise=0.02, free=list(truth))
+                              noise=0.02, free=list(truth) if named else None)
     return write_campaign(data, tmp_path / "mb"), truth
 
 
@@ -172,6 +172,19 @@ def test_identify_fits_the_joints_of_a_multibody_campaign(tmp_path):
     got = {q["name"]: q["identified"] for q in joints["parameters"]}
     assert got == pytest.approx(truth, rel=0.05)
     assert joints["multibody"]["tool_body"] == "cutter"
+
+
+def test_identify_fits_the_identifiable_joints_when_the_campaign_names_none(tmp_path):
+    camp, truth = _multibody_campaign(tmp_path, named=False)
+    out = tmp_path / "report.json"
+    p = _run("identify", str(camp), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "10 of 84 joint parameters" in p.stderr and "not converged" not in p.stderr
+    joints = json.loads(out.read_text())["joints"]
+    assert joints["free_selected"] == "identifiable subset" and joints["converged"] and len(joints["held_at_nominal"]) == 74
+    got = {q["name"]: q["identified"] for q in joints["parameters"] if q["name"] in truth}
+    assert got == pytest.approx(truth, rel=0.05)
+    assert joints["final_cost"] == pytest.approx(0.02, rel=0.2)
 
 
 def test_identify_refuses_joint_parameters_of_no_joint_with_exit_2(tmp_path):
