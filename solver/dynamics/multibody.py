@@ -427,10 +427,10 @@ def identify_joints(
     (method ``"trf"``, exact trust-region subproblem) minimises it over x = log(p / p_nominal)
     (seed paper section 3.3: identification by Gauss-Newton). The search starts at x = 0 with a
     trust region of radius 1, so its first step changes the parameters together by at most a
-    factor e: the Gauss-Newton step from the nominal model can be several times longer and land
-    past the next resonance, where the search then stalls (Levenberg-Marquardt, whose first step
-    is bounded only by 100 |x|, did so on 21 parameters of :func:`seed_machine`: a cost of
-    0.043 for 0.025 noise, where this search ends at the noise in 10 evaluations).
+    factor e. The Gauss-Newton step from the nominal model can be far longer: Levenberg-Marquardt,
+    whose first step is bounded only by 100 |x|, changed a parameter 70-fold in its first step
+    on 21 parameters of :func:`seed_machine` and stalled at a cost of 0.043 for 0.025 noise,
+    where this search ends at the noise in 10 evaluations.
 
     The Jacobian is analytical: a joint's stiffness k_i enters the dynamic stiffness D = K - ω²M
     + iωC as k_i b bᵀ, b the joint's i-th row of relative motion, so ∂H/∂k_i = -(T D⁻¹ b)(T D⁻¹
@@ -608,7 +608,8 @@ def joint_residuals(model: MultibodyModel, measurements: Sequence[MeasuredPointF
 PRIOR_WEIGHT = 1e-3
 
 #: default evaluation limit of :func:`identify_joints` [-]: the fits of identifiable parameters
-#: end in 5-40 evaluations; one evaluation of 84 parameters on 600 lines takes about 0.06 s
+#: end in 5-20 evaluations; one evaluation of 84 parameters on 600 lines takes about 0.06 s, so
+#: the limit stops a fit that does not end after about 12 s there
 MAX_EVALUATIONS = 200
 
 #: :func:`identifiable_parameters` keeps a parameter while its pivot is at least this fraction of
