@@ -19,6 +19,7 @@ from .simulated import (
     calibrate,
     cut_loglik,
     force_scatter,
+    frequency_residual,
     harmonic_chi2,
     observe_cases,
     profile_coefficients,
@@ -198,7 +199,8 @@ def _where(cases, sims0, scatter, flutes):
         key = (k.variant, k.temperature, _band(k.rpm, split))
         if k.label is not None and s.label != k.label:
             groups.setdefault(("label",) + key, []).append(k.id)
-        elif k.label == "chatter" and s.chatter and abs(s.chatter_freq - k.chatter_freq) > 0.06 * k.chatter_freq:
+        elif k.label == "chatter" and s.chatter and \
+                frequency_residual(k.chatter_freq, s.chatter_freq, flutes * k.spindle_freq) > 0.06:
             groups.setdefault(("frequency",) + key, []).append(k.id)
         elif k.features is not None and not k.features.chatter and not s.chatter:
             sig = np.sqrt(scatter.force**2 + (scatter.force_rel * np.abs(s.mean_force)) ** 2)

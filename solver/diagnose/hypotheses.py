@@ -30,6 +30,8 @@ from .. import model, spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
     FOLDS,
+    FREQ_SIGMA,
+    frequency_residual,
     harmonic_chi2,
     Case,
     Scatter,
@@ -122,6 +124,44 @@ def analytic_cv(ctx: Context, fit: Callable[[list[int], list[int]], tuple[State,
     return cv, labels
 
 
+#: steps of a profiled parameter about its steered estimate, in that estimate's standard errors
+PROFILE_STEPS = (-2.0, -1.0, 1.0, 2.0)
+
+
+def profile_scalar(ctx: Context, make: Callable[[float], State], x0: float, sd: float, idx: list[int],
+                   lo: float, hi: float) -> float:
+    """A steered estimate ``x0`` (standard error ``sd``) moved to where the cuts ``idx``, simulated
+    at ``x0`` + t ``sd`` (t of :data:`PROFILE_STEPS`, then the vertex of the parabola through the
+    best step and its neighbours, all within [lo, hi]), support it best under their log-likelihood
+    plus the estimate's Gaussian prior: the forces and the limits of the cuts combined."""
+    if not (sd > 0 and math.isfinite(sd)) or not idx:
+        return x0
+
+    def score(x):
+        return float(np.sum(ctx.evaluate(make(x), idx)[idx])) - 0.5 * ((x - x0) / sd) ** 2
+
+    tried = {x0: score(x0)}
+    for t in PROFILE_STEPS:
+        x = float(np.clip(x0 + t * sd, lo, hi))
+        if all(abs(x - v) > 1e-3 * sd for v in tried):
+            tried[x] = score(x)
+    xs = sorted(tried)
+    best = max(xs, key=tried.get)
+    j = xs.index(best)
+    if 0 < j < len(xs) - 1:
+        (a, fa), (b, fb), (c, fc) = ((x, tried[x]) for x in xs[j - 1: j + 2])
+        den = (a - b) * (a - c) * (b - c)
+        p = (c * (fb - fa) + b * (fa - fc) + a * (fc - fb)) / den
+        q = (c * c * (fa - fb) + b * b * (fc - fa) + a * a * (fb - fc)) / den
+        if p < 0:
+            v = float(np.clip(-q / (2 * p), a, c))
+            if all(abs(v - x) > 0.05 * sd for x in xs):
+                tried[v] = score(v)
+                if tried[v] > tried[best]:
+                    best = v
+    return best
+
+
 # ---------------------------------------------------------------------------------------------
 
 def temperature_softening(ctx: Context, notes: list[str]) -> tuple[Outcome | None, Callable | None, list, list]:
@@ -144,17 +184,27 @@ def temperature_softening(ctx: Context, notes: list[str]) -> tuple[Outcome | Non
             x.append(math.log(c.temperature / ctx.t_ref))
             y.append(math.log(ratio))
         x, y = np.array(x), np.array(y)
-        if np.sum(x**2) <= 0:
+        # the slope about the cuts' own level: a baseline whose coefficients sit off the mean
+        # forces (a profiled calibration) shifts every log ratio alike and must not read as softening
+        xc, yc = x - x.mean(), y - y.mean()
+        if x.size < 2 or np.sum(xc**2) <= 0:
             return None
-        b = float(np.clip(-np.sum(x * y) / np.sum(x**2), 0.0, 2.0))
+        b = float(np.clip(-np.sum(xc * yc) / np.sum(xc**2), 0.0, 2.0))
+        fit.sd = math.sqrt(np.sum((yc + b * xc) ** 2) / max(x.size - 2, 1) / np.sum(xc**2)) if x.size > 2 else 0.0
+        return softened(b)
+
+    def softened(b):
         st = ctx.base.copy()
-        st.system["cutting"]["temperature_law"] = {"scale_c_per_degc": 1.0 / ctx.t_ref, "exponent_b": b}
-        return st, {"exponent_b": b, "scale_c_per_degc": 1.0 / ctx.t_ref, "reference_temperature_degc": ctx.t_ref}
+        st.system["cutting"]["temperature_law"] = {"scale_c_per_degc": 1.0 / ctx.t_ref, "exponent_b": float(b)}
+        return st, {"exponent_b": float(b), "scale_c_per_degc": 1.0 / ctx.t_ref, "reference_temperature_degc": ctx.t_ref}
 
     affected = [i for i, c in enumerate(ctx.cases) if abs(c.temperature - ctx.t_ref) > 1e-9]
     res = fit(stable)
     if res is None:
         return None, None, [], []
+    # the mean forces give b within their scatter; the limits and chatter of the hot cuts see it too
+    b = profile_scalar(ctx, lambda v: softened(v)[0], res[1]["exponent_b"], fit.sd, affected, 0.0, 2.0)
+    res = softened(b)
     ll = ctx.evaluate(res[0], affected)
     return Outcome("temperature_softening", res[1], res[0], 1, ll, "mean forces against temperature"), fit, stable, affected
 
@@ -328,8 +378,8 @@ def informative(ctx: Context, pool: list[int], limit: int = STEER_CUTS) -> list[
         score[i] = 0.0
         if s is not None and c.label is not None and s.label != c.label:
             score[i] += 3.0
-        if s is not None and c.label == "chatter" and s.chatter and np.isfinite(c.chatter_freq) and \
-                abs(s.chatter_freq - c.chatter_freq) > 3 * 0.02 * c.chatter_freq:
+        if s is not None and c.label == "chatter" and s.chatter and \
+                frequency_residual(c.chatter_freq, s.chatter_freq, ctx.flutes * c.spindle_freq) > 3 * FREQ_SIGMA:
             score[i] += 2.0
     for lad in ladders.values():
         lad.sort(key=lambda i: ctx.cases[i].depth)
@@ -563,7 +613,8 @@ def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
         for i in idx:  # recorded chatter the baseline does not reproduce
             c, s = ctx.cases[i], ctx.sims0.get(i)
             if c.label == "chatter" and np.isfinite(c.chatter_freq) and (
-                    s is None or not s.chatter or abs(s.chatter_freq - c.chatter_freq) > 0.05 * c.chatter_freq):
+                    s is None or not s.chatter
+                    or frequency_residual(c.chatter_freq, s.chatter_freq, ctx.flutes * c.spindle_freq) > 0.05):
                 seeds.append(("chatter", float(c.chatter_freq), i))
         # a workpiece mode chatters near its own frequency: the unexplained chatter farthest from
         # every machine mode first

@@ -56,6 +56,10 @@ LABEL_SCALE = 0.3
 LABEL_FLOOR = 0.03
 #: relative standard deviation of a chatter frequency between recording and simulation [-]
 FREQ_SIGMA = 0.02
+#: members of the chatter comb either side (f_c + k f_tooth, |k| <= this) that count as the same
+#: chatter: which of them is the largest peak hops between two recordings of one cut, the deeper
+#: the cut the more [-]
+COMB_ORDERS = 2
 #: relative model error of a harmonic amplitude [-]
 HARMONIC_FLOOR = 0.1
 #: cap of each term, in standard deviations (a robust likelihood: one cut's outlier costs at most this)
@@ -247,6 +251,18 @@ class Scatter:
     force_rel: float  # relative mean-force scatter [-]
 
 
+def frequency_residual(recorded: float, simulated: float, tooth_freq: float) -> float:
+    """Relative residual of a recorded chatter frequency against a simulated one [-]: the distance
+    to the nearest member of the simulation's chatter comb f + k f_tooth, |k| <= :data:`COMB_ORDERS`
+    (regenerative chatter shows as that comb, and its largest member is the one read), over the
+    recorded frequency; inf where the simulation has no peak."""
+    if not (np.isfinite(recorded) and np.isfinite(simulated)):
+        return math.inf
+    d = recorded - simulated
+    k = max(-COMB_ORDERS, min(COMB_ORDERS, round(d / tooth_freq))) if tooth_freq > 0 else 0
+    return abs(d - k * tooth_freq) / recorded
+
+
 def cut_loglik(case: Case, sim: CutFeatures | None, scatter: Scatter, flutes: int) -> float:
     """Robust log-likelihood of the recording of ``case`` given its simulation ``sim`` [nats]."""
     if sim is None:
@@ -261,9 +277,8 @@ def cut_loglik(case: Case, sim: CutFeatures | None, scatter: Scatter, flutes: in
     rec = case.features
     if label == "chatter" and np.isfinite(case.chatter_freq):
         # the recorded chatter frequency names the mode it grows on, whether or not the simulation
-        # crosses the threshold: compared with the simulation's largest non-forced peak
-        z = (case.chatter_freq - sim.peak_freq) / (FREQ_SIGMA * case.chatter_freq) if np.isfinite(
-            sim.peak_freq) else CAP
+        # crosses the threshold: compared with the simulation's largest non-forced peak's comb
+        z = frequency_residual(case.chatter_freq, sim.peak_freq, flutes * case.spindle_freq) / FREQ_SIGMA
         ll -= 0.5 * min(z * z, CAP**2)
     if rec is None or rec.chatter or sim.chatter:
         return ll

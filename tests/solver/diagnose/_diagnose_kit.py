@@ -24,9 +24,11 @@ def seed_model() -> dict:
 
 
 def force_cuts() -> list[PlannedCut]:
-    """Shallow stable cuts with force recordings at three feeds and both temperatures."""
-    plan = [(25.0, 0.1), (25.0, 0.15), (25.0, 0.2), (100.0, 0.1), (100.0, 0.15), (100.0, 0.2)]
-    return [PlannedCut(f"f{i}", 16200.0, 0.5, "block", t, fz, forces=True) for i, (t, fz) in enumerate(plan)]
+    """Shallow stable cuts with force recordings at three feeds, three speeds and both
+    temperatures (nine per temperature: fewer leave K_r loose by +-100 % against the force scatter
+    of the recording chain, and the softening exponent by +-0.2)."""
+    plan = [(rpm, t, fz) for rpm in (16200.0, 17000.0, 17800.0) for t in (25.0, 100.0) for fz in (0.1, 0.15, 0.2)]
+    return [PlannedCut(f"f{i}", rpm, 0.5, "block", t, fz, forces=True) for i, (rpm, t, fz) in enumerate(plan)]
 
 
 def workpiece_campaign(seed: int = 1):

@@ -65,3 +65,30 @@ def test_a_recorded_chatter_frequency_is_compared_with_the_simulated_peak_even_b
     same = cut_loglik(_case(rec), _features(0.08, peak=675.0), SCATTER, FLUTES)
     other = cut_loglik(_case(rec), _features(0.08, peak=4700.0), SCATTER, FLUTES)
     assert other == pytest.approx(same - 0.5 * CAP**2 + 0.5 * ((672.0 - 675.0) / (0.02 * 672.0)) ** 2)
+
+
+def test_a_neighbouring_member_of_the_chatter_comb_is_the_same_chatter():
+    # 3000 rpm, 4 flutes: the tooth frequency is 200 Hz; chatter shows as f_c + k 200 Hz and the
+    # largest member is the one read, which hops between recordings of one cut
+    rec = _features(0.4, peak=4400.0)
+    same = cut_loglik(_case(rec), _features(0.4, peak=4400.0), SCATTER, FLUTES)
+    for k in (-2, -1, 1, 2):
+        hop = cut_loglik(_case(rec), _features(0.4, peak=4400.0 + k * 200.0), SCATTER, FLUTES)
+        assert hop == pytest.approx(same)
+    # three teeth away is measured from the comb's last member; half a tooth off the comb is off it
+    far = cut_loglik(_case(rec), _features(0.4, peak=4400.0 + 3 * 200.0), SCATTER, FLUTES)
+    off = cut_loglik(_case(rec), _features(0.4, peak=4500.0), SCATTER, FLUTES)
+    assert far == pytest.approx(same - 0.5 * ((200.0 / 4400.0) / 0.02) ** 2)
+    assert off == pytest.approx(same - 0.5 * ((100.0 / 4400.0) / 0.02) ** 2)
+    # another mode, far from every member, costs the cap
+    other = cut_loglik(_case(rec), _features(0.4, peak=1500.0), SCATTER, FLUTES)
+    assert other == pytest.approx(same - 0.5 * CAP**2)
+
+
+def test_the_frequency_residual_is_the_distance_to_the_nearest_comb_member():
+    from solver.diagnose.simulated import frequency_residual
+
+    assert frequency_residual(1000.0, 1000.0, 100.0) == 0.0
+    assert frequency_residual(1000.0, 810.0, 100.0) == pytest.approx(10.0 / 1000.0)
+    assert frequency_residual(1000.0, 600.0, 100.0) == pytest.approx(200.0 / 1000.0)  # |k| <= 2
+    assert frequency_residual(1000.0, float("nan"), 100.0) == math.inf
