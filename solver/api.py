@@ -133,6 +133,7 @@ def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationRe
             start_time_s=v.start_time, end_time_s=v.end_time, position_mm=list(st.position_mm),
             removal_front_x_mm=st.front_mm, removed_volume_mm3=st.basis.state.removed_volume * 1e9,
             wall_thickness_mm=st.wall_thickness_mm, workpiece_modes=wire_modes(st.basis.state.modes),
+            machine_modes=None if st.machine is None else wire_modes(st.machine),
             sims_ratio=None if not np.isfinite(v.sims_ratio) else float(v.sims_ratio), chatter=v.chatter,
             force_chatter_frequency_hz=None if not np.isfinite(v.force_chatter_freq) else float(v.force_chatter_freq),
             vibration_rms_um=None if not np.isfinite(v.vibration_rms) else float(v.vibration_rms * 1e6),

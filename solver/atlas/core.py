@@ -143,22 +143,34 @@ def path_mesh(req: AtlasRequest, all_stations: list[Station]):
     return fe.wall_mesh(wall, tuple(boxes))
 
 
-def _rotate(modes: ModalSet, rotation: float) -> ModalSet:
+def rotate_modes(modes: ModalSet, rotation: float) -> ModalSet:
+    """A modal set with its directions turned about z by ``rotation`` [rad] (machine frame to
+    the tool frame of a pass, whose feed is along x)."""
     c, s = math.cos(rotation), math.sin(rotation)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return ModalSet(omega_n=modes.omega_n, zeta=modes.zeta, stiffness=modes.stiffness,
                     direction=np.ascontiguousarray(modes.direction @ R.T))
 
 
-def wire_modes(modes: ModalSet) -> list[spec.Mode]:
-    """Wire modes of a modal set, lowest first, without those of negligible compliance."""
+def significant_modes(modes: ModalSet) -> ModalSet:
+    """The modes of a set whose compliance is not negligible (:data:`MIN_COMPLIANCE_FRACTION`),
+    lowest first (stable order among equal frequencies): the modes :func:`wire_modes` reports."""
     if modes.count == 0:
-        return []
+        return modes
     comp = 1.0 / modes.stiffness
     keep = np.flatnonzero(comp >= MIN_COMPLIANCE_FRACTION * comp.max())
     keep = keep[np.argsort(modes.omega_n[keep], kind="stable")]
+    if np.array_equal(keep, np.arange(modes.count)):
+        return modes
+    return ModalSet(omega_n=modes.omega_n[keep], zeta=modes.zeta[keep], stiffness=modes.stiffness[keep],
+                    direction=np.ascontiguousarray(modes.direction[keep]))
+
+
+def wire_modes(modes: ModalSet) -> list[spec.Mode]:
+    """Wire modes of a modal set, lowest first, without those of negligible compliance."""
+    modes = significant_modes(modes)
     out = []
-    for j in keep:
+    for j in range(modes.count):
         d = modes.direction[j] / np.linalg.norm(modes.direction[j])
         out.append(spec.Mode(frequency_hz=float(modes.omega_n[j] / (2 * np.pi)), damping_ratio=float(modes.zeta[j]),
                              stiffness_n_per_m=float(modes.stiffness[j]), direction=[float(v) for v in d]))
@@ -167,8 +179,14 @@ def wire_modes(modes: ModalSet) -> list[spec.Mode]:
 
 def machine_modes(req: AtlasRequest, station: Station) -> ModalSet:
     """Tool-point modes of the machine at the station's axis positions, machine frame."""
-    m = req.system.machine
     axes_mm = np.asarray(station.position_mm) + np.asarray(req.toolpath.origin_mm)
+    return machine_modes_at(req.system.machine, axes_mm)
+
+
+def machine_modes_at(m, axes_mm) -> ModalSet:
+    """Tool-point modes of a machine (an ``AtlasMachine``: fixed modes, measured positions or a
+    multi-body model) at axis positions ``axes_mm`` (x, y, z) [mm], machine frame."""
+    axes_mm = np.asarray(axes_mm, dtype=float)
     if m.multibody is not None:
         model = m.multibody.to_model()
         positions = {a: float(axes_mm[k]) * 1e-3 for k, a in enumerate("xyz")}
@@ -232,7 +250,7 @@ def solve_atlas(req: AtlasRequest, progress: Progress | None = None) -> AtlasRes
         state = fe.in_process_modes(wall, material, st.removed, contact, mesh=mesh, modes_kept=wp.modes_kept,
                                     rotation=st.rotation)
         wmodes = wire_modes(state.modes)
-        mmodes = wire_modes(_rotate(machine_modes(req, st), st.rotation))
+        mmodes = wire_modes(rotate_modes(machine_modes(req, st), st.rotation))
         lobes = solve_lobes(station_lobe_request(req, st, mmodes, wmodes))
         limit = np.array([np.inf if b.axial_depth_limit_mm is None else b.axial_depth_limit_mm for b in lobes.boundary])
         out.append(AtlasStation(

@@ -234,6 +234,14 @@ class SimulationToolpath(_Model):
                                "earlier ones are removed before the run, the last one is simulated.")
     update_every_revolutions: Annotated[int, Field(ge=1, le=100000)] = Field(
         10, description="Revolutions between updates of the workpiece's modes and cut point [-].")
+    machine: AtlasMachine | None = Field(
+        None, description="The machine along the pass, as in the atlas (machine frame): modes measured "
+        "at axis positions or a multi-body model, evaluated at the tool's axis positions in every "
+        "stretch; its tool-point modes replace system.machine's along the pass. Null: "
+        "system.machine's modes hold over the whole pass.")
+    origin_mm: Point3 = Field(default_factory=lambda: [0.0, 0.0, 0.0],
+                              description="Workpiece origin in the machine frame [mm] (the axis "
+                              "positions of toolpath.machine are the tool centre plus this).")
 
     def simulated(self) -> Pass:
         return self.passes[-1]
@@ -253,6 +261,10 @@ class SimulationPathSegment(_Model):
     removed_volume_mm3: float
     wall_thickness_mm: float = Field(description="Thickness the tool leaves at its x [mm].")
     workpiece_modes: list[spec.Mode] = Field(description="The wall's modes at the contact, tool frame, lowest first.")
+    machine_modes: list[spec.Mode] | None = Field(
+        None, description="With toolpath.machine: the machine's tool-point modes over the stretch, at "
+        "the axis positions of position_mm, tool frame, lowest first (those an atlas station there "
+        "reports, and those the stretch runs on).")
     sims_ratio: float | None = Field(description="Ratio criterion on the stretch's recorded force (after the "
                                      "feed ramp); null when the stretch has fewer than 64 samples.")
     chatter: bool = Field(description="sims_ratio above 0.10.")
@@ -299,6 +311,12 @@ def check_simulation_path(req) -> None:
     if n_seg > MAX_SEGMENTS:
         raise ValueError(f"toolpath.update_every_revolutions: got {tp.update_every_revolutions}, expected at "
                          f"least {-(-req.revolutions // MAX_SEGMENTS)} (at most {MAX_SEGMENTS} updates per run)")
+    if tp.machine is not None:
+        if req.system.machine.frf:
+            raise ValueError("system.machine.frf: expected none with toolpath.machine (the machine's "
+                             "modes along the pass are toolpath.machine's)")
+        tol = _TOL * max(g.length_mm, g.height_mm)
+        check_machine_covers(tp.machine, [(len(tp.passes) - 1, p)], tp.origin_mm, tol, "toolpath.machine.positions")
     t = req.thermal
     if t is not None and t.expansion:
         if t.heat_capacity_j_per_k is not None:
@@ -341,24 +359,30 @@ def check_path(req: AtlasRequest) -> None:
     g = req.system.workpiece.geometry
     tol = _TOL * max(g.length_mm, g.height_mm)
     check_passes(g, req.toolpath.passes, req.system.tool.diameter_mm, req.max_axial_depth_mm)
-    m = req.system.machine
-    if m.positions is not None:
-        axis = m.axis
-        k = "xyz".index(axis)
-        lo, hi = m.positions[0].axes_mm[axis], m.positions[-1].axes_mm[axis]
-        origin = req.toolpath.origin_mm
-        for i, p in enumerate(req.toolpath.passes):
-            pts = [p.from_mm + [p.top_z_mm], p.to_mm + [p.top_z_mm]]
-            for pt in pts:
-                v = pt[k] + origin[k]
-                if v < lo - tol or v > hi + tol:
-                    raise ValueError(f"system.machine.positions: the {axis} positions cover [{lo}, {hi}] mm, "
-                                     f"expected them to cover the path (toolpath.passes[{i}] reaches {axis} = {v:.6g} mm)")
+    check_machine_covers(req.system.machine, list(enumerate(req.toolpath.passes)), req.toolpath.origin_mm, tol,
+                         "system.machine.positions")
     if req.stations is not None:
         n = req.station_count()
         bad = [s for s in req.stations if s >= n]
         if bad or len(set(req.stations)) != len(req.stations) or not req.stations:
             raise ValueError(f"stations: got {req.stations}, expected distinct station numbers below {n}")
+
+
+def check_machine_covers(m: AtlasMachine, passes: list[tuple[int, Pass]], origin_mm: list[float], tol: float,
+                         field: str) -> None:
+    """Raise ValueError naming ``field`` when a machine's measured positions do not cover the
+    axis positions (tool centre plus ``origin_mm``) at both ends of every ``(index, pass)``."""
+    if m.positions is None:
+        return
+    axis = m.axis
+    k = "xyz".index(axis)
+    lo, hi = m.positions[0].axes_mm[axis], m.positions[-1].axes_mm[axis]
+    for i, p in passes:
+        for pt in (p.from_mm + [p.top_z_mm], p.to_mm + [p.top_z_mm]):
+            v = pt[k] + origin_mm[k]
+            if v < lo - tol or v > hi + tol:
+                raise ValueError(f"{field}: the {axis} positions cover [{lo}, {hi}] mm, expected them to "
+                                 f"cover the path (toolpath.passes[{i}] reaches {axis} = {v:.6g} mm)")
 
 
 def check_passes(g: WallGeometry, passes: list[Pass], tool_diameter_mm: float, max_depth_mm: float) -> None:

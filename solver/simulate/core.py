@@ -882,23 +882,65 @@ def assemble_result(grid: TimeGrid, mem: Memory, run: KernelRun, system: Milling
 
 @dataclass(frozen=True)
 class Segment:
-    """A stretch of a run over which the workpiece's modes hold.
+    """A stretch of a run over which the workpiece's and the machine's modes hold.
 
     Parameters
     ----------
     revolutions : int
         Spindle revolutions of the stretch [-].
     workpiece : ModalSet
-        Workpiece modes at the cut point over the stretch (the machine's stay those of the system).
+        Workpiece modes at the cut point over the stretch.
     enter : callable, optional
         Maps the workpiece's modal state at the end of the previous stretch, an array (n_prev, 2)
         of displacements [m] and velocities [m/s], to this stretch's modes (n, 2). None keeps
+        the state as it is (the same modes).
+    machine : ModalSet, optional
+        Machine (tool-side) modes over the stretch; None: the system's.
+    enter_machine : callable, optional
+        As ``enter``, for the machine's modal state (e.g. :func:`carry_tool_state`). None keeps
         the state as it is (the same modes).
     """
 
     revolutions: int
     workpiece: ModalSet
     enter: Callable[[np.ndarray], np.ndarray] | None = None
+    machine: ModalSet | None = None
+    enter_machine: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+def carry_tool_state(old: ModalSet, new: ModalSet, z: np.ndarray) -> np.ndarray:
+    """The modal state on ``new`` modes that keeps the tool point's displacement and velocity.
+
+    The tool point moves by u = D_old^T q and u' = D_old^T q' (D the modes' directions, one row a
+    mode, as the kernel sums them). When the two sets have as many modes, paired by order, the
+    new coordinates are the old ones plus the least change (minimum norm) that restores u and u'
+    through the new directions, q_new = q + pinv(D_new^T) (u - D_new^T q); otherwise the
+    minimum-norm least-squares solution of D_new^T q_new = u. The tool point's motion is kept
+    exactly when it lies in the span of the new directions (any three independent ones), else
+    to its least-squares projection on them; a mode whose direction did not change keeps its
+    coordinate unless a correction is spread over it. The modal energy is not conserved: at the
+    same displacement it changes by the change of the modal stiffness.
+
+    Parameters
+    ----------
+    old, new : ModalSet
+        The modes before and after (tool side, tool frame).
+    z : ndarray, shape (old.count, 2)
+        Displacements [m] and velocities [m/s] of the old modes.
+
+    Returns
+    -------
+    ndarray, shape (new.count, 2)
+    """
+    z = np.asarray(z, dtype=float).reshape(old.count, 2)
+    d_old = np.asarray(old.direction, dtype=float).reshape(old.count, 3)
+    d_new = np.asarray(new.direction, dtype=float).reshape(new.count, 3)
+    if new.count == 0:
+        return np.zeros((0, 2))
+    motion = d_old.T @ z  # (3, 2): displacement and velocity of the tool point
+    start = z.copy() if new.count == old.count else np.zeros((new.count, 2))
+    correction = np.linalg.lstsq(d_new.T, motion - d_new.T @ start, rcond=None)[0]
+    return np.ascontiguousarray(start + correction)
 
 
 @dataclass(frozen=True)
@@ -974,9 +1016,10 @@ def simulate_segments(
     """Simulate a cut whose workpiece modes change from one stretch of revolutions to the next.
 
     One run (one time grid, one surface memory, one record) whose kernel is advanced stretch by
-    stretch: the surface memory (the chip's delay history), the dexel walls, the temperature,
-    the force and the machine's modal state carry over unchanged; the workpiece's modal state
-    is mapped onto the next stretch's modes by its ``enter``. The internal step resolves the
+    stretch: the surface memory (the chip's delay history), the dexel walls, the temperature
+    and the force carry over unchanged; the workpiece's modal state is mapped onto the next
+    stretch's modes by its ``enter``, and the machine's, when a stretch has its own machine
+    modes, by its ``enter_machine`` (unchanged without one). The internal step resolves the
     highest mode of any stretch. With the same modes in every stretch and no ``enter`` the run
     is :func:`simulate_cut`'s to the bit.
 
@@ -984,7 +1027,7 @@ def simulate_segments(
     ----------
     system : MillingSystem
         Tool, law, machine modes and the cut; its workpiece modes are ignored (the stretches
-        carry theirs).
+        carry theirs), its machine modes hold in the stretches without their own.
     segments : list of Segment
         The stretches, in order; the run lasts the sum of their revolutions.
     spindle_speed, depth, sample_rate, surface, axial_slices, steps_per_tooth, ramp_revolutions, sensor, thermal, progress
@@ -1009,21 +1052,27 @@ def simulate_segments(
     _validate(system, spindle_speed, depth, revolutions, sample_rate, surface, axial_slices,
               steps_per_tooth, ramp_revolutions, thermal)
     law = force_law(system, spindle_speed, thermal)
-    parts = [structure(system.machine, seg.workpiece) for seg in segments]
+    machines = [system.machine if seg.machine is None else seg.machine for seg in segments]
+    parts = [structure(m, seg.workpiece) for m, seg in zip(machines, segments)]
     grid = time_grid(system, spindle_speed, depth, revolutions, sample_rate,
                      max(p.highest_freq for p in parts), steps_per_tooth, axial_slices, ramp_revolutions)
     mem = memory(grid, system, parts[0].modes.count, surface)
-    n_machine = system.machine.count
     run = None
     bounds = np.concatenate([[0], np.cumsum([int(seg.revolutions) for seg in segments])])
     for k, (seg, part) in enumerate(zip(segments, parts)):
         if k > 0:
+            n_machine = machines[k - 1].count
+            tool_state = mem.z[:n_machine]
+            if seg.enter_machine is not None:
+                tool_state = np.asarray(seg.enter_machine(np.ascontiguousarray(tool_state)), dtype=float)
+            _check(f"segments[{k}].enter_machine", tool_state.shape, tool_state.shape == (machines[k].count, 2),
+                   f"a state of shape ({machines[k].count}, 2)")
             wp_state = mem.z[n_machine:]
             if seg.enter is not None:
                 wp_state = np.asarray(seg.enter(np.ascontiguousarray(wp_state)), dtype=float)
             _check(f"segments[{k}].enter", wp_state.shape, wp_state.shape == (seg.workpiece.count, 2),
                    f"a state of shape ({seg.workpiece.count}, 2)")
-            mem.z = np.ascontiguousarray(np.concatenate([mem.z[:n_machine], wp_state]))
+            mem.z = np.ascontiguousarray(np.concatenate([tool_state, wp_state]))
         S = grid.steps_per_rev
         if heat is not None:
             edge, offset = heat.state(k)

@@ -7,8 +7,16 @@ one structured mesh (:func:`solver.dynamics.fe_workpiece.solve_state`, as the st
 does), and its modes are reduced at the contact around the tool's position at the middle of the
 stretch. Between stretches the workpiece's vibration is carried onto the new modes by projecting
 its displacement and velocity fields (:func:`~solver.dynamics.fe_workpiece.project_modal_state`);
-the surface memory, the dexel walls, the temperature and the machine's vibration carry over
-unchanged (:func:`solver.simulate.core.simulate_segments`).
+the surface memory, the dexel walls and the temperature carry over unchanged
+(:func:`solver.simulate.core.simulate_segments`).
+
+With a ``toolpath.machine`` (the atlas's machine: modes measured at axis positions or a
+multi-body model) the machine's tool-point modes of a stretch are those at the axis positions of
+the tool's position at its middle (:func:`solver.atlas.core.machine_modes_at`, turned into the
+tool frame and without negligible modes, as an atlas station reports them); between stretches
+whose machine modes differ, the machine's vibration is carried by keeping the tool point's
+displacement and velocity (:func:`~solver.simulate.core.carry_tool_state`). Without one, the
+system's machine modes hold over the whole pass and their vibration carries over unchanged.
 
 The removal front moves in steps: the mesh conforms to the passes and to fronts every half an
 element (:data:`FRONT_SPACING` of the element size) from the pass's start, and a stretch's
@@ -23,13 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..atlas.core import pass_slabs, slab_box, wall_of
+from ..atlas.core import machine_modes_at, pass_slabs, rotate_modes, significant_modes, slab_box, wall_of
 from ..dynamics import fe_thermal as th
 from ..dynamics import fe_workpiece as fe
 from ..kernels.simulate import feed_position
-from ..model import MillingSystem
+from ..model import MillingSystem, ModalSet
 from ..stability.problem import Progress
-from .core import Segment, SegmentedResult, SensorModel, ThermalModel, simulate_segments
+from .core import Segment, SegmentedResult, SensorModel, ThermalModel, carry_tool_state, simulate_segments
 
 #: spacing of the removal fronts, as a fraction of the element size [-]
 FRONT_SPACING = 0.5
@@ -47,6 +55,13 @@ class PathStretch:
     wall_thickness_mm: float
     basis: fe.StateBasis
     contact: fe.Contact
+    machine: ModalSet | None = None
+
+
+def same_modes(a: ModalSet, b: ModalSet) -> bool:
+    """Whether two modal sets are equal to the bit."""
+    return a.count == b.count and all(
+        np.array_equal(getattr(a, f), getattr(b, f)) for f in ("omega_n", "zeta", "stiffness", "direction"))
 
 
 @dataclass(frozen=True)
@@ -156,9 +171,11 @@ def simulate_along_path(
     Parameters
     ----------
     toolpath : solver.atlas.spec.SimulationToolpath
-        The wall, the passes and the update interval (wire units).
+        The wall, the passes, the update interval and optionally the machine along the pass
+        (wire units).
     system : MillingSystem
-        Tool, law, machine modes and the cut (its workpiece is ignored).
+        Tool, law, machine modes and the cut (its workpiece is ignored; its machine modes too
+        when ``toolpath.machine`` is given).
     spindle_speed, depth, revolutions, sample_rate, surface, axial_slices, steps_per_tooth, ramp_revolutions, sensor, thermal, progress
         As for :func:`~solver.simulate.simulate_cut`.
     field_heat : FieldHeat, optional
@@ -217,21 +234,30 @@ def simulate_along_path(
         for j, q in enumerate(passes[:-1]):
             if slabs[j][2] - 1e-9 <= x <= slabs[j][3] + 1e-9:
                 left -= q.radial_depth_mm
+        machine = None
+        if toolpath.machine is not None:
+            axes_mm = np.array([x, y, p.top_z_mm]) + np.asarray(toolpath.origin_mm, dtype=float)
+            machine = significant_modes(rotate_modes(machine_modes_at(toolpath.machine, axes_mm), rotation))
         stretches.append(PathStretch(
             start_revolution=bounds[k], end_revolution=bounds[k + 1], position_mm=(x, y, p.top_z_mm),
             front_mm=front, removed=removed, wall_thickness_mm=left, basis=basis, contact=contact,
+            machine=machine,
         ))
         if progress is not None:
             progress(0.2 * (k + 1) / len(mids))
 
     segments = []
     for k, st in enumerate(stretches):
-        enter = None
+        enter, enter_machine = None, None
         if k > 0:
             old = stretches[k - 1].basis
             enter = (lambda q, old=old, new=st.basis: fe.project_modal_state(old, new, q))
+            was = stretches[k - 1].machine
+            if st.machine is not None and not same_modes(was, st.machine):
+                enter_machine = (lambda q, old=was, new=st.machine: carry_tool_state(old, new, q))
         segments.append(Segment(revolutions=st.end_revolution - st.start_revolution,
-                                workpiece=st.basis.state.modes, enter=enter))
+                                workpiece=st.basis.state.modes, enter=enter, machine=st.machine,
+                                enter_machine=enter_machine))
     heat = None
     if field_heat is not None:
         heat = PathHeat(stretches, solved, wall, material, system.cut.temperature, field_heat, rotation)

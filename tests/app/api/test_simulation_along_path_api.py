@@ -42,4 +42,10 @@ async def test_bad_path_is_422_naming_the_field_and_nothing_is_queued(client):
     body["system"]["workpiece"] = {"modes": []}
     r = await client.post("/v1/simulations", json=body)
     assert r.status_code == 422 and "system.workpiece" in r.text
+    body = json.loads(EXAMPLE.read_text(encoding="utf-8"))
+    modes = body["system"]["machine"]["modes"]
+    body["toolpath"]["machine"] = {"positions": [{"axes_mm": {"x": -10.0}, "modes": modes},
+                                                 {"axes_mm": {"x": 20.0}, "modes": modes}]}
+    r = await client.post("/v1/simulations", json=body)
+    assert r.status_code == 422 and "toolpath.machine.positions" in r.text
     assert (await client.get("/v1/jobs")).json()["total"] == 0

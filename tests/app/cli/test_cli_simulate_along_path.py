@@ -52,3 +52,15 @@ def test_check_refuses_a_simulation_along_a_pass(tmp_path):
     src.write_text(EXAMPLE.read_text(encoding="utf-8"), encoding="utf-8")
     res = CliRunner().invoke(cli, ["check", str(src)])
     assert res.exit_code == 2 and "millstab atlas" in res.output
+
+
+def test_machine_positions_that_miss_the_pass_exit_2_naming_the_field(tmp_path):
+    req = _request()
+    modes = req["system"]["machine"]["modes"]
+    req["toolpath"]["machine"] = {"positions": [{"axes_mm": {"x": 10.0}, "modes": modes},
+                                                {"axes_mm": {"x": 40.0}, "modes": modes}]}
+    src = tmp_path / "bad.json"
+    src.write_text(json.dumps(req), encoding="utf-8")
+    res = CliRunner().invoke(cli, ["simulate", str(src)])
+    assert res.exit_code == 2
+    assert "toolpath.machine.positions" in res.output and "reaches x = 0 mm" in res.output
