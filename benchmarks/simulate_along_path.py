@@ -6,7 +6,9 @@ along its pass, then the same request on a fixed workpiece with the first update
 baseline: one plain ``simulate_cut``). Printed: the time of each (in this process, after a
 warm-up that compiles the kernels and integrates the element shapes), the shares of the
 finite-element states and of the kernel, and the ratio. Also with updates every 10 and 40
-revolutions.
+revolutions. Then the machine following its axes along the pass (``toolpath.machine``): modes
+measured at two positions (the example's, softening from 2834 to 2000 Hz along x), and the
+multi-body machine of ``solver.dynamics.multibody.seed_machine``, against the fixed machine.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/simulate_along_path.py
 """
@@ -80,6 +82,30 @@ def main() -> None:
               f"thermal displacement y {min(disp):.2f}-{max(disp):.2f} um")
     finally:
         fe.solve_state = solve
+    machines(body)
+
+
+def machines(body: dict) -> None:
+    """The example with the machine following its axes, against the fixed machine."""
+    from solver.atlas.spec import MultibodySpec
+    from solver.dynamics.multibody import TOOL_TIP, seed_machine
+
+    modes = body["system"]["machine"]["modes"]
+    measured = {"positions": [{"axes_mm": {"x": -5.0}, "modes": modes},
+                              {"axes_mm": {"x": 35.0}, "modes": [dict(m, frequency_hz=2000.0) for m in modes]}]}
+    multibody = {"multibody": MultibodySpec.from_model(seed_machine(), *TOOL_TIP).model_dump()}
+    _, t_fixed = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(body)))
+    print(f"fixed machine: {t_fixed:6.2f} s")
+    for name, machine in (("measured positions", measured), ("multi-body (seed machine)", multibody)):
+        req = copy.deepcopy(body)
+        req["toolpath"]["machine"] = machine
+        res, t = timed(lambda: solve_simulation(spec.SimulationRequest.model_validate(req)))
+        counts = sorted({len(s.machine_modes) for s in res.path_segments})
+        f0 = [s.machine_modes[0].frequency_hz for s in res.path_segments]
+        chatter_from = next((s.position_mm[0] for s in res.path_segments if s.chatter), None)
+        print(f"machine along the pass, {name}: {t:6.2f} s (ratio {t / t_fixed:.2f}; {counts} machine modes, "
+              f"internal step {res.internal_step_s * 1e6:.2f} us; first machine mode {f0[0]:.0f}-{f0[-1]:.0f} Hz; "
+              f"chatter from x = {chatter_from} mm)")
 
 
 if __name__ == "__main__":

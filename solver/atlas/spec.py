@@ -226,7 +226,8 @@ class Toolpath(_Model):
 class SimulationToolpath(_Model):
     """A time-domain simulation along a pass (the ``toolpath`` of ``millstab.simulate/1``): the
     wall loses material as the tool advances, and its modes at the tool are updated every
-    ``update_every_revolutions``."""
+    ``update_every_revolutions``; with a ``machine``, so are the machine's, at the tool's axis
+    positions."""
 
     workpiece: AtlasWorkpiece = Field(description="The wall before the cut (its modes follow the path; "
                                       "system.workpiece stays null).")

@@ -133,7 +133,8 @@ def test_an_isotropic_machine_turned_between_stretches_is_the_same_machine():
     scale = np.abs(ref).max()
     assert scale > 1e-7  # the tool vibrates
     assert np.allclose(carried.tool_displacement[:, :2], ref, rtol=0, atol=1e-8 * scale)
-    assert np.allclose(carried.force_true, one.result.force_true, rtol=0, atol=1e-8 * np.abs(one.result.force_true).max())
+    force = one.result.force_true
+    assert np.allclose(carried.force_true, force, rtol=0, atol=1e-8 * np.abs(force).max())
     assert np.abs(kept.tool_displacement[:, :2] - ref).max() > 1e-3 * scale
 
 
