@@ -88,23 +88,30 @@ def test_a_multibody_machine_that_no_axis_moves_gives_the_fixed_machine_run_to_t
                               equal_nan=True)
 
 
-def test_each_stretch_runs_on_the_atlas_interpolation_at_its_axis_positions():
+@pytest.mark.parametrize("ends, rotation", [(([0, 0], [30, 0]), 0.0), (([30, 0], [0, 0]), -np.pi)])
+def test_each_stretch_runs_on_the_atlas_interpolation_at_its_axis_positions(ends, rotation):
     # positions measured in the machine frame, the workpiece's origin 100 mm along x: the pass's
     # x = 0..30 mm is machine x = 100..130 mm; the modes soften from 2834 to 2000 Hz and the
-    # first turns from x towards (0.8, 0.6, 0)
-    req = spec.SimulationRequest.model_validate(
-        _request(_measured(-5.0, 35.0, 2834.0, 2000.0, origin_x=100.0), origin_mm=[100.0, 0.0, 0.0]))
+    # first turns from x towards (0.8, 0.6, 0); against the feed (-x) the tool frame is turned
+    # by -pi, as at an atlas station
+    req = _request(_measured(-5.0, 35.0, 2834.0, 2000.0, origin_x=100.0), origin_mm=[100.0, 0.0, 0.0])
+    req["toolpath"]["passes"][0].update(from_mm=ends[0], to_mm=ends[1])
+    req = spec.SimulationRequest.model_validate(req)
     res = solve_simulation(req)
     segs = res.path_segments
     assert len(segs) == 3
     f = []
     for s in segs:
-        expected = wire_modes(interpolate_positions(req.toolpath.machine, s.position_mm[0] + 100.0))
-        assert s.machine_modes == expected
+        at = interpolate_positions(req.toolpath.machine, s.position_mm[0] + 100.0)
+        assert s.machine_modes == wire_modes(rotate_modes(at, rotation))
         f.append(s.machine_modes[0].frequency_hz)
     w = (segs[-1].position_mm[0] + 5.0) / 40.0
     assert f[-1] == pytest.approx((1 - w) * 2834.0 + w * 2000.0, rel=1e-12)
-    assert np.all(np.diff(f) < -20.0)
+    assert np.all(np.sign(ends[1][0] - ends[0][0]) * np.diff(f) < -20.0)
+    # the first mode, (0.8, 0.6, 0)-ward in the machine frame, points back along -x in the tool frame
+    # of the reversed pass
+    first = np.array(segs[-1].machine_modes[0].direction)
+    assert first[1] * first[0] > 0.01 and np.sign(first[0]) == (1.0 if rotation == 0.0 else -1.0)
 
 
 def test_an_isotropic_machine_turned_between_stretches_is_the_same_machine():
