@@ -184,9 +184,12 @@ def temperature_softening(ctx: Context, notes: list[str]) -> tuple[Outcome | Non
             x.append(math.log(c.temperature / ctx.t_ref))
             y.append(math.log(ratio))
         x, y = np.array(x), np.array(y)
-        # the slope about the cuts' own level: a baseline whose coefficients sit off the mean
-        # forces (a profiled calibration) shifts every log ratio alike and must not read as softening
-        xc, yc = x - x.mean(), y - y.mean()
+        # the line through the reference cuts' own level (zero for the calibrated coefficients,
+        # which those cuts fitted; a profiled baseline shifts every log ratio alike, which must not
+        # read as softening); the cuts' mean level where none is at the reference temperature
+        ref = np.abs(x) < 1e-12
+        a = float(np.mean(y[ref])) if ref.any() else float(np.mean(y))
+        xc, yc = (x, y - a) if ref.any() else (x - x.mean(), y - a)
         if x.size < 2 or np.sum(xc**2) <= 0:
             return None
         b = float(np.clip(-np.sum(xc * yc) / np.sum(xc**2), 0.0, 2.0))
