@@ -31,6 +31,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import optimize
 from scipy import signal as sps
 
 from .. import model, spec
@@ -418,7 +419,8 @@ def fit_forces(cases: list[Case], idx: list[int], tool: spec.Tool, edges: bool,
     Xc = X[:, cols]
     w = np.ones(y.size)
     for _ in range(5):  # Huber reweighting: an offset-ridden channel weighs less
-        sol, *_ = np.linalg.lstsq(Xc * w[:, None], y * w, rcond=None)
+        # every coefficient is >= 0 (a negative one is noise, and no cutting law has it)
+        sol = optimize.lsq_linear(Xc * w[:, None], y * w, bounds=(0.0, np.inf)).x
         r = y - Xc @ sol
         s = 1.4826 * float(np.median(np.abs(r))) + 1e-9
         w = np.sqrt(np.minimum(1.0, 1.5 * s / np.maximum(np.abs(r), 1e-12)))

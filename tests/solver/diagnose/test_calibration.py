@@ -49,3 +49,42 @@ def test_a_turned_mode_from_synthetic_frfs():
     assert angles[0][1] == pytest.approx(20.0, abs=1.0)
     # the kept copy is the xx one: turned back by the angle, k cos^2 a is the mode's own stiffness
     assert merged[0]["stiffness_n_per_m"] * math.cos(math.radians(angles[0][1])) ** 2 == pytest.approx(k, rel=0.03)
+
+
+def _force_case(i, depth_mm, feed_mm, mean):
+    from solver import spec
+    from solver.diagnose.features import CutFeatures
+    from solver.diagnose.simulated import Case
+
+    op = spec.Operation(radial_depth_mm=3.0, feed_per_tooth_mm=feed_mm, milling="down", workpiece_temperature_degc=25.0)
+    f = CutFeatures(ratio=0.01, chatter=False, chatter_freq=float("nan"), peak_freq=float("nan"),
+                    mean_force=np.asarray(mean, float), harmonics=np.zeros((2, 8)), noise=np.array([0.1, 0.1]),
+                    revolutions=10)
+    return Case(f"c{i}", i, 3000.0, depth_mm * 1e-3, op, "block", 25.0, 50_000.0, 10_000, f, None, float("nan"))
+
+
+def test_the_force_fit_recovers_exact_coefficients_and_never_returns_a_negative_one():
+    from solver import spec
+    from solver.diagnose.simulated import _design, fit_forces
+
+    tool = spec.Tool(diameter_mm=12.0, flutes=3)
+    plan = [(d, fz) for d in (0.5, 1.0, 1.5) for fz in (0.05, 0.1, 0.15)]
+    K = np.array([800e6, 240e6, 20e3, 12e3])
+
+    def cases(K, noise=0.0, seed=0):
+        rng = np.random.default_rng(seed)
+        out = []
+        for i, (d, fz) in enumerate(plan):
+            c = _force_case(i, d, fz, [0.0, 0.0])
+            mean = _design(c, tool)[:2][:, [0, 1, 3, 4]] @ K + noise * rng.normal(size=2)
+            out.append(_force_case(i, d, fz, mean))
+        return out
+
+    fit = fit_forces(cases(K), list(range(len(plan))), tool, edges=True)
+    np.testing.assert_allclose(fit.K, K, rtol=1e-6)
+    # no edge forces and Kr near zero: noise would drive an unbounded fit below zero
+    K0 = np.array([800e6, 5e6, 0.0, 0.0])
+    for seed in range(5):
+        f = fit_forces(cases(K0, noise=3.0, seed=seed), list(range(len(plan))), tool, edges=True)
+        assert np.all(f.K >= 0.0)
+        assert f.K[0] == pytest.approx(800e6, rel=0.3)
