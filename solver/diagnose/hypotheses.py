@@ -33,6 +33,7 @@ from .simulated import (
     FREQ_SIGMA,
     frequency_residual,
     harmonic_chi2,
+    parabola_vertex,
     Case,
     Scatter,
     Simulator,
@@ -149,16 +150,11 @@ def profile_scalar(ctx: Context, make: Callable[[float], State], x0: float, sd: 
     best = max(xs, key=tried.get)
     j = xs.index(best)
     if 0 < j < len(xs) - 1:
-        (a, fa), (b, fb), (c, fc) = ((x, tried[x]) for x in xs[j - 1: j + 2])
-        den = (a - b) * (a - c) * (b - c)
-        p = (c * (fb - fa) + b * (fa - fc) + a * (fc - fb)) / den
-        q = (c * c * (fa - fb) + b * b * (fc - fa) + a * a * (fb - fc)) / den
-        if p < 0:
-            v = float(np.clip(-q / (2 * p), a, c))
-            if all(abs(v - x) > 0.05 * sd for x in xs):
-                tried[v] = score(v)
-                if tried[v] > tried[best]:
-                    best = v
+        v = parabola_vertex(xs[j - 1: j + 2], [tried[x] for x in xs[j - 1: j + 2]])
+        if v is not None and all(abs(v - x) > 0.05 * sd for x in xs):
+            tried[v] = score(v)
+            if tried[v] > tried[best]:
+                best = v
     return best
 
 

@@ -512,6 +512,16 @@ def force_scatter(cases: list[Case], sims: dict, t_ref: float) -> tuple[Scatter,
     return Scatter(force=max(scale, 0.05), force_rel=0.02), len(ref)
 
 
+def parabola_vertex(x, y) -> float | None:
+    """Abscissa of the maximum of the parabola through three points (x sorted), clipped to
+    [x[0], x[2]]; None where the parabola has no maximum."""
+    (x0, x1, x2), (y0, y1, y2) = x, y
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+    b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+    return float(np.clip(-b / (2 * a), x0, x2)) if a < 0 else None
+
+
 #: steps along the calibration's least-determined direction of (Kt, Kr), in its standard deviations
 NUISANCE_STEPS = (-2.0, -1.0, 1.0, 2.0)
 #: relative step of Kt and Kr for the gradient of the zero-order limits [-]
@@ -630,13 +640,8 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
     best = max(ts, key=lambda t: tried[t][2])
     j = ts.index(best)
     if 0 < j < len(ts) - 1:  # the vertex of the parabola through the best step and its neighbours
-        t0, t1, t2 = ts[j - 1], best, ts[j + 1]
-        y0, y1, y2 = (tried[t][2] for t in (t0, t1, t2))
-        den = (t0 - t1) * (t0 - t2) * (t1 - t2)
-        a = (t2 * (y1 - y0) + t1 * (y0 - y2) + t0 * (y2 - y1)) / den
-        b = (t2 * t2 * (y0 - y1) + t1 * t1 * (y2 - y0) + t0 * t0 * (y1 - y2)) / den
-        if a < 0:
-            tv = float(np.clip(-b / (2 * a), t0, t2))
+        tv = parabola_vertex(ts[j - 1: j + 2], [tried[t][2] for t in ts[j - 1: j + 2]])
+        if tv is not None:
             st = state(tv)
             if st is not None and all(abs(tv - t) > 0.1 for t in ts):
                 sims = sim.run(st, all_idx)

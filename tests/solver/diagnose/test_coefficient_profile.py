@@ -145,3 +145,12 @@ def test_the_limit_gradient_obeys_the_scaling_of_the_zero_order_limit():
     K = np.array([800e6, 240e6])
     assert g is not None and g @ K == pytest.approx(-1.0, abs=0.02)
     assert g[0] < 0  # a larger Kt lowers the limits
+
+
+def test_the_parabola_vertex_is_the_maximum_through_three_points():
+    from solver.diagnose.simulated import parabola_vertex
+
+    f = lambda x: -2.0 * (x - 0.7) ** 2 + 3.0  # noqa: E731
+    assert parabola_vertex([0.0, 1.0, 2.0], [f(0.0), f(1.0), f(2.0)]) == pytest.approx(0.7)
+    assert parabola_vertex([0.0, 1.0, 2.0], [0.0, -1.0, 0.0]) is None  # a minimum
+    assert parabola_vertex([0.0, 1.0, 2.0], [0.0, 1.0, 1.9]) == 2.0  # clipped to the bracket
