@@ -100,6 +100,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=0.5, help="submissions per second")
+    ap.add_argument("--keep-logs", action="store_true",
+                    help="keep the Redis, API and worker logs (kept anyway when a job is lost or doubled)")
     args = ap.parse_args()
     binary = shutil.which("redis-server")
     if binary is None:
@@ -205,10 +207,13 @@ def main() -> None:
                 rec = json.loads(line)
                 if rec.get("event") == "chunk.finished" and rec.get("outcome") in ("succeeded", "unit-done"):
                     finishes[(rec["job_id"], rec["chunk"])] += 1
-    shutil.rmtree(tmp, ignore_errors=True)
     lost = sum(1 for loc in submitted if final.get(loc) != "succeeded")
     dup_chunks = sum(v - 1 for v in finishes.values() if v > 1)
     extra_jobs = total_listed - len(submitted) - len(warm)
+    if lost or dup_chunks or extra_jobs or args.keep_logs:
+        print(f"logs kept in {tmp}")  # the API's and the workers' lines explain a lost or doubled job
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     print(f"load: {args.minutes:g} min at {args.rate:g} jobs/s, mixed lobes/simulate/identify, distributed mode, "
           f"2 workers, Redis with AOF, {os.cpu_count()} cores (shared)")
     print(f"  submitted {len(submitted)}  refused {refused}  succeeded "

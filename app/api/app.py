@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -91,6 +92,9 @@ def create_app(settings: ApiSettings | None = None, service: JobService | None =
 
     @app.exception_handler(ServiceUnavailable)
     async def _unavailable(request: Request, exc: ServiceUnavailable):
+        # the store's or the broker's own error, with its traceback, is the cause of ``exc``
+        log_event(get_logger("api"), "request.unavailable", logging.WARNING,
+                  exc_info=(type(exc), exc, exc.__traceback__), path=request.url.path)
         return problems.problem_response(
             problem(503, "Service unavailable", f"{exc}; nothing was stored, retry later",
                              "/problems/unavailable", instance=request.url.path),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import importlib
 import json
+import logging
 
 import numpy as np
 
@@ -62,6 +63,10 @@ def figures(kind: str, result_text: str, context=None) -> dict | None:
         build = _load(refs[0])
         model = _load(refs[1])
     except (ImportError, AttributeError):
+        # an installation without the chart builders' packages: no chart (404), the reason in the log
+        from worker.logs import get_logger, log_event
+
+        log_event(get_logger("api"), "chart.unavailable", logging.WARNING, exc_info=True, kind=kind)
         return None
     result = model.model_validate_json(result_text)
     out = build(result) if context is None else build(result, context)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import time
 from pathlib import Path
 from typing import Annotated
@@ -14,6 +15,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 
 from solver import spec
 from solver.atlas.spec import AtlasRequest
+from worker.logs import get_logger, log_event
 from worker.store import IdempotencyConflict
 from ..jobs import JobService, job_view
 from .charts import figure_data, figures
@@ -25,6 +27,7 @@ from .settings import ApiSettings
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
 
 router = APIRouter()
+log = get_logger("api")
 
 Owner = Annotated[str, Depends(get_owner)]
 Service = Annotated[JobService, Depends(get_service)]
@@ -159,6 +162,7 @@ def get_chart(job_id: str, owner: Owner, service: Service,
     try:
         figs = figures(job.kind, job.result, context)
     except Exception as exc:  # noqa: BLE001 - a chart builder's failure is a problem, not a dropped connection
+        log_event(log, "chart.failed", logging.ERROR, exc_info=True, job_id=job_id, kind=job.kind, figure=figure)
         raise ApiProblem(500, "Chart failed", f"the {job.kind} chart could not be drawn: {type(exc).__name__}: {exc}",
                          "/problems/chart-failed") from None
     if not figs:
@@ -278,6 +282,7 @@ async def healthz(service: Service, settings: Annotated[ApiSettings, Depends(get
     try:
         sub = await run_in_threadpool(service.submit, "_health", "ping", {})
     except Exception as exc:  # noqa: BLE001 - the broker or the store is down: that is the answer
+        log_event(log, "health.unavailable", logging.WARNING, exc_info=True)
         raise ApiProblem(503, "Service unavailable", f"cannot queue a job: {type(exc).__name__}: {exc}",
                          "/problems/unhealthy")
     job_id = sub.job.id

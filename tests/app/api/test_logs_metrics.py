@@ -94,6 +94,48 @@ async def test_a_bad_request_id_is_replaced_and_a_crash_is_logged_with_its_trace
     assert line["status"] == 500 and line["route"] == "/boom"
 
 
+async def test_errors_answered_as_problems_are_logged_with_their_cause(client, app, log_lines, lobe_request,
+                                                                       monkeypatch):
+    import sqlite3
+
+    from app.api import routes
+
+    # a store that is away: 503 to the client, the store's own error in the log
+    def locked(*args):
+        raise sqlite3.OperationalError("database is locked")
+
+    with monkeypatch.context() as m:
+        m.setattr(app.state.service.store, "put_campaign", locked)
+        r = await client.post("/v1/campaigns", content=_campaign_zip(), headers={"content-type": "application/zip"})
+    assert r.status_code == 503
+    line = next(x for x in log_lines() if x["event"] == "request.unavailable")
+    assert line["level"] == "warning" and line["path"] == "/v1/campaigns" and line["request_id"] == r.headers["x-request-id"]
+    assert "OperationalError: database is locked" in line["traceback"]
+    # a chart builder that fails: 500 problem to the client, its traceback in the log
+    job = await _wait(client, (await client.post("/v1/lobes", json=lobe_request(count=10))).headers["location"])
+
+    def broken(kind, result, context=None):
+        raise ZeroDivisionError("no axis")
+
+    monkeypatch.setattr(routes, "figures", broken)
+    r = await client.get(f"/v1/jobs/{job['id']}/chart")
+    assert r.status_code == 500 and r.json()["type"] == "/problems/chart-failed"
+    line = next(x for x in log_lines() if x["event"] == "chart.failed")
+    assert line["level"] == "error" and line["job_id"] == job["id"] and line["kind"] == "lobes"
+    assert line["exc_type"] == "ZeroDivisionError" and "in broken" in line["traceback"]
+
+
+def _campaign_zip() -> bytes:
+    from pathlib import Path
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(Path(__file__).resolve().parents[2] / "data" / "seed-paper-stability" / "campaign.json",
+                 "campaign.json")
+    return buf.getvalue()
+
+
 async def test_text_format_is_one_readable_line(log_lines):
     buf = io.StringIO()
     configure("text", "INFO", stream=buf)
