@@ -228,7 +228,7 @@ def _run_unit(store: Store, unit: Unit, time_limit_s: float | None, stop: thread
 
 
 #: kinds whose results have a ``provenance`` field (:class:`solver.spec.Provenance`)
-PROVENANCE_KINDS = frozenset({"lobes", "simulate", "identify", "diagnose"})
+PROVENANCE_KINDS = frozenset({"lobes", "atlas", "simulate", "identify", "diagnose"})
 #: kinds that run on a stored campaign: their request is digested with the campaign's content
 CAMPAIGN_KINDS = frozenset({"identify", "diagnose"})
 

@@ -460,6 +460,7 @@ class AtlasResult(_Model):
     spindle_speed_rpm: list[float] = Field(description="The speeds of every station's lobes [rpm].")
     max_axial_depth_mm: float
     elapsed_s: float
+    provenance: spec.Provenance | None = Field(None, description="Set by the web service.")
 
 
 def pass_summaries(stations: list[AtlasStation], speeds: np.ndarray, max_depth_mm: float) -> list[AtlasPassSummary]:

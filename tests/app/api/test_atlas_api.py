@@ -10,7 +10,7 @@ import time
 import pytest
 
 from solver.atlas.core import solve_atlas
-from solver.atlas.spec import AtlasRequest
+from solver.atlas.spec import AtlasRequest, AtlasResult
 
 from _atlas_kit import atlas_request
 
@@ -38,6 +38,10 @@ async def test_atlas_job_is_chunked_by_station_and_merged(client):
     want = json.loads(solve_atlas(AtlasRequest.model_validate(body)).model_dump_json())
     assert [s["lobes"]["boundary"] for s in got["stations"]] == [s["lobes"]["boundary"] for s in want["stations"]]
     assert got["passes"] == want["passes"]
+    prov = got["provenance"]  # like every result of the service: how it was made
+    assert prov["job_id"] == job["id"] and len(prov["workers"]) == 2 and prov["request_sha256"]
+    assert prov["settings"]["max_axial_depth_mm"] == body["max_axial_depth_mm"]
+    assert AtlasResult.model_validate(got).provenance.elapsed_s > 0
     chart = await client.get(f"{r.headers['location']}/chart")
     assert chart.status_code == 200 and chart.json()["data"]
 
