@@ -227,8 +227,9 @@ class EmbeddedWorkers:
                 if w is None or not w.is_alive() or now - since < limit:
                     continue
                 log_event(log, "worker.killed", logging.ERROR, worker=worker_id, job_id=job_id, chunk=idx,
-                          reason="hard time limit", time_limit_s=self.settings.job_time_limit_s)
-                store.fail_job(None, job_id, json.dumps(time_limit_problem(self.settings.job_time_limit_s)))
+                          reason="hard time limit", time_limit_s=self.settings.job_time_limit_s,
+                          hard_time_limit_s=limit)
+                store.fail_job(None, job_id, json.dumps(time_limit_problem(self.settings.job_time_limit_s, limit)))
                 w.kill()
         finally:
             store.close()

@@ -344,10 +344,19 @@ def _resolve_blobs(store: Store, payload):
     return {**payload, "zip_base64": base64.b64encode(blob).decode("ascii")}
 
 
-def time_limit_problem(limit: float) -> dict:
-    """The reason of a job stopped by its chunk time limit (``MILLSTAB_JOB_TIME_LIMIT_S``)."""
-    return problem(504, "Time limit exceeded", f"time limit of {float(limit):g} s exceeded: a chunk of the job ran longer "
-                   "than MILLSTAB_JOB_TIME_LIMIT_S and was stopped", "/problems/time-limit", time_limit_s=limit)
+def time_limit_problem(limit: float, hard_limit: float | None = None) -> dict:
+    """The reason of a job stopped by its chunk time limit (``MILLSTAB_JOB_TIME_LIMIT_S``).
+
+    ``hard_limit`` [s] is given when the chunk did not stop at ``limit`` and its worker process
+    was killed at this later, hard limit; the reason then says so."""
+    detail = (f"time limit of {float(limit):g} s exceeded: a chunk of the job ran longer than "
+              "MILLSTAB_JOB_TIME_LIMIT_S and was stopped")
+    extra = {}
+    if hard_limit is not None:
+        detail += (f"; it did not stop at the limit, so its worker process was killed at the hard time limit "
+                   f"of {float(hard_limit):g} s")
+        extra["hard_time_limit_s"] = float(hard_limit)
+    return problem(504, "Time limit exceeded", detail, "/problems/time-limit", time_limit_s=limit, **extra)
 
 
 def _plain(v):

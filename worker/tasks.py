@@ -90,10 +90,11 @@ def fail_at_hard_limit(job_id: str, idx: int, pid: int | None) -> bool:
     from .execute import time_limit_problem
 
     claimant = f"celery:{socket.gethostname()}:{pid}"
+    hard = float(app.conf.task_time_limit)
     store = open_store(settings)
     try:
         failed = store.fail_job(Unit(job_id, idx, "", "", 0, claimant), job_id,
-                                json.dumps(time_limit_problem(settings.job_time_limit_s)))
+                                json.dumps(time_limit_problem(settings.job_time_limit_s, hard)))
     except TRANSIENT_ERRORS:
         # the store is away: the task comes back, and the job ends by MILLSTAB_MAX_ATTEMPTS
         log_event(log, "chunk.time_limit_unrecorded", logging.ERROR, exc_info=True, job_id=job_id, chunk=idx,
@@ -102,7 +103,8 @@ def fail_at_hard_limit(job_id: str, idx: int, pid: int | None) -> bool:
     finally:
         store.close()
     log_event(log, "worker.killed", logging.ERROR, worker=claimant, job_id=job_id, chunk=idx,
-              reason="hard time limit", time_limit_s=settings.job_time_limit_s, job_failed=failed)
+              reason="hard time limit", time_limit_s=settings.job_time_limit_s, hard_time_limit_s=hard,
+              job_failed=failed)
     return failed
 
 

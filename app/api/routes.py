@@ -225,8 +225,11 @@ def delete_job(job_id: str, owner: Owner, service: Service):
     job = _job_or_404(service, job_id, owner)
     if job.terminal:
         service.store.delete_job(job_id)
+        log_event(log, "job.deleted", job_id=job_id, kind=job.kind, state=job.state)
         return Response(status_code=204)
+    was = job.state
     job = service.store.cancel_job(job_id)
+    log_event(log, "job.cancelled", job_id=job_id, kind=job.kind, previous_state=was, state=job.state)
     return JSONResponse(job_view(job), status_code=202)
 
 

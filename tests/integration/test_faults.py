@@ -51,12 +51,14 @@ def _problem(job) -> dict:
     return json.loads(job.error)
 
 
-def assert_time_limit(job, limit_s: float) -> None:
-    """The job failed with the time-limit problem, whose reason names the limit."""
+def assert_time_limit(job, limit_s: float, hard_s: float) -> None:
+    """The job failed with the time-limit problem, whose reason names the limit and the hard
+    limit at which the runaway's process was killed."""
     err = _problem(job)
     assert job.state == "failed" and err["type"] == "/problems/time-limit", job
     assert err["detail"].startswith(f"time limit of {limit_s:g} s exceeded") and err["time_limit_s"] == limit_s
     assert "MILLSTAB_JOB_TIME_LIMIT_S" in err["detail"]
+    assert f"killed at the hard time limit of {hard_s:g} s" in err["detail"] and err["hard_time_limit_s"] == hard_s
 
 
 def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(cluster, tmp_path):
@@ -70,7 +72,7 @@ def test_embedded_poison_job_fails_after_capped_attempts_and_runaway_is_killed(c
         t0 = time.monotonic()
         spin = service.submit("local", "test_spin", {}).job
         job = _wait_state(service, spin.id, timeout=60)
-        assert_time_limit(job, 1.5)
+        assert_time_limit(job, 1.5, 1.5 + 2)  # the supervisor's grace: 2 s
         assert time.monotonic() - t0 >= 1.5
         # R9: a job that kills its worker: started max_attempts times, then failed with the reason
         crash = service.submit("local", "test_crash", {}).job
@@ -105,7 +107,7 @@ def test_distributed_poison_job_fails_after_capped_attempts_and_runaway_hits_the
         spin = service.submit("k", "test_spin", {}).job
         t0 = time.monotonic()
         job = _wait_state(service, spin.id, timeout=120)
-        assert_time_limit(job, 1.5)
+        assert_time_limit(job, 1.5, 1.5 + 30)
         assert time.monotonic() - t0 >= 1.5 + 30  # the hard limit: 30 s after the soft one
         assert service.store.unit_rows(spin.id)[0]["attempts"] == 1  # not delivered again
         crash = service.submit("k", "test_crash", {}).job

@@ -125,6 +125,21 @@ async def test_errors_answered_as_problems_are_logged_with_their_cause(client, a
     assert line["exc_type"] == "ZeroDivisionError" and "in broken" in line["traceback"]
 
 
+async def test_cancel_and_delete_are_logged_with_the_request_id(app, log_lines, lobe_request):
+    transport = httpx.ASGITransport(app=app, client=("127.0.0.1", 5))  # no workers: the job stays queued
+    async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+        loc = (await c.post("/v1/lobes", json=lobe_request(count=10))).headers["location"]
+        r = await c.delete(loc, headers={"X-Request-ID": "stop-1"})
+        assert r.status_code == 202 and r.json()["state"] == "cancelled"
+        assert (await c.delete(loc, headers={"X-Request-ID": "drop-1"})).status_code == 204
+    job_id = loc.rsplit("/", 1)[1]
+    cancelled = next(x for x in log_lines() if x["event"] == "job.cancelled")
+    assert cancelled["job_id"] == job_id and cancelled["request_id"] == "stop-1" and cancelled["kind"] == "lobes"
+    assert cancelled["previous_state"] == "queued" and cancelled["state"] == "cancelled"
+    deleted = next(x for x in log_lines() if x["event"] == "job.deleted")
+    assert deleted["job_id"] == job_id and deleted["request_id"] == "drop-1" and deleted["state"] == "cancelled"
+
+
 def _campaign_zip() -> bytes:
     from pathlib import Path
     import zipfile
