@@ -32,6 +32,7 @@ SUBMIT_ROUTES = {
     "simulate": "/v1/simulations",
     "identify": "/v1/identifications",
     "diagnose": "/v1/diagnoses",
+    "atlas": "/v1/atlases",
 }
 TERMINAL = ("succeeded", "failed", "cancelled")
 

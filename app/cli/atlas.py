@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from .common import load_request, run_solver, write_json, write_text_atomic
+from .common import emit, load_request, run_solver, write_text_atomic
 
 
 def atlas_command(
@@ -24,7 +24,7 @@ def atlas_command(
     for st in result.stations:
         for warning in st.lobes.warnings:
             typer.echo(f"warning: pass {st.pass_} station {st.index}: {warning}", err=True)
-    write_json(result, out)
+    emit("atlas", result, out)
     if html is not None:
         from ..charts.atlas import atlas_figure
 

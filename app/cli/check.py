@@ -5,12 +5,15 @@ at its speed: ``limit / depth >= min_margin``. The plan is read from a request:
 
 - a simulation request (``millstab.simulate/1``): the one cut it simulates;
 - a lobe request (``millstab.lobes/1``) with ``--axial-depth-mm``: that depth at every speed of
-  the request.
+  the request;
+- an atlas request (``millstab.atlas/1``): every station of its tool path at its pass's planned
+  depth, at ``--spindle-speed-rpm`` or else at the pass's best speed of the atlas (the speed a
+  planner would pick from it).
 
 Each becomes a list of :class:`Station` (a cut and the stability limit found there), the verdict
 of every station is printed, and the command exits 0 when all pass, 1 when one does not, 2 for
-an invalid request. Other plans (the stations of an atlas) plug in by turning their result into
-stations: :func:`gate` and :func:`print_verdicts` do not care where the stations come from.
+an invalid request: :func:`gate` and :func:`print_verdicts` do not care where the stations come
+from.
 """
 
 from __future__ import annotations
@@ -88,6 +91,21 @@ def stations_from_lobes(result: dict, depth_mm: float, searched_mm: float) -> li
                     p["axial_depth_limit_mm"], searched_mm) for p in result["boundary"]]
 
 
+def stations_from_atlas(result: dict, speed_rpm: float | None = None) -> list[Station]:
+    """An atlas result's stations at their pass's planned depth, each at the speed of its lobes
+    nearest ``speed_rpm`` (None: its pass's ``best_speed_rpm``)."""
+    best = {p["pass"]: p["best_speed_rpm"] for p in result["passes"]}
+    out = []
+    for st in result["stations"]:
+        target = best[st["pass"]] if speed_rpm is None else speed_rpm
+        point = min(st["lobes"]["boundary"], key=lambda b: abs(b["spindle_speed_rpm"] - target))
+        x, y = st["position_mm"][:2]
+        out.append(Station(f"pass {st['pass']} station {st['index']} (x {x:g}, y {y:g} mm) at "
+                           f"{point['spindle_speed_rpm']:g} rpm", point["spindle_speed_rpm"],
+                           st["planned_depth_mm"], point["axial_depth_limit_mm"], result["max_axial_depth_mm"]))
+    return out
+
+
 def _lobe_request_for(data: dict, method: str, margin: float) -> dict:
     """The lobe request at the one speed of a simulation request, searched beyond the margin."""
     depth = float(data["axial_depth_mm"])
@@ -115,13 +133,51 @@ def _solve(lobe_request: dict, server: str | None) -> dict:
     return json.loads(run_solver(solve_lobes, req, label="check").model_dump_json())
 
 
+def _is_atlas(data: dict) -> bool:
+    return data.get("format") == "millstab.atlas/1" or (
+        "toolpath" in data and isinstance(data.get("spindle_speed_rpm"), dict))
+
+
+def _atlas_stations(data: dict, path: Path, depth_mm: float | None, speed_rpm: float | None, method: str,
+                    server: str | None) -> list[Station]:
+    from pydantic import ValidationError
+
+    from solver.atlas.spec import AtlasRequest
+
+    if depth_mm is not None:
+        fail("--axial-depth-mm: an atlas request plans the depth of each pass (toolpath.passes[].axial_depth_mm)",
+             EXIT_INVALID)
+    req = dict(data)
+    if method != "auto":
+        req["method"] = method
+    if speed_rpm is not None:  # the planned speed only: the atlas at that one speed
+        req["spindle_speed_rpm"] = {"start": speed_rpm, "stop": speed_rpm, "count": 1}
+    try:
+        atlas = AtlasRequest.model_validate(req)
+    except ValidationError as exc:
+        fail(f"{path} is not a valid AtlasRequest:\n{format_validation_error(exc)}", EXIT_INVALID)
+    if server:
+        result = run_remote(server, "atlas", atlas.model_dump(mode="json"), "check")
+    else:
+        from solver.atlas.core import solve_atlas
+
+        result = json.loads(run_solver(solve_atlas, atlas, label="check").model_dump_json())
+    return stations_from_atlas(result, speed_rpm)
+
+
 def plan_stations(data: dict, path: Path, depth_mm: float | None, method: str, margin: float,
-                  server: str | None) -> list[Station]:
+                  server: str | None, speed_rpm: float | None = None) -> list[Station]:
     """The stations of a request document (see the module docstring)."""
     from pydantic import ValidationError
 
     from solver import spec
 
+    if _is_atlas(data):
+        return _atlas_stations(data, path, depth_mm, speed_rpm, method, server)
+    if speed_rpm is not None:
+        fail("--spindle-speed-rpm: only an atlas request takes the planned speed from the command line; "
+             "a simulation request plans its own (spindle_speed_rpm), a lobe request is checked at each "
+             "of its speeds", EXIT_INVALID)
     if isinstance(data.get("spindle_speed_rpm"), dict):  # a lobe request
         try:
             spec.LobeRequest.model_validate(data)
@@ -167,11 +223,15 @@ def print_verdicts(verdicts: list[Verdict], min_margin: float) -> bool:
 
 def check_command(
     request: Path = typer.Argument(..., metavar="REQUEST.json",
-                                   help="The plan: a simulation request, or a lobe request with --axial-depth-mm."),
+                                   help="The plan: a simulation request, a lobe request with "
+                                        "--axial-depth-mm, or an atlas request."),
     min_margin: float = typer.Option(
         1.0, "--min-margin", help="Least ratio of the stability limit to the planned depth (e.g. 1.2)."),
     axial_depth_mm: Optional[float] = typer.Option(
         None, "--axial-depth-mm", help="Lobe request: the planned depth, checked at each of its speeds [mm]."),
+    spindle_speed_rpm: Optional[float] = typer.Option(
+        None, "--spindle-speed-rpm", help="Atlas request: the planned speed of every pass (default: each "
+        "pass's best speed of the atlas) [rpm]."),
     method: str = typer.Option("auto", "--method", help="Stability method: " + ", ".join(METHODS) + "."),
     out: Optional[Path] = typer.Option(None, "--out", help="Also write the verdicts as JSON here."),
     server: Optional[str] = server_option(),
@@ -182,6 +242,8 @@ def check_command(
         fail(f"--min-margin: got {min_margin}, expected a ratio from 1 to 100", EXIT_INVALID)
     if axial_depth_mm is not None and not (0 < axial_depth_mm <= 1000):
         fail(f"--axial-depth-mm: got {axial_depth_mm}, expected a depth in (0, 1000] mm", EXIT_INVALID)
+    if spindle_speed_rpm is not None and not (0 < spindle_speed_rpm <= 500000):
+        fail(f"--spindle-speed-rpm: got {spindle_speed_rpm}, expected a speed in (0, 500000] rpm", EXIT_INVALID)
     if method not in METHODS:
         fail(f"--method: got {method!r}, expected one of {', '.join(METHODS)}", EXIT_INVALID)
     try:
@@ -191,8 +253,9 @@ def check_command(
     except json.JSONDecodeError as exc:
         fail(f"{request}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})", EXIT_INVALID)
     if not isinstance(data, dict):
-        fail(f"{request}: expected a JSON object (a lobe or simulation request)", EXIT_INVALID)
-    verdicts = gate(plan_stations(data, request, axial_depth_mm, method, min_margin, server), min_margin)
+        fail(f"{request}: expected a JSON object (a lobe, simulation or atlas request)", EXIT_INVALID)
+    stations = plan_stations(data, request, axial_depth_mm, method, min_margin, server, spindle_speed_rpm)
+    verdicts = gate(stations, min_margin)
     ok = print_verdicts(verdicts, min_margin)
     if out is not None:
         doc = {"format": "millstab.check/1", "min_margin": min_margin, "passed": ok,

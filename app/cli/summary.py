@@ -1,6 +1,6 @@
 """One line per result, printed on stderr when ``--out`` sends the JSON to a file: what a user
 reads first (the minimum depth limit and its speed; stable or chatter and its frequency; the
-identified model; the selected effects)."""
+identified model; the selected effects; the best speed of each pass of an atlas)."""
 
 from __future__ import annotations
 
@@ -81,9 +81,20 @@ def diagnosis_summary(report: dict) -> str:
     return f"diagnose: mismatch at {len(report['where'])} places; selected effects: {selected}"
 
 
+def atlas_summary(result: dict) -> str:
+    stations, passes = result["stations"], result["passes"]
+    each = "; ".join(f"pass {p['pass']} best at {p['best_speed_rpm']:.0f} rpm (margin {p['margin']:.2f})"
+                     for p in passes)
+    unstable = [p["pass"] for p in passes if p["margin"] < 1]
+    verdict = (f"no speed keeps pass{'es' if len(unstable) > 1 else ''} {', '.join(map(str, unstable))} stable"
+               if unstable else "every pass has a stable speed")
+    return (f"atlas ({len(stations)} stations, {len(result['spindle_speed_rpm'])} speeds): {each}; {verdict}")
+
+
 SUMMARIES = {
     "lobes": lobes_summary,
     "simulate": simulation_summary,
     "identify": identification_summary,
     "diagnose": diagnosis_summary,
+    "atlas": atlas_summary,
 }

@@ -152,3 +152,15 @@ def test_check_gates_a_planned_cut_on_the_server(server, tmp_path, example, code
     # the same gate computed here, without the service
     local = _run("check", EXAMPLES / example, "--min-margin", "1.2", "--method", "zoa")
     assert local.exit_code == code and local.stdout == r.stdout
+
+
+def test_check_gates_the_stations_of_an_atlas_on_the_server(server, tmp_path):
+    from _atlas_kit import atlas_request
+
+    req = tmp_path / "atlas.json"
+    req.write_text(json.dumps(atlas_request(stations_per_pass=2, count=1)))
+    r = _run("check", req, "--server", server.url, "--min-margin", "1.2", "--spindle-speed-rpm", "12000")
+    assert r.exit_code == 1, r.output  # 40 mm deep passes on the thin wall
+    assert r.stdout.count("FAIL  pass ") == 4
+    local = _run("check", req, "--min-margin", "1.2", "--spindle-speed-rpm", "12000")
+    assert local.exit_code == 1 and local.stdout == r.stdout

@@ -31,6 +31,9 @@ def test_atlas_writes_its_result_and_chart(tmp_path):
     assert [s["pass"] for s in raw["stations"]] == [0, 0, 0, 1, 1, 1]
     result = AtlasResult.model_validate(raw)
     assert len(result.stations[0].lobes.boundary) == 6
+    # with --out, one summary line on stderr: the best speed of each pass
+    best = [f"pass {p.pass_} best at {p.best_speed_rpm:.0f} rpm (margin {p.margin:.2f})" for p in result.passes]
+    assert f"atlas (6 stations, 6 speeds): {'; '.join(best)}" in r.stderr
     page = html.read_text(encoding="utf-8")
     assert "Stability atlas along the tool path" in page and "limit = planned depth" in page
 
