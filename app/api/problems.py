@@ -87,57 +87,6 @@ def json_body(request: Request) -> None:
                          f"application/json (got {ctype})", "/problems/unsupported-media-type")
 
 
-def _numeric_only(schema: dict, defs: dict) -> bool:
-    """Whether a JSON Schema node admits numbers (and null) but no boolean."""
-    schema = defs.get(schema.get("$ref", "").rsplit("/", 1)[-1], schema) if "$ref" in schema else schema
-    branches = schema.get("anyOf") or schema.get("oneOf")
-    if branches:
-        kinds = [_numeric_only(b, defs) or b.get("type") == "null" for b in branches]
-        return all(kinds) and any(_numeric_only(b, defs) for b in branches)
-    return schema.get("type") in ("number", "integer")
-
-
-def booleans_as_numbers(value, schema: dict, defs: dict, path: str = "") -> list[str]:
-    """Paths where ``value`` holds a JSON boolean for a number: pydantic's lax mode reads
-    ``true`` as 1, which the published schema does not allow."""
-    if "$ref" in schema:
-        schema = defs.get(schema["$ref"].rsplit("/", 1)[-1], {})
-    if isinstance(value, bool):
-        return [path or "(request)"] if _numeric_only(schema, defs) else []
-    found: list[str] = []
-    for branch in schema.get("anyOf") or schema.get("oneOf") or []:
-        found += [p for p in booleans_as_numbers(value, branch, defs, path) if p not in found]
-    if isinstance(value, dict):
-        for key, sub in (schema.get("properties") or {}).items():
-            if key in value:
-                found += booleans_as_numbers(value[key], sub, defs, f"{path}.{key}" if path else key)
-    elif isinstance(value, list) and isinstance(schema.get("items"), dict):
-        for i, item in enumerate(value):
-            found += booleans_as_numbers(item, schema["items"], defs, f"{path}.{i}" if path else str(i))
-    return found
-
-
-def json_model_body(model):
-    """Dependency of a JSON route whose body is ``model``: :func:`json_body`, and 422 for a
-    boolean where the model's schema takes a number."""
-    schema = model.model_json_schema()
-    defs = schema.get("$defs", {})
-
-    async def check(request: Request) -> None:
-        json_body(request)
-        try:
-            data = await request.json()
-        except ValueError:
-            return  # malformed JSON: FastAPI's own error names line and column
-        bad = booleans_as_numbers(data, schema, defs)
-        if bad:
-            errors = [{"field": p, "message": "Input should be a number, not a boolean"} for p in bad]
-            raise ApiProblem(422, "Invalid request", "; ".join(f"{e['field']}: {e['message']}" for e in errors),
-                             "/problems/invalid-input", errors=errors)
-
-    return check
-
-
 def _json_problem(error: dict, body, path: str) -> dict:
     """422 for a body that is not valid JSON, naming line and column as a JSON parser does."""
     loc = error.get("loc", ())

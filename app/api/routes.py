@@ -19,7 +19,7 @@ from ..jobs import JobService, job_view
 from .charts import figure_data, figures
 from .deps import get_owner, get_service, get_settings
 from .models import ExampleInfo, Health, JobList, JobStatus
-from .problems import ApiProblem, json_model_body, responses
+from .problems import ApiProblem, json_body, responses
 from .settings import ApiSettings
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
@@ -65,7 +65,7 @@ def submit_response(service: JobService, owner: str, kind: str, body, key: str |
     return JSONResponse(view, status_code=202, headers=headers)
 
 
-@router.post("/v1/lobes", status_code=202, dependencies=[Depends(json_model_body(spec.LobeRequest))],
+@router.post("/v1/lobes", status_code=202, dependencies=[Depends(json_body)],
              response_model=JobStatus, tags=["jobs"],
              summary="Submit a stability lobe job (millstab.lobes/1)",
              responses={**_AUTH, **responses(413, 415, 422)})
@@ -74,7 +74,7 @@ def submit_lobes(body: spec.LobeRequest, owner: Owner, service: Service, idempot
 
 
 @router.post("/v1/simulations", status_code=202,
-             dependencies=[Depends(json_model_body(spec.SimulationRequest))],
+             dependencies=[Depends(json_body)],
              response_model=JobStatus, tags=["jobs"],
              summary="Submit a time-domain simulation job (millstab.simulate/1)",
              responses={**_AUTH, **responses(413, 415, 422)})
@@ -83,9 +83,9 @@ def submit_simulation(body: spec.SimulationRequest, owner: Owner, service: Servi
     return submit_response(service, owner, "simulate", body, idempotency_key)
 
 
-@router.post("/v1/atlases", status_code=202, response_model=JobStatus, tags=["jobs"],
-             summary="Submit a stability atlas job along a tool path (millstab.atlas/1)",
-             responses={**_AUTH, **responses(413, 422)})
+@router.post("/v1/atlases", status_code=202, dependencies=[Depends(json_body)], response_model=JobStatus,
+             tags=["jobs"], summary="Submit a stability atlas job along a tool path (millstab.atlas/1)",
+             responses={**_AUTH, **responses(413, 415, 422)})
 def submit_atlas(body: AtlasRequest, owner: Owner, service: Service, idempotency_key: IdemKey = None):
     return submit_response(service, owner, "atlas", body, idempotency_key)
 

@@ -20,7 +20,8 @@ async def test_malformed_json_names_line_and_column(client):
     assert "line 2, column 16" in body["detail"], body
 
 
-@pytest.mark.parametrize("path", ["/v1/lobes", "/v1/simulations", "/v1/identifications", "/v1/diagnoses"])
+@pytest.mark.parametrize("path", ["/v1/lobes", "/v1/simulations", "/v1/atlases", "/v1/identifications",
+                                  "/v1/diagnoses"])
 async def test_a_body_that_is_not_json_is_415(client, path):
     r = await client.post(path, content=b"spindle speed 8000", headers={"content-type": "text/plain"})
     assert r.status_code == 415, r.text
@@ -85,4 +86,17 @@ async def test_a_boolean_is_not_a_number(client, lobe_request, path, value, fiel
     node[path[-1]] = value
     r = await client.post("/v1/lobes", json=body)
     assert r.status_code == 422, r.text
-    assert [e["field"] for e in r.json()["errors"]] == [field]
+    # what the CLI and the worker report too: the field, the value, what was expected
+    assert r.json()["errors"] == [{"field": field, "message": "Input should be a number, not a boolean",
+                                   "value": value}]
+
+
+async def test_a_boolean_speed_or_depth_of_a_simulation_is_not_a_number(client, lobe_request):
+    body = lobe_request(count=3)
+    sim = {"system": body["system"], "operation": body["operation"], "spindle_speed_rpm": True,
+           "axial_depth_mm": False}
+    r = await client.post("/v1/simulations", json=sim)
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"] == [
+        {"field": "spindle_speed_rpm", "message": "Input should be a number, not a boolean", "value": True},
+        {"field": "axial_depth_mm", "message": "Input should be a number, not a boolean", "value": False}]

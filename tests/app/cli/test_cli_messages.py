@@ -118,6 +118,7 @@ def test_identify_summary_counts_the_predicted_labels():
     ("lobes", ("system", "tool", "flutes"), "system.tool.flutes"),
     ("lobes", ("max_axial_depth_mm",), "max_axial_depth_mm"),
     ("simulate", ("axial_depth_mm",), "axial_depth_mm"),
+    ("simulate", ("spindle_speed_rpm",), "spindle_speed_rpm"),
 ])
 def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path, field):
     req = benchmark_lobe_request(count=3)
@@ -130,5 +131,5 @@ def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path
     node[path[-1]] = True
     r = _run(command, _write(tmp_path, req))
     assert r.exit_code == 2, r.output
-    assert f"{field}: Input should be a number, not a boolean" in r.stderr
+    assert f"{field}: Input should be a number, not a boolean (got true)\n" in r.stderr
     assert r.stdout == ""
