@@ -81,7 +81,14 @@ def solve_simulation(
         thermal=thermal,
         progress=progress,
     )
-    return spec.simulation_result_from(result, list(request.record))
+    return _cut_as_requested(spec.simulation_result_from(result, list(request.record)), request)
+
+
+def _cut_as_requested(result: spec.SimulationResult, request: spec.SimulationRequest) -> spec.SimulationResult:
+    """The result's speed and depth as requested: the round trip through SI would turn 8000 rpm
+    into 7999.999999999999 and 0.9 mm into 0.9000000000000001."""
+    return result.model_copy(update={"spindle_speed_rpm": float(request.spindle_speed_rpm),
+                                     "axial_depth_mm": float(request.axial_depth_mm)})
 
 
 def _lumped_thermal(request: spec.SimulationRequest, converted):
@@ -139,7 +146,7 @@ def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationRe
             vibration_rms_um=None if not np.isfinite(v.vibration_rms) else float(v.vibration_rms * 1e6),
             edge_temperature_degc=None if edge is None else float(edge), thermal_displacement_um=offset,
         ))
-    out = spec.simulation_result_from(sim.run.result, list(request.record))
+    out = _cut_as_requested(spec.simulation_result_from(sim.run.result, list(request.record)), request)
     return out.model_copy(update={"path_segments": segments})
 
 

@@ -1,4 +1,5 @@
-"""The wire entry point of lobe jobs: what it tells the caller about the accuracy of a boundary."""
+"""The wire entry points of lobe and simulation jobs: what they tell the caller about the accuracy of a
+boundary, and the cut named as requested."""
 
 import json
 from pathlib import Path
@@ -48,3 +49,16 @@ def test_resolved_speeds_and_frequency_domain_methods_carry_no_warning():
     assert solve_lobes(_request(20000, 25000, 3)).warnings == []
     assert solve_lobes(_request(1500, 1500, 1, method="zoa")).warnings == []
     assert MIN_STEPS_PER_VIBRATION == 10
+
+
+def test_a_simulation_names_its_cut_as_requested():
+    # through SI and back, 8000 rpm reads 7999.999999999999 and 0.9 mm 0.9000000000000001
+    d = json.loads(EXAMPLE.read_text())
+    req = spec.SimulationRequest.model_validate({
+        "system": d["system"], "operation": d["operation"], "spindle_speed_rpm": 8000,
+        "axial_depth_mm": 0.9, "revolutions": 3})
+    from solver.api import solve_simulation
+
+    result = solve_simulation(req)
+    assert (result.spindle_speed_rpm, result.axial_depth_mm) == (8000.0, 0.9)
+    assert result.tooth_frequency_hz == pytest.approx(8000 / 60 * d["system"]["tool"]["flutes"], rel=1e-12)
