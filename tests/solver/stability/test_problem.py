@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from solver import spec
-from solver.stability import build_problem, resolve_method
+from solver.stability import METHODS, build_problem, compute_lobes, resolve_method
 from solver.errors import InvalidInputError
 
 SYSTEM = {
@@ -50,3 +50,21 @@ def test_auto_method_and_unknown_method():
     assert resolve_method("auto", p) == "sdm"
     with pytest.raises(InvalidInputError, match="zoa, multifrequency, sdm, fdm, krylov, auto"):
         resolve_method("magic", p)
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+@pytest.mark.parametrize(("speeds", "depth", "field"), [
+    ([1000.0, -5.0], 0.01, "omega_spindle"),
+    ([1000.0, float("nan")], 0.01, "omega_spindle"),
+    ([], 0.01, "omega_spindle"),
+    ([1000.0], float("nan"), "max_depth"),
+    ([1000.0], 0.0, "max_depth"),
+])
+def test_every_method_checks_speeds_and_depth_alike(method, speeds, depth, field):
+    # one check of the speeds and the depth, the same for every method, before its own work
+    system = spec.system_to_si(spec.System.model_validate(SYSTEM), spec.Operation.model_validate(OPERATION))
+    with pytest.raises(InvalidInputError) as info:
+        compute_lobes(system, np.array(speeds), depth, method)
+    assert info.value.field == field
+    assert info.value.expected == {"omega_spindle": "a non-empty list of finite speeds > 0 [rad/s]",
+                                   "max_depth": "a finite depth > 0 [m]"}[field]
