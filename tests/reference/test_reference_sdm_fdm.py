@@ -47,7 +47,7 @@ def load(name):
 
 # Tolerances at the agreement achieved (median, 90th percentile of |ours / published - 1|), with
 # a margin of about 1.5x for the floating-point and platform differences of the published runs:
-# - FDM, a/D = 0.05: the same point sampling as the published code, observed 3e-6 / 5e-5
+# - FDM, a/D = 0.05: the same point sampling as the published code, observed 2.7e-6 / 5.1e-5
 #   (largest 3e-4, the reference interpolating |mu| = 1 between its 0.05 mm depth steps);
 # - FDM, a/D = 1: observed 0.8 % / 1.5 %, the published code's coarser entry-angle placement;
 # - SDM, a/D = 0.05: observed 0.8 % / 1.8 %, a different discretization (the zeroth-order SDM
@@ -56,7 +56,7 @@ def load(name):
     "name, method, aD, median_tol, p90_tol",
     [
         ("ref_sdm_1dof_aD0.05.csv", "sdm", 0.05, 0.012, 0.025),
-        ("ref_fdm_1dof_aD0.05.csv", "fdm", 0.05, 1e-5, 2e-4),
+        ("ref_fdm_1dof_aD0.05.csv", "fdm", 0.05, 4e-6, 8e-5),
         ("ref_fdm_1dof_aD1.csv", "fdm", 1.0, 0.012, 0.025),
     ],
 )

@@ -51,16 +51,19 @@ def test_lower_envelope_and_chatter_frequency_match_the_published_code(a_over_d,
     rel = np.abs(got / depth - 1)
     # Both codes solve the same closed form and interpolate linearly along each lobe between
     # frequency samples; they differ only by their frequency grids. Away from the lobe flanks
-    # that is invisible (median 3e-6 here); on the near-vertical flanks, where the speed of a
-    # lobe changes fastest with frequency, our 2000-point grid leaves up to ~0.4 % (the error
-    # falls as 1/points^2: 9 % with 320 points, 0.07 % with 5000).
-    assert np.median(rel) < 1e-4
-    assert np.percentile(rel, 99) < 1e-3
-    assert rel.max() < 1e-2
-    # The chatter frequency of the envelope: same lobe, same frequency, except at the few speeds
-    # where two lobes cross between samples and the envelope jumps from one to the other.
+    # that is invisible; on the near-vertical flanks, where the speed of a lobe changes fastest
+    # with frequency, our 2000-point grid leaves up to ~0.4 % (the error falls as 1/points^2:
+    # 9 % with 320 points, 0.07 % with 5000). Tolerances at the agreement achieved with a margin
+    # of about 1.5x (a/D = 0.05 and 1: median 2.6e-6 and 2.3e-6, 99th percentile 3.9e-4 and
+    # 4.9e-4, largest 1.8e-3 and 3.6e-3).
+    assert np.median(rel) < 4e-6
+    assert np.percentile(rel, 99) < 7.5e-4
+    assert rel.max() < 5.5e-3
+    # The chatter frequency of the envelope: same lobe, same frequency (median 5.6e-5 and
+    # 4.4e-5 Hz apart), except at the few speeds where two lobes cross between samples and the
+    # envelope jumps from one to the other (none of them 0.5 Hz apart here).
     df = np.abs(res.chatter_freq - freq)
-    assert np.median(df) < 1e-3
+    assert np.median(df) < 1e-4
     assert np.mean(df < 0.5) > 0.99
-    # the minimum of the envelope
-    assert np.min(got) == pytest.approx(np.min(depth), rel=1e-4)
+    # the minimum of the envelope (3e-6 and 2.1e-5 apart)
+    assert np.min(got) == pytest.approx(np.min(depth), rel=3.5e-5)
