@@ -27,8 +27,9 @@ def atlas_command(
     emit("atlas", result, out)
     if html is not None:
         from ..charts.atlas import atlas_figure
+        from ..charts.page import figure_page
 
-        write_text_atomic(html, atlas_figure(result).to_html(include_plotlyjs=True, full_html=True))
+        write_text_atomic(html, figure_page("Stability atlas", [atlas_figure(result)]))
 
 
 def register(cli: typer.Typer) -> None:

@@ -36,6 +36,7 @@ def test_atlas_writes_its_result_and_chart(tmp_path):
     assert f"atlas (6 stations, 6 speeds): {'; '.join(best)}" in r.stderr
     page = html.read_text(encoding="utf-8")
     assert "Stability atlas along the tool path" in page and "limit = planned depth" in page
+    assert "<title>Stability atlas - millstab</title>" in page and "<header><h1>millstab</h1>" in page
 
 
 def test_bad_atlas_requests_exit_2_naming_the_field(tmp_path):
