@@ -158,9 +158,9 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
               for v in sorted(final.variant_modes)]
     rows = []
     for i in all_idx:
-        k = cases[i]
+        k, cut = cases[i], c.cuts[cases[i].index]  # speed and depth as the campaign gives them
         rows.append(CutDiagnosis(
-            id=k.id, spindle_speed_rpm=k.rpm, axial_depth_mm=k.depth * 1e3, workpiece=k.variant,
+            id=k.id, spindle_speed_rpm=cut.spindle_speed_rpm, axial_depth_mm=cut.axial_depth_mm, workpiece=k.variant,
             workpiece_temperature_degc=k.temperature, label=k.label,
             chatter_frequency_hz=float(k.chatter_freq) if np.isfinite(k.chatter_freq) else None,
             limit_before_mm=None, limit_after_mm=None,

@@ -288,7 +288,7 @@ def diagnose(
         fit=FitSection(before=_metrics(pred0, arrays, fit0.nll), after=_metrics(pred1, arrays, fit1.nll)),
         model=ModelSection(system=main, operation=c.model.operation),
         models=models,
-        cuts=[_cut_row(o, arrays, i, pred0, pred1, max_depth) for i, o in enumerate(obs)],
+        cuts=[_cut_row(o, c.cuts[o.index], arrays, i, pred0, pred1, max_depth) for i, o in enumerate(obs)],
         boundaries=_boundaries(obs, nominal, current, max_depth, notes),
         method=method, label_margin=margin, notes=notes,
     )
@@ -315,9 +315,10 @@ def _lim(v: float, max_depth: float) -> float | None:
     return None if not np.isfinite(v) or v >= max_depth * (1 - 1e-12) else float(v * 1e3)
 
 
-def _cut_row(o, arrays, i, pred0, pred1, max_depth) -> CutDiagnosis:
+def _cut_row(o, cut, arrays, i, pred0, pred1, max_depth) -> CutDiagnosis:
+    # the cut's speed and depth as the campaign gives them, not through SI and back
     return CutDiagnosis(
-        id=o.id, spindle_speed_rpm=o.rpm, axial_depth_mm=o.depth * 1e3, workpiece=o.variant,
+        id=o.id, spindle_speed_rpm=cut.spindle_speed_rpm, axial_depth_mm=cut.axial_depth_mm, workpiece=o.variant,
         workpiece_temperature_degc=o.operation.workpiece_temperature_degc, label=o.label,
         chatter_frequency_hz=float(arrays.freq[i]) if np.isfinite(arrays.freq[i]) else None,
         limit_before_mm=_lim(pred0.limit[i], max_depth), limit_after_mm=_lim(pred1.limit[i], max_depth),

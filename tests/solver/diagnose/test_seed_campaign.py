@@ -13,9 +13,12 @@ rise from 1.5-2 mm to 2-2.5 mm over most speeds is 4^b = 1.25-1.5, b = 0.16-0.29
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from solver.diagnose import diagnose
+from solver.io import read_campaign
 
 from _diagnose_kit import SEED_CAMPAIGN
 
@@ -52,3 +55,15 @@ def test_seed_campaign_hot_cuts_predicted_better(report):
     assert all(c.limit_after_mm == pytest.approx(c.limit_before_mm) for c in cold)
     assert report.fit.after.label_accuracy > report.fit.before.label_accuracy
     assert report.fit.before.force_nrmse is None  # label-only campaign
+
+
+def test_the_report_names_every_cut_as_the_campaign_does():
+    # 0.9 and 1.3 mm read 0.9000000000000001 and 1.3000000000000003 through SI and back
+    data = read_campaign(SEED_CAMPAIGN)
+    cuts = list(data.campaign.cuts)
+    cuts[0] = cuts[0].model_copy(update={"axial_depth_mm": 0.9})
+    cuts[1] = cuts[1].model_copy(update={"axial_depth_mm": 1.3})
+    data = dataclasses.replace(data, campaign=data.campaign.model_copy(update={"cuts": cuts}))
+    rep = diagnose(data)
+    assert ({c.id: (c.spindle_speed_rpm, c.axial_depth_mm) for c in rep.cuts}
+            == {c.id: (c.spindle_speed_rpm, c.axial_depth_mm) for c in cuts})
