@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import time
 
 #: modules whose ``warm()`` compiles their kernels on tiny inputs
@@ -28,14 +29,29 @@ def warm_all() -> float:
     return time.perf_counter() - t0
 
 
+def kernel_cache_folder(folder):
+    """Where numba keeps the compiled kernels of the modules in ``folder``: under
+    ``NUMBA_CACHE_DIR`` when it is set (in a subfolder numba derives from ``folder``'s path),
+    else in the ``__pycache__`` beside them."""
+    from pathlib import Path
+
+    from numba.core import config
+    from numba.core.caching import _CacheLocator
+
+    folder = Path(os.path.abspath(folder))  # as numba names it: absolute, symbolic links kept
+    if config.CACHE_DIR:
+        return Path(config.CACHE_DIR) / _CacheLocator.get_suitable_cache_subpath(str(folder / "_.py"))
+    return folder / "__pycache__"
+
+
 def uncached_kernels(folder=None) -> list[str]:
     """The modules of ``solver/kernels`` that numba will compile on first use rather than load
     from its on-disk cache.
 
-    numba names a cache index ``<module>.<function>-<first line>.py<XY>.nbi`` in the
-    ``__pycache__`` next to the module (only for kernels called from Python: helpers inlined in
-    other kernels get none). A module needs compiling when it has no index at all, or when a
-    kernel's index names another first line (its source moved).
+    numba names a cache index ``<module>.<function>-<first line>.py<XY>.nbi`` in its cache
+    folder for the module (:func:`kernel_cache_folder`; only for kernels called from Python:
+    helpers inlined in other kernels get none). A module needs compiling when it has no index at
+    all, or when a kernel's index names another first line (its source moved).
 
     Parameters
     ----------
@@ -47,7 +63,7 @@ def uncached_kernels(folder=None) -> list[str]:
     from pathlib import Path
 
     folder = Path(folder or Path(importlib.util.find_spec("solver.kernels").origin).parent)
-    cache = folder / "__pycache__"
+    cache = kernel_cache_folder(folder)
     tag = f"py{sys.version_info[0]}{sys.version_info[1]}"
     out = []
     for path in sorted(folder.glob("*.py")):
