@@ -5,8 +5,9 @@ runs it, and the spec models start such messages with the field they are about
 (``"operation.radial_depth_mm: got 12, expected at most ..."``); the field is moved from the
 message into the path. A value that fails every branch of a union is reported once per branch, at
 locations that name the branch (``literal['x','y','z']``, ``list[float]``, the tag of a tagged
-union): the branch names are dropped and the branches' messages joined. The CLI and the API both
-build their messages here.
+union): the branch names are dropped and the branches' messages joined. An unknown tag of a
+tagged union is reported at the field that holds it, as the choice of the known tags. The CLI and
+the API both build their messages here.
 """
 
 from __future__ import annotations
@@ -46,6 +47,21 @@ def _shown_value(error: dict) -> tuple[bool, Any]:
 _ABSENT = object()
 
 
+def _unknown_tag(error: dict) -> tuple[dict, list[str]]:
+    """A tagged union's unknown tag as a choice at the field that holds it (``geometry.kind:
+    Input should be 't_bar', 'block' or 'mesh'``), without the discriminator's Python name;
+    returns the error and the steps to add to its path."""
+    ctx = error.get("ctx") or {}
+    tags = [t.strip() for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
+    choice = tags[0] if len(tags) == 1 else ", ".join(tags[:-1]) + " or " + tags[-1]
+    got = error.get("input")
+    keys = [k for k, v in got.items() if v == ctx.get("tag")] if isinstance(got, dict) else []
+    error = {**error, "msg": f"Input should be {choice}"}
+    if len(keys) == 1:
+        return {**error, "input": got[keys[0]]}, keys
+    return error, []
+
+
 def _walk(data: Any, steps: list[str]) -> Any:
     """``data[steps[0]][steps[1]]...``, or ``_ABSENT`` where a step is not there (a field left
     to its default, or a message naming several fields, ``a/b``)."""
@@ -77,6 +93,9 @@ def field_errors(errors: list[dict], skip_prefix: tuple[str, ...] = ()) -> list[
             loc = loc[len(skip_prefix):]
         branch = any(_is_branch(step, tags) for step in loc)
         path = [str(step) for step in loc if not _is_branch(step, tags)]
+        if e.get("type") == "union_tag_invalid":
+            e, steps = _unknown_tag(e)
+            path += steps
         message = str(e.get("msg", "")).removeprefix("Value error, ")
         m = _LEADING_FIELD.match(message)
         if m and e.get("type") == "value_error":

@@ -100,3 +100,13 @@ async def test_a_boolean_speed_or_depth_of_a_simulation_is_not_a_number(client, 
     assert r.json()["errors"] == [
         {"field": "spindle_speed_rpm", "message": "Input should be a number, not a boolean", "value": True},
         {"field": "axial_depth_mm", "message": "Input should be a number, not a boolean", "value": False}]
+
+
+async def test_an_unknown_tag_is_a_choice_at_its_field(client, lobe_request):
+    body = lobe_request(count=3)
+    body["system"]["workpiece"] = {"geometry": {"kind": "wall", "length_mm": 120}}
+    r = await client.post("/v1/lobes", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"] == [{"field": "system.workpiece.geometry.kind",
+                                   "message": "Input should be 't_bar', 'block' or 'mesh'", "value": "wall"}]
+    assert "_geometry_kind" not in r.text

@@ -133,3 +133,12 @@ def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path
     assert r.exit_code == 2, r.output
     assert f"{field}: Input should be a number, not a boolean (got true)\n" in r.stderr
     assert r.stdout == ""
+
+
+def test_an_unknown_workpiece_kind_is_named_at_its_field_without_python_names(tmp_path):
+    req = benchmark_lobe_request(count=3)
+    req["system"]["workpiece"] = {"geometry": {"kind": "wall", "length_mm": 120}}
+    r = _run("lobes", _write(tmp_path, req))
+    assert r.exit_code == 2, r.output
+    assert "system.workpiece.geometry.kind: Input should be 't_bar', 'block' or 'mesh' (got \"wall\")\n" in r.stderr
+    assert "_geometry_kind" not in r.stderr and "tag" not in r.stderr
