@@ -29,6 +29,9 @@ def test_diagnose_seed_campaign_writes_report_and_chart(tmp_path):
     html = page.read_text()
     assert html.startswith("<!DOCTYPE html>") and "nominal boundary (before)" in html
     assert "temperature_softening" in html and "<script src=\"http" not in html  # plotly.js embedded
+    # with --out, one summary line on stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("diagnose: mismatch at ")
+    assert r.stderr.strip().splitlines()[-1].endswith(f"selected effects: {', '.join(doc['selected'])} -> {out}")
 
 
 def test_diagnose_zip_to_stdout(tmp_path):

@@ -25,6 +25,12 @@ def test_simulate_writes_a_valid_result_and_page(tmp_path):
     page = html.read_text()
     assert page.startswith("<!DOCTYPE html>") and "Force spectrum" in page and "Machined walls" in page
     assert "<title>Simulation at 17800 rpm" in page and "Verdict: <b>chatter" in page
+    # with --out, one summary line on stderr
+    from app.cli.summary import simulation_summary
+
+    line = simulation_summary(json.loads(out.read_text()))
+    assert line.startswith("simulate at 17800 rpm, 2 mm deep: chatter at ")
+    assert res.stderr.strip().splitlines()[-1] == f"{line} -> {out}"
 
 
 def test_simulate_rejects_bad_input_with_exit_2(tmp_path):
