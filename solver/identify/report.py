@@ -268,6 +268,7 @@ def solve_identification(
     cal_notes = [n for n in cal.notes if not n.startswith("machine:")]
     reports: list[CutReport] = []
     samples: list[MeanForceSample] = []
+    planned: dict[str, tuple[float, float]] = {}
     entries = {cut.id: cut for cut in c.cuts}
     for i, (cid, cc) in enumerate(cal.cuts.items()):
         cut = entries[cid]
@@ -282,6 +283,7 @@ def solve_identification(
             s = _mean_forces(cut, op, f, c.model.system.tool)
             if s is not None:
                 samples.append(s)
+                planned[cut.id] = (op.feed_per_tooth_mm, cut.axial_depth_mm)
         tick(0.3 + 0.5 * (i + 1) / max(len(cal.cuts), 1))
 
     cutting = law_section = None
@@ -298,14 +300,14 @@ def solve_identification(
             reference_temperature_degc=t_ref, temperatures_degc=[float(t) for t in law.temperatures],
         )
         factor = [(s.temperature / t_ref) ** (-law.exponent_b) for s in samples]
-        cutting = _cutting_section(coef, samples, factor, t_ref, edges, edge_test)
+        cutting = _cutting_section(coef, samples, factor, t_ref, edges, edge_test, planned)
         # the temperature law uses the cuts at every temperature
         cal_notes = [n for n in cal_notes if "(the most frequent temperature)" not in n]
     elif cal.coefficients is not None:
         coef = cal.coefficients
         used = [s for s in samples if s.cut_id in set(coef.cut_ids)]
         cutting = _cutting_section(coef, used, [1.0] * len(used), cal.reference_temperature if len(temps) > 1 else None,
-                                   edges, edge_test)
+                                   edges, edge_test, planned)
     elif cal.cuts:
         notes.append("cutting: needs force signals of two or more stable cuts")
     notes.extend(cal_notes)
@@ -444,7 +446,9 @@ _WIRE = {"K_t": ("kt_n_per_mm2", 1e-6), "K_r": ("kr_n_per_mm2", 1e-6), "K_a": ("
          "K_te": ("kte_n_per_mm", 1e-3), "K_re": ("kre_n_per_mm", 1e-3), "K_ae": ("kae_n_per_mm", 1e-3)}
 
 
-def _cutting_section(coef, samples, factor, t_ref, edges: bool, test) -> CuttingSection:
+def _cutting_section(coef, samples, factor, t_ref, edges: bool, test, planned: dict) -> CuttingSection:
+    """The cutting section; ``planned``: cut id -> (feed per tooth, axial depth) as the campaign
+    gives them [mm], for the mean-force rows (through SI and back 0.12 reads 0.12000000000000001)."""
     vals, ints = {}, {}
     for k, name in enumerate(COEFFICIENTS):
         wire, scale = _WIRE[name]
@@ -464,7 +468,7 @@ def _cutting_section(coef, samples, factor, t_ref, edges: bool, test) -> Cutting
     for s, fac in zip(samples, factor):
         pred = mean_force_design(s.flutes, s.axial_depth, s.feed_per_tooth, s.entry, s.exit) @ K * fac
         mf.append(MeanForce(
-            cut=s.cut_id, feed_per_tooth_mm=s.feed_per_tooth * 1e3, axial_depth_mm=s.axial_depth * 1e3,
+            cut=s.cut_id, feed_per_tooth_mm=planned[s.cut_id][0], axial_depth_mm=planned[s.cut_id][1],
             workpiece_temperature_degc=s.temperature,
             fx_n=_opt(s.force[0]), fy_n=_opt(s.force[1]), fz_n=_opt(s.force[2]),
             fitted_fx_n=float(pred[0]), fitted_fy_n=float(pred[1]), fitted_fz_n=float(pred[2]),

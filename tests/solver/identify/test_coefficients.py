@@ -97,3 +97,14 @@ def test_pipeline_from_recorded_signals_with_drift_and_transients():
         assert abs(getattr(c, name) - mid) < 1e-9 * max(1.0, abs(mid))
         assert abs(mid - true) < 2 * half, name
     assert rep.temperature_law is None
+
+
+def test_the_mean_force_rows_name_each_cut_as_the_campaign_does():
+    # through SI and back, 0.12 mm reads 0.12000000000000001 and 1.3 mm 1.3000000000000003
+    modes = ModalSet(2 * np.pi * np.array([2834.0]), np.array([0.03]), np.array([1e7]), np.eye(3)[:1])
+    plan = [(1.3, 0.12), (1.3, 0.05), (0.9, 0.12), (0.9, 0.2)]
+    cuts = tuple(SyntheticCut(f"s{i}", 16200, depth, feed) for i, (depth, feed) in enumerate(plan))
+    truth = SyntheticTruth(modes=modes, coefficients=K, cuts=cuts, frf_pairs=(("x", "x"),), revolutions=20)
+    rep = solve_identification(make_campaign(truth))
+    rows = {m.cut: (m.axial_depth_mm, m.feed_per_tooth_mm) for m in rep.cutting.mean_forces}
+    assert rows == {f"s{i}": p for i, p in enumerate(plan)}
