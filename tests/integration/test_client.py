@@ -164,3 +164,20 @@ def test_check_gates_the_stations_of_an_atlas_on_the_server(server, tmp_path):
     assert r.stdout.count("FAIL  pass ") == 4
     local = _run("check", req, "--min-margin", "1.2", "--spindle-speed-rpm", "12000")
     assert local.exit_code == 1 and local.stdout == r.stdout
+
+
+
+def test_cli_atlas_on_the_server_writes_what_a_local_run_writes(server, tmp_path):
+    from _atlas_kit import atlas_request
+
+    req = tmp_path / "atlas.json"
+    req.write_text(json.dumps(atlas_request(stations_per_pass=2, count=2)))
+    remote, local = tmp_path / "remote.json", tmp_path / "local.json"
+    r = _run("atlas", req, "--server", server.url, "--out", remote)
+    assert r.exit_code == 0, r.output
+    assert _run("atlas", req, "--out", local).exit_code == 0
+    a, b = json.loads(remote.read_text()), json.loads(local.read_text())
+    assert a["format"] == "millstab.atlas-result/1" and a["spindle_speed_rpm"] == b["spindle_speed_rpm"]
+    assert [p["axial_depth_limit_mm"] for s in a["stations"] for p in s["lobes"]["boundary"]] == pytest.approx(
+        [p["axial_depth_limit_mm"] for s in b["stations"] for p in s["lobes"]["boundary"]], rel=1e-9)
+    assert r.stderr.strip().splitlines()[-1].startswith("atlas (4 stations, 2 speeds): pass 0 best at ")
