@@ -118,6 +118,7 @@ def test_identify_summary_counts_the_predicted_labels():
     ("lobes", ("system", "tool", "flutes"), "system.tool.flutes"),
     ("lobes", ("max_axial_depth_mm",), "max_axial_depth_mm"),
     ("simulate", ("axial_depth_mm",), "axial_depth_mm"),
+    ("simulate", ("spindle_speed_rpm",), "spindle_speed_rpm"),
 ])
 def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path, field):
     req = benchmark_lobe_request(count=3)
@@ -130,5 +131,14 @@ def test_a_boolean_for_a_number_exits_2_naming_the_field(tmp_path, command, path
     node[path[-1]] = True
     r = _run(command, _write(tmp_path, req))
     assert r.exit_code == 2, r.output
-    assert f"{field}: Input should be a number, not a boolean" in r.stderr
+    assert f"{field}: Input should be a number, not a boolean (got true)\n" in r.stderr
     assert r.stdout == ""
+
+
+def test_an_unknown_workpiece_kind_is_named_at_its_field_without_python_names(tmp_path):
+    req = benchmark_lobe_request(count=3)
+    req["system"]["workpiece"] = {"geometry": {"kind": "wall", "length_mm": 120}}
+    r = _run("lobes", _write(tmp_path, req))
+    assert r.exit_code == 2, r.output
+    assert "system.workpiece.geometry.kind: Input should be 't_bar', 'block' or 'mesh' (got \"wall\")\n" in r.stderr
+    assert "_geometry_kind" not in r.stderr and "tag" not in r.stderr
