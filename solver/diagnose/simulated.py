@@ -48,6 +48,11 @@ log = logging.getLogger(__name__)
 
 #: simulated time before the recorded window: the cut's entry ramp and the decay of its transient [s]
 WARMUP_S = 0.15
+#: and at least this many tooth periods: a recording is the end of a long cut, and a regenerative
+#: transient grows or dies out per tooth period, so at low speeds 0.15 s is too short for a
+#: marginal cut to show what it will do (at 1070 rpm and two flutes, 12 tooth periods: the entry's
+#: transient of a stiff mode still dominates a workpiece mode's growing chatter) [-]
+WARMUP_TEETH = 40
 #: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
 ANTI_ALIAS = 0.4
 #: soft label: P(chatter) = logistic(ln(ratio_sim / threshold) / LABEL_SCALE); the ratio of a cut
@@ -157,7 +162,8 @@ def simulate_task(task: Task) -> CutFeatures | None:
         op = spec.Operation.model_validate(task.operation)
         si = assemble_system(spec.system_to_si(system, op))
         record = task.samples / task.sample_rate
-        revs = max(2, math.ceil((record + WARMUP_S) * task.rpm / 60.0))
+        warmup = max(WARMUP_S, WARMUP_TEETH * 60.0 / (task.rpm * task.flutes))
+        revs = max(2, math.ceil((record + warmup) * task.rpm / 60.0))
         res = simulate_cut(si, task.rpm * 2 * math.pi / 60.0, task.depth, revolutions=revs,
                            sample_rate=task.sample_rate, surface="angular")
     except (InvalidInputError, ValueError) as exc:
