@@ -66,6 +66,11 @@ FREQ_SIGMA = 0.02
 #: chatter: which of them is the largest peak hops between two recordings of one cut, the deeper
 #: the cut the more [-]
 COMB_ORDERS = 2
+#: or members within this fraction of the frequency, whichever are more: at low speeds the comb's
+#: teeth are dense (36 Hz apart at 1070 rpm and two flutes), and the largest peak of a developed
+#: chatter, the tool leaving the cut, wanders over a band as wide as two teeth span at high
+#: speeds (+-1 kHz of 4 kHz at 15000 rpm) [-]
+COMB_SPAN = 0.15
 #: relative model error of a harmonic amplitude [-]
 HARMONIC_FLOOR = 0.1
 #: cap of each term, in standard deviations (a robust likelihood: one cut's outlier costs at most this)
@@ -261,12 +266,17 @@ class Scatter:
 def frequency_residual(recorded: float, simulated: float, tooth_freq: float) -> float:
     """Relative residual of a recorded chatter frequency against a simulated one [-]: the distance
     to the nearest member of the simulation's chatter comb f + k f_tooth, |k| <= :data:`COMB_ORDERS`
-    (regenerative chatter shows as that comb, and its largest member is the one read), over the
-    recorded frequency; inf where the simulation has no peak."""
+    or within :data:`COMB_SPAN` of the recorded frequency (regenerative chatter shows as that comb,
+    and its largest member is the one read), over the recorded frequency; inf where the
+    simulation has no peak."""
     if not (np.isfinite(recorded) and np.isfinite(simulated)):
         return math.inf
     d = recorded - simulated
-    k = max(-COMB_ORDERS, min(COMB_ORDERS, round(d / tooth_freq))) if tooth_freq > 0 else 0
+    if tooth_freq > 0:
+        orders = max(COMB_ORDERS, math.floor(COMB_SPAN * recorded / tooth_freq))
+        k = max(-orders, min(orders, round(d / tooth_freq)))
+    else:
+        k = 0
     return abs(d - k * tooth_freq) / recorded
 
 

@@ -72,11 +72,11 @@ def test_a_neighbouring_member_of_the_chatter_comb_is_the_same_chatter():
     # largest member is the one read, which hops between recordings of one cut
     rec = _features(0.4, peak=4400.0)
     same = cut_loglik(_case(rec), _features(0.4, peak=4400.0), SCATTER, FLUTES)
-    for k in (-2, -1, 1, 2):
+    for k in (-3, -2, -1, 1, 2, 3):  # three teeth: 15 % of 4400 Hz
         hop = cut_loglik(_case(rec), _features(0.4, peak=4400.0 + k * 200.0), SCATTER, FLUTES)
         assert hop == pytest.approx(same)
-    # three teeth away is measured from the comb's last member; half a tooth off the comb is off it
-    far = cut_loglik(_case(rec), _features(0.4, peak=4400.0 + 3 * 200.0), SCATTER, FLUTES)
+    # four teeth away is measured from the comb's last member; half a tooth off the comb is off it
+    far = cut_loglik(_case(rec), _features(0.4, peak=4400.0 + 4 * 200.0), SCATTER, FLUTES)
     off = cut_loglik(_case(rec), _features(0.4, peak=4500.0), SCATTER, FLUTES)
     assert far == pytest.approx(same - 0.5 * ((200.0 / 4400.0) / 0.02) ** 2)
     assert off == pytest.approx(same - 0.5 * ((100.0 / 4400.0) / 0.02) ** 2)
@@ -91,4 +91,7 @@ def test_the_frequency_residual_is_the_distance_to_the_nearest_comb_member():
     assert frequency_residual(1000.0, 1000.0, 100.0) == 0.0
     assert frequency_residual(1000.0, 810.0, 100.0) == pytest.approx(10.0 / 1000.0)
     assert frequency_residual(1000.0, 600.0, 100.0) == pytest.approx(200.0 / 1000.0)  # |k| <= 2
+    # a dense comb (low speed): members within 15 % of the frequency count, not one beyond
+    assert frequency_residual(5000.0, 4300.0, 35.0) == pytest.approx(0.0, abs=1e-12)  # 20 teeth, 14 %
+    assert frequency_residual(5000.0, 4000.0, 35.0) == pytest.approx((1000.0 - 21 * 35.0) / 5000.0)
     assert frequency_residual(1000.0, float("nan"), 100.0) == math.inf
