@@ -400,8 +400,9 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
                 refine: Callable[[dict, int], list[tuple[State, dict]]] | None = None,
                 rounds: int = 2) -> Outcome | None:
     """Fit by simulating the steering cuts for every candidate; the best is then simulated on every
-    cut it may change; the held-out log-likelihood picks, per fold, the best candidate without
-    the fold's steering cuts."""
+    cut it may change; the held-out log-likelihood picks, for each steering cut left out, the best
+    candidate on the others (leave-one-out: every candidate has been simulated on every steering
+    cut, so it costs no simulation, and a few decisive cuts are never left out together)."""
     if not states or not steer:
         return None
     mats = [ctx.evaluate(st, steer)[steer] for st, _ in states]
@@ -420,7 +421,7 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
     labels = ctx.labels(ctx.sims0)
     labels.update(ctx.labels(ctx.sim.run(st, affected)))
     pos = {i: j for j, i in enumerate(steer)}
-    for test in folds(len(ctx.cases), steer):
+    for test in ([i] for i in steer):
         train = [pos[i] for i in steer if i not in test]
         b = int(np.argmax(M[:, train].sum(axis=1))) if train else best
         for i in test:
@@ -541,15 +542,22 @@ def hopf_ratio(chatter_hz: float, tooth_hz: float, zeta: float) -> float:
     return float((-zeta + math.copysign(math.sqrt(zeta**2 + c**2), c)) / c)
 
 
+def ladder(ctx: Context, i: int) -> list[int]:
+    """The labelled cuts on the depth ladder of cut ``i``: same workpiece, speed, temperature,
+    feed, radial depth and direction of milling."""
+    c = ctx.cases[i]
+    op = c.operation
+    return [j for j, k in enumerate(ctx.cases)
+            if k.variant == c.variant and k.rpm == c.rpm and k.temperature == c.temperature and k.label
+            and (k.operation.feed_per_tooth_mm, k.operation.radial_depth_mm, k.operation.milling)
+            == (op.feed_per_tooth_mm, op.radial_depth_mm, op.milling)]
+
+
 def ladder_limit(ctx: Context, i: int) -> float:
     """Limit depth [m] on the depth ladder of chatter cut ``i``: midway between its deepest stable
     and shallowest chatter cut (the chatter depth when no stable cut lies below)."""
     c = ctx.cases[i]
-    op = c.operation
-    same = [j for j, k in enumerate(ctx.cases)
-            if k.variant == c.variant and k.rpm == c.rpm and k.temperature == c.temperature and k.label
-            and (k.operation.feed_per_tooth_mm, k.operation.radial_depth_mm, k.operation.milling)
-            == (op.feed_per_tooth_mm, op.radial_depth_mm, op.milling)]
+    same = ladder(ctx, i)
     stable = [ctx.cases[j].depth for j in same if ctx.cases[j].label == "stable" and ctx.cases[j].depth < c.depth]
     chatter = [ctx.cases[j].depth for j in same if ctx.cases[j].label == "chatter"]
     top = min(chatter) if chatter else c.depth
@@ -630,17 +638,20 @@ def workpiece_modes(ctx: Context, notes: list[str]) -> list[Outcome]:
             starts = mode_starts(ctx, i) if i is not None else []
             log.info("workpiece-mode starts", extra={"workpiece": v, "seed_hz": fn, "starts": [
                 (round(f, 1), float(f"{k:.3g}"), z, d) for f, k, z, d in starts]})
-            o = _workpiece_search(ctx, v, idx, kind, fn, kref, starts)
+            o = _workpiece_search(ctx, v, idx, kind, fn, kref, starts, i)
             if o is not None:
                 out.append(o)
     return out
 
 
 def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float, kref: float,
-                      starts: list[tuple[float, float, float, str]] = ()) -> Outcome | None:
+                      starts: list[tuple[float, float, float, str]] = (), seed_cut: int | None = None
+                      ) -> Outcome | None:
     """Fit a mode on the cuts of workpiece ``v`` from a frequency seed ``fn`` [Hz]: from the
-    physical ``starts`` (see :func:`mode_starts`) where a chatter cut gives them, else from a grid
-    of stiffnesses at ``fn``, then refined on the simulated steering cuts."""
+    physical ``starts`` (see :func:`mode_starts`) where a chatter cut ``seed_cut`` gives them, else
+    from a grid of stiffnesses at ``fn``, then refined on the simulated steering cuts. The seed
+    cut's whole depth ladder steers too: its deeper cuts, which chatter on the machine, bound how
+    strong the mode may be."""
     def mode(f, k, z, d, v=v):
         st = ctx.base.copy()
         st.variant_modes[v] = [{"frequency_hz": float(f), "stiffness_n_per_m": float(k),
@@ -659,6 +670,8 @@ def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float
     for _, i in sorted(chi, reverse=True)[:2]:
         if i not in steer:
             steer.append(i)
+    if seed_cut is not None:
+        steer += [i for i in ladder(ctx, seed_cut) if i not in steer]
     if starts:
         states = [mode(f, k, z, d) for f, k, z, d in starts]
     else:
