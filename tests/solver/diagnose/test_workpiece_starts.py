@@ -107,3 +107,22 @@ def test_mode_starts_recover_a_single_mode_from_its_chatter_cut_and_ladder():
     # natural frequency, which the recorded phase does not give
     assert {d for _, _, _, d in starts} == {"y"}
     assert all(f < fc for f, _, _, _ in starts)
+
+
+def test_the_ladder_of_a_cut_is_its_workpiece_speed_temperature_and_cut():
+    from solver.diagnose.hypotheses import ladder
+
+    op = SimpleNamespace(radial_depth_mm=6.0, feed_per_tooth_mm=0.1, milling="down")
+    other_feed = SimpleNamespace(radial_depth_mm=6.0, feed_per_tooth_mm=0.05, milling="down")
+
+    def case(variant, rpm, depth, label, temperature=25.0, operation=op):
+        return SimpleNamespace(variant=variant, rpm=rpm, temperature=temperature, operation=operation,
+                               depth=depth, label=label)
+
+    cases = [case("bar", 1070.0, 0.5e-3, "stable"), case("bar", 1070.0, 1e-3, "chatter"),
+             case("bar", 1070.0, 1.5e-3, "chatter"), case("block", 1070.0, 1e-3, "chatter"),
+             case("bar", 15240.0, 1e-3, "chatter"), case("bar", 1070.0, 1e-3, "chatter", temperature=100.0),
+             case("bar", 1070.0, 1e-3, "stable", operation=other_feed), case("bar", 1070.0, 2e-3, None)]
+    ctx = SimpleNamespace(cases=cases)
+    assert ladder(ctx, 1) == [0, 1, 2]
+    assert ladder(ctx, 3) == [3]
