@@ -48,6 +48,11 @@ log = logging.getLogger(__name__)
 
 #: simulated time before the recorded window: the cut's entry ramp and the decay of its transient [s]
 WARMUP_S = 0.15
+#: and at least this many tooth periods: a recording is the end of a long cut, and a regenerative
+#: transient grows or dies out per tooth period, so at low speeds 0.15 s is too short for a
+#: marginal cut to show what it will do (at 1070 rpm and two flutes, 12 tooth periods: the entry's
+#: transient of a stiff mode still dominates a workpiece mode's growing chatter) [-]
+WARMUP_TEETH = 40
 #: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
 ANTI_ALIAS = 0.4
 #: soft label: P(chatter) = logistic(ln(ratio_sim / threshold) / LABEL_SCALE); the ratio of a cut
@@ -61,6 +66,11 @@ FREQ_SIGMA = 0.02
 #: chatter: which of them is the largest peak hops between two recordings of one cut, the deeper
 #: the cut the more [-]
 COMB_ORDERS = 2
+#: or members within this fraction of the frequency, whichever are more: at low speeds the comb's
+#: teeth are dense (36 Hz apart at 1070 rpm and two flutes), and the largest peak of a developed
+#: chatter, the tool leaving the cut, wanders over a band as wide as two teeth span at high
+#: speeds (+-1 kHz of 4 kHz at 15000 rpm) [-]
+COMB_SPAN = 0.15
 #: relative model error of a harmonic amplitude [-]
 HARMONIC_FLOOR = 0.1
 #: cap of each term, in standard deviations (a robust likelihood: one cut's outlier costs at most this)
@@ -157,7 +167,8 @@ def simulate_task(task: Task) -> CutFeatures | None:
         op = spec.Operation.model_validate(task.operation)
         si = assemble_system(spec.system_to_si(system, op))
         record = task.samples / task.sample_rate
-        revs = max(2, math.ceil((record + WARMUP_S) * task.rpm / 60.0))
+        warmup = max(WARMUP_S, WARMUP_TEETH * 60.0 / (task.rpm * task.flutes))
+        revs = max(2, math.ceil((record + warmup) * task.rpm / 60.0))
         res = simulate_cut(si, task.rpm * 2 * math.pi / 60.0, task.depth, revolutions=revs,
                            sample_rate=task.sample_rate, surface="angular")
     except (InvalidInputError, ValueError) as exc:
@@ -255,12 +266,17 @@ class Scatter:
 def frequency_residual(recorded: float, simulated: float, tooth_freq: float) -> float:
     """Relative residual of a recorded chatter frequency against a simulated one [-]: the distance
     to the nearest member of the simulation's chatter comb f + k f_tooth, |k| <= :data:`COMB_ORDERS`
-    (regenerative chatter shows as that comb, and its largest member is the one read), over the
-    recorded frequency; inf where the simulation has no peak."""
+    or within :data:`COMB_SPAN` of the recorded frequency (regenerative chatter shows as that comb,
+    and its largest member is the one read), over the recorded frequency; inf where the
+    simulation has no peak."""
     if not (np.isfinite(recorded) and np.isfinite(simulated)):
         return math.inf
     d = recorded - simulated
-    k = max(-COMB_ORDERS, min(COMB_ORDERS, round(d / tooth_freq))) if tooth_freq > 0 else 0
+    if tooth_freq > 0:
+        orders = max(COMB_ORDERS, math.floor(COMB_SPAN * recorded / tooth_freq))
+        k = max(-orders, min(orders, round(d / tooth_freq)))
+    else:
+        k = 0
     return abs(d - k * tooth_freq) / recorded
 
 
