@@ -46,7 +46,8 @@ class Health(BaseModel):
 
 class ExampleInfo(BaseModel):
     name: str
-    kind: Literal["lobes", "simulate"]
+    kind: Literal["lobes", "simulate", "atlas"] = Field(description="The job the example is a request of "
+                                                        "(its submit route: /v1/lobes, /v1/simulations, /v1/atlases).")
     url: str
 
 

@@ -251,29 +251,33 @@ def get_schema(name: str):
     return JSONResponse(models[name].model_json_schema())
 
 
-def _examples() -> dict[str, Path]:
+#: an example's name prefix -> the kind of job it is a request of
+EXAMPLE_KINDS = {"lobes_": "lobes", "simulate_": "simulate", "atlas_": "atlas"}
+
+
+def _examples() -> dict[str, tuple[Path, str]]:
     out = {}
     for p in sorted(EXAMPLES_DIR.glob("*.json")):
-        if p.stem.startswith(("lobes_", "simulate_")):
-            out[p.stem] = p
+        kind = next((k for prefix, k in EXAMPLE_KINDS.items() if p.stem.startswith(prefix)), None)
+        if kind is not None:
+            out[p.stem] = (p, kind)
     return out
 
 
 @router.get("/v1/examples", tags=["examples"], summary="Example requests shipped with millstab",
             response_model=list[ExampleInfo])
 def list_examples():
-    return [{"name": n, "kind": "lobes" if n.startswith("lobes_") else "simulate", "url": f"/v1/examples/{n}"}
-            for n in _examples()]
+    return [{"name": n, "kind": kind, "url": f"/v1/examples/{n}"} for n, (_, kind) in _examples().items()]
 
 
 @router.get("/v1/examples/{name}", tags=["examples"], summary="One example request",
             responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}},
                        **responses(404)})
 def get_example(name: str):
-    path = _examples().get(name)
-    if path is None:
+    found = _examples().get(name)
+    if found is None:
         raise ApiProblem(404, "Not found", f"no example {name!r}", "/problems/example-not-found")
-    return Response(path.read_text(encoding="utf-8"), media_type="application/json")
+    return Response(found[0].read_text(encoding="utf-8"), media_type="application/json")
 
 
 # -------------------------------------------------------------------------------------- health

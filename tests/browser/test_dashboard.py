@@ -246,3 +246,55 @@ def test_lobe_chart_names_the_grey_lobes_once_and_marks_speeds_without_limit(pag
         return {legendLeft: l.left, legendTop: l.top, legendBottom: l.bottom, titleRight: t.right, titleTop: t.top};
     }""")
     assert box["legendLeft"] >= box["titleRight"] or box["legendBottom"] <= box["titleTop"], box
+
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "app" / "examples"
+
+
+def test_every_example_is_offered(page):
+    page.wait_for_function("document.querySelectorAll('#example option').length > 1")  # filled after 'ready'
+    offered = page.evaluate("Array.from(document.querySelectorAll('#example option')).filter(o => o.value)"
+                            ".map(o => o.textContent)")
+    assert offered == sorted(p.stem for p in EXAMPLES.glob("*.json"))
+
+
+def test_atlas_example_runs_and_its_chart_is_plotted_as_the_api_computes_it(page, server):
+    page.select_option("#example", label="atlas_wall")
+    page.wait_for_function("document.getElementById('kind').value === 'atlas'")
+    # the lobe settings and the stations are editable; the radial depth is each pass's own
+    assert page.input_value('[data-path="spindle_speed_rpm.count"]') == "80"
+    assert page.input_value('[data-path="toolpath.stations_per_pass"]') == "9"
+    assert not page.is_visible('[data-path="operation.radial_depth_mm"]')
+    assert not page.is_visible('[data-path="revolutions"]')
+    # a smaller atlas of the same wall, so that it runs in a browser test's time
+    page.fill('[data-path="toolpath.stations_per_pass"]', "3")
+    page.fill('[data-path="spindle_speed_rpm.count"]', "12")
+    page.click("#run")
+    page.wait_for_function("['done', 'error', 'invalid', 'failed'].includes(window.millstab.state)", timeout=240000)
+    assert page.evaluate("window.millstab.state") == "done", page.inner_text("#status") + page.inner_text("#errors")
+    job_id = page.evaluate("window.millstab.jobId")
+    assert httpx.get(f"{server.url}/v1/jobs/{job_id}").json()["kind"] == "atlas"
+    result = httpx.get(f"{server.url}/v1/jobs/{job_id}/result").json()
+    assert result["format"] == "millstab.atlas-result/1" and len(result["stations"]) == 2 * 3
+    assert page.evaluate("window.millstab.chartNames") == ["atlas"]
+    # the heat map: the limit of every station at every speed, as the result has it
+    heat = page.evaluate("(() => { const t = document.getElementById('chart').data.find(t => t.type === 'heatmap');"
+                         " return {x: Array.from(t.x), z: Array.from(t.z, (r) => Array.from(r))}; })()")
+    assert heat["x"] == result["spindle_speed_rpm"] and len(heat["x"]) == 12
+    want = [[result["max_axial_depth_mm"] if p["axial_depth_limit_mm"] is None else p["axial_depth_limit_mm"]
+             for p in s["lobes"]["boundary"]] for s in result["stations"]]
+    assert heat["z"] == want
+    assert page.is_visible("#chart .main-svg") and page.get_attribute("#download", "hidden") is None
+    assert page.evaluate("document.getElementById('progress').value") == 1
+
+
+def test_invalid_atlas_field_shows_its_message_next_to_it(page):
+    page.select_option("#example", label="atlas_wall")
+    page.wait_for_function("document.getElementById('kind').value === 'atlas'")
+    page.fill('[data-path="toolpath.stations_per_pass"]', "1")
+    page.click("#run")
+    page.wait_for_function("window.millstab.state === 'invalid'", timeout=20000)
+    field = page.locator('.field:has([data-path="toolpath.stations_per_pass"])')
+    assert "invalid" in field.get_attribute("class")
+    assert "greater than or equal to 2" in field.locator(".msg").inner_text()
+    assert page.locator(".field.invalid").count() == 1

@@ -13,6 +13,8 @@ const DEFAULT_LOBES = {
   max_axial_depth_mm: 10.0,
   method: "zoa",
 };
+// the route each kind of request is submitted to
+const SUBMIT_URLS = { lobes: "/v1/lobes", simulate: "/v1/simulations", atlas: "/v1/atlases" };
 const state = { doc: structuredClone(DEFAULT_LOBES), kind: "lobes" };
 window.millstab = { state: "idle", result: null, figure: null, figures: [], jobId: null, campaignId: null,
                     outputTab: null };
@@ -59,7 +61,13 @@ function setPath(obj, path, value) {
 
 function inputs() { return Array.from(document.querySelectorAll("#form [data-path]")); }
 
-function visible(el) { return !el.closest(state.kind === "lobes" ? ".only-simulate" : ".only-lobes"); }
+// Form parts marked data-kinds="lobes atlas" belong to those kinds of request only.
+function forKind(el, kind) { return el.dataset.kinds.split(" ").includes(kind); }
+
+function visible(el) {
+  const part = el.closest("[data-kinds]");
+  return !part || forKind(part, state.kind);
+}
 
 function fillForm() {
   for (const el of inputs()) {
@@ -73,8 +81,7 @@ function fillForm() {
 function setKind(kind) {
   state.kind = kind;
   $("#kind").value = kind;
-  document.querySelectorAll(".only-lobes").forEach((e) => e.classList.toggle("hidden", kind !== "lobes"));
-  document.querySelectorAll(".only-simulate").forEach((e) => e.classList.toggle("hidden", kind !== "simulate"));
+  document.querySelectorAll("#form [data-kinds]").forEach((e) => e.classList.toggle("hidden", !forKind(e, kind)));
   fillForm();
 }
 
@@ -112,7 +119,8 @@ function loadDoc(doc, kind) {
   state.doc = doc;
   $("#progress").value = 0;  // a new request: the bar of the last job no longer applies
   $("#status").textContent = "";
-  if (!kind) kind = typeof doc.spindle_speed_rpm === "number" || "axial_depth_mm" in doc ? "simulate" : "lobes";
+  if (!kind) kind = typeof doc.spindle_speed_rpm === "number" || "axial_depth_mm" in doc ? "simulate"
+    : "toolpath" in doc ? "atlas" : "lobes";
   clearMessages();
   setKind(kind);
 }
@@ -188,13 +196,14 @@ async function follow(jobUrl, progressEl = $("#progress"), statusEl = $("#status
 }
 
 function fallbackFigure(kind, result) {
-  if (kind === "lobes") {
-    const b = result.boundary;
-    return {
-      data: [{ type: "scatter", mode: "lines", name: "boundary", x: b.map((p) => p.spindle_speed_rpm),
-               y: b.map((p) => p.axial_depth_limit_mm) }],
-      layout: { xaxis: { title: { text: "spindle speed [rpm]" } }, yaxis: { title: { text: "axial depth limit [mm]" } } },
-    };
+  const boundary = (b, name) => ({ type: "scatter", mode: "lines", name, x: b.map((p) => p.spindle_speed_rpm),
+                                   y: b.map((p) => p.axial_depth_limit_mm) });
+  const lobeLayout = { xaxis: { title: { text: "spindle speed [rpm]" } },
+                       yaxis: { title: { text: "axial depth limit [mm]" } } };
+  if (kind === "lobes") return { data: [boundary(result.boundary, "boundary")], layout: lobeLayout };
+  if (kind === "atlas") {
+    return { data: result.stations.map((s) => boundary(s.lobes.boundary, `pass ${s.pass} station ${s.index}`)),
+             layout: lobeLayout };
   }
   const sig = result.signals || {};
   const data = Object.keys(sig).map((name) => ({
@@ -368,9 +377,8 @@ async function run() {
   $("#progress").value = 0;
   clearOutput();
   try {
-    const url = state.kind === "lobes" ? "/v1/lobes" : "/v1/simulations";
-    const r = await fetch(url, { method: "POST", headers: headers({ "Content-Type": "application/json" }),
-                                 body: JSON.stringify(state.doc) });
+    const r = await fetch(SUBMIT_URLS[state.kind], {
+      method: "POST", headers: headers({ "Content-Type": "application/json" }), body: JSON.stringify(state.doc) });
     if (r.status !== 202) {
       showProblem(await r.json());
       window.millstab.state = "invalid";
