@@ -113,15 +113,10 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                          f"against {other.delta_bic:.1f}); cut {cases[k].id} "
                          f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) tells them "
                          "apart most, a repeat or a deeper cut there would decide")
-        weak = [o for o in ranked if o.delta_bic < 0 and o.cv_gain is not None and o.cv_gain > 0 and o not in ok]
-        if choice is None and weak:
-            # evidence that points one way but stays below the rule: said, not selected
-            o = weak[0]
-            k = int(np.argmax(o.ll - ll0))
-            notes.append(f"evidence too thin: {o.effect} ({o.seed}) improves the cuts (BIC {o.delta_bic:.1f}, "
-                         f"held-out gain {o.cv_gain:.3f}) but not beyond {-BIC_EVIDENCE:g}; cut {cases[k].id} "
-                         f"({cases[k].rpm:g} rpm, {cases[k].depth * 1e3:g} mm, {cases[k].variant}) carries most "
-                         "of it, a repeat there and cuts between its ladder neighbours would decide")
+        if choice is None:
+            note = undecided_note(ranked, ll0, cases)
+            if note is not None:
+                notes.append(note)
         final = choice.state if choice is not None else base
         if choice is None:
             held_labels = H.Context.labels(sims0)
@@ -180,6 +175,30 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                        after=metrics(sims1, ll1, held_labels)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
         boundaries=[], method="time-domain", untested=untested, notes=notes)
+
+
+def undecided_note(ranked: list, ll0: np.ndarray, cases: list) -> str | None:
+    """What the notes say when no effect is selected but one points a way (``ranked`` by delta
+    BIC): improving the cuts with a positive held-out gain but short of the BIC's bar, "evidence
+    too thin"; past the bar but without a positive held-out gain (a cut or two carry it, and a fit
+    without them does not find it), "not confirmed"; each naming the cut that carries most of it.
+    None when nothing points a way."""
+    weak = [o for o in ranked if -BIC_EVIDENCE <= o.delta_bic < 0 and o.cv_gain is not None and o.cv_gain > 0]
+    unconfirmed = [o for o in ranked if o.delta_bic < -BIC_EVIDENCE and o.cv_gain is not None and o.cv_gain <= 0]
+    if weak:
+        o = weak[0]
+        head = (f"evidence too thin: {o.effect} ({o.seed}) improves the cuts (BIC {o.delta_bic:.1f}, "
+                f"held-out gain {o.cv_gain:.3f}) but not beyond {-BIC_EVIDENCE:g}")
+    elif unconfirmed:
+        o = unconfirmed[0]
+        head = (f"not confirmed: {o.effect} ({o.seed}) lowers the BIC by {-o.delta_bic:.1f} but does not "
+                f"predict held-out cuts (gain {o.cv_gain:.3f})")
+    else:
+        return None
+    k = int(np.argmax(np.asarray(o.ll) - ll0))
+    c = cases[k]
+    return (f"{head}; cut {c.id} ({c.rpm:g} rpm, {c.depth * 1e3:g} mm, {c.variant}) carries most of it, "
+            "a repeat there and cuts between its ladder neighbours would decide")
 
 
 def _peak(sim) -> float | None:
