@@ -37,7 +37,8 @@ def atlas_figure(result: AtlasResult) -> go.Figure:
     fig = make_subplots(rows=1, cols=2, column_widths=[0.78, 0.22], shared_yaxes=True, horizontal_spacing=0.03,
                         subplot_titles=("Stability limit [mm]", "Lowest workpiece mode [Hz]"))
     fig.add_trace(go.Heatmap(
-        x=speeds, y=path, z=limit, colorscale="Viridis", colorbar=dict(title="limit [mm]", x=0.74),
+        x=speeds, y=path, z=limit, colorscale="Viridis",
+        colorbar=dict(title="limit [mm]", x=1.02, xanchor="left"),  # right of both panels
         customdata=np.array(labels)[:, None].repeat(speeds.size, axis=1),
         hovertemplate="%{x:.0f} rpm<br>%{customdata}<br>limit %{z:.3g} mm<extra></extra>", name="limit",
     ), row=1, col=1)
