@@ -421,12 +421,11 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
     labels = ctx.labels(ctx.sims0)
     labels.update(ctx.labels(ctx.sim.run(st, affected)))
     pos = {i: j for j, i in enumerate(steer)}
-    for test in ([i] for i in steer):
-        train = [pos[i] for i in steer if i not in test]
+    for i in steer:
+        train = [pos[j] for j in steer if j != i]
         b = int(np.argmax(M[:, train].sum(axis=1))) if train else best
-        for i in test:
-            cv[i] = M[b, pos[i]]
-        labels.update(ctx.labels(ctx.sim.run(states[b][0], test)))
+        cv[i] = M[b, pos[i]]
+        labels.update(ctx.labels(ctx.sim.run(states[b][0], [i])))
     out = Outcome(effect, params, st, n_params, ll, seed)
     out.cv_ll = cv
     out.cv_labels = labels
