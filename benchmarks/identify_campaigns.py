@@ -6,7 +6,9 @@ zip alone; the truth file is read only here, afterwards, to score:
 
 - label accuracy per spindle speed: the recomputed label of each cut against the label the shop
   gave (the truth file's per-cut ``label``, the same as the campaign's recorded one);
-- K_t and K_r with their 95 % intervals against the truth model's coefficients (at the
+- K_t and K_r with their 95 % intervals (the amplifier's offset and drift removed from the
+  recordings where the teeth leave a gap, :mod:`solver.identify.baseline`; and, as a baseline,
+  with the offsets kept) against the truth model's coefficients (at the
   calibration's reference temperature when the truth has a temperature law), whether the
   interval holds the truth, and its half-width in percent;
 - the edge-term decision against the truth's edge coefficients, and K_t, K_r with edge terms
@@ -31,6 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from solver.identify.baseline import remove_baselines  # noqa: E402
 from solver.identify.calibrate import calibrate_campaign  # noqa: E402
 from solver.io import read_campaign  # noqa: E402
 
@@ -69,6 +72,8 @@ def run(folder: Path) -> int:
         data = read_campaign(z)
         t_read = time.perf_counter() - t0
         t0 = time.perf_counter()
+        raw, notes = data, []
+        data = remove_baselines(raw, notes)
         cal = calibrate_campaign(data)
         t_cal = time.perf_counter() - t0
 
@@ -96,6 +101,15 @@ def run(folder: Path) -> int:
                 held += int(inside)
                 print(f"  {name} {v:7.1f} N/mm2  95 % [{lo:7.1f}, {hi:7.1f}] (+-{50 * (hi - lo) / v:4.1f} %)  "
                       f"truth {true:7.1f}  {'holds' if inside else 'MISSES'}  error {100 * (v / true - 1):+5.1f} %")
+            kept = calibrate_campaign(raw).coefficients
+            if kept is not None:
+                for k, name, true in ((0, "Kt", kt_t), (1, "Kr", kr_t)):
+                    v = kept.values[k] * 1e-6
+                    lo, hi = kept.intervals[k] * 1e-6
+                    print(f"    baseline, amplifier offsets kept: {name} {v:7.1f} [{lo:7.1f}, {hi:7.1f}] "
+                          f"(+-{50 * (hi - lo) / v:5.1f} %) error {100 * (v / true - 1):+5.1f} %  "
+                          f"{'holds' if lo <= true <= hi else 'MISSES'}")
+            print(f"  {notes[0] if notes else 'force baselines: no recordings'}")
             forced = calibrate_campaign(data, edges=True).coefficients
             for k, name, true in ((0, "Kt", kt_t), (1, "Kr", kr_t)):
                 v = forced.values[k] * 1e-6

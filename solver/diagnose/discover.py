@@ -10,6 +10,7 @@ from typing import Callable
 import numpy as np
 
 from .. import spec
+from ..identify.baseline import remove_baselines
 from ..io.campaign import CampaignData
 from . import hypotheses as H
 from .simulated import (
@@ -43,8 +44,9 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         UntestedEffect, VariantModel
 
     tick = progress or (lambda f: None)
-    c = data.campaign
     notes: list[str] = []
+    data = remove_baselines(data, notes)
+    c = data.campaign
     cases, spindle_forced = observe_cases(data, notes)
     t_nom = c.model.operation.workpiece_temperature_degc
     temps = sorted({k.temperature for k in cases})

@@ -478,6 +478,7 @@ def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, 
         samples.append(MeanForceSample(
             cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3,
             feed_per_tooth=geo.feed_per_tooth, entry=entry, exit=exit_, temperature=t_ref, force=force,
+            spindle_speed=float(cut.spindle_speed_rpm),
         ))
     try:
         coef = fit_cutting_coefficients_tested(samples, alpha=alpha, edges=edges)

@@ -35,6 +35,15 @@ from scipy.optimize import least_squares
 
 from ..errors import InvalidInputError
 
+#: fewest spindle speeds for intervals clustered by speed (:func:`cluster_covariance`)
+MIN_CLUSTERS = 3
+
+#: relative accuracy (one standard deviation) of the linear force law for the mean force of a
+#: stable cut, common to all cuts alike: what no number of cuts averages away. A mean force
+#: from another simulator's discretisation, or a real cut's size and speed effects, departs from
+#: the law by a few tenths of a percent to a percent; the coefficients' 95 % intervals carry it
+LAW_RELATIVE_ERROR = 0.01
+
 #: names of the six coefficients, in the order of every coefficient vector here
 COEFFICIENTS = ("K_t", "K_r", "K_a", "K_te", "K_re", "K_ae")
 
@@ -57,6 +66,9 @@ class MeanForceSample:
         Workpiece temperature [degC].
     force : ndarray, shape (3,)
         Mean Fx, Fy, Fz on the workpiece [N]; NaN where the channel was not recorded.
+    spindle_speed : float
+        [rpm]; NaN where unknown. Cuts at one speed share a cluster in the intervals
+        (:func:`cluster_covariance`).
     """
 
     cut_id: str
@@ -67,6 +79,7 @@ class MeanForceSample:
     exit: float
     temperature: float
     force: np.ndarray
+    spindle_speed: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -274,6 +287,59 @@ def _assemble(samples: list[MeanForceSample], factor: np.ndarray | None = None):
                 rows.append(D[q])
                 ys.append(s.force[q])
     return np.array(rows).reshape(-1, 6), np.array(ys)
+
+
+def _row_clusters(samples: list[MeanForceSample]) -> np.ndarray | None:
+    """Cluster of every row of :func:`_assemble`: the cut's spindle speed; None where a speed is
+    unknown or the cuts hold fewer than :data:`MIN_CLUSTERS` speeds."""
+    speeds = np.array([s.spindle_speed for s in samples], dtype=float)
+    if not np.all(np.isfinite(speeds)) or np.unique(np.round(speeds, 6)).size < MIN_CLUSTERS:
+        return None
+    _, key = np.unique(np.round(speeds, 6), return_inverse=True)
+    return np.array([key[i] for i, s in enumerate(samples) for q in range(3) if np.isfinite(s.force[q])])
+
+
+def cluster_covariance(J: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> tuple[np.ndarray, int]:
+    """Cluster-robust (sandwich) covariance of least-squares parameters and its degrees of freedom.
+
+    Parameters
+    ----------
+    J : ndarray, shape (n, p)
+        Weighted design (Jacobian) of the residuals.
+    r : ndarray, shape (n,)
+        Weighted residuals.
+    clusters : ndarray of int, shape (n,)
+        Cluster of each row.
+
+    Returns
+    -------
+    ndarray, shape (p, p)
+        (J'J)^-1 [sum_g J_g' r_g r_g' J_g] (J'J)^-1 G / (G - 1).
+    int
+        G - 1, the degrees of freedom of its Student-t intervals.
+
+    Notes
+    -----
+    The cutting law's coefficients vary with cutting speed (and a mean force deviates from the
+    linear law alike at one speed), so the residuals of cuts at one speed are correlated and the
+    i.i.d. covariance understates the uncertainty. The sandwich with cuts clustered by spindle
+    speed (Liang & Zeger 1986; Cameron & Miller 2015, small-sample factor G/(G-1), t with G-1
+    degrees of freedom) holds whatever the correlation within a speed.
+    """
+    bread = np.linalg.pinv(J.T @ J)
+    groups = np.unique(clusters)
+    meat = np.zeros((J.shape[1], J.shape[1]))
+    for g in groups:
+        u = J[clusters == g].T @ r[clusters == g]
+        meat += np.outer(u, u)
+    G = groups.size
+    return bread @ meat @ bread * G / max(G - 1, 1), max(G - 1, 1)
+
+
+def with_law_error(values: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """95 % half-widths ``half`` of coefficients ``values`` widened by :data:`LAW_RELATIVE_ERROR`
+    (in quadrature)."""
+    return np.sqrt(half**2 + (stats.norm.ppf(0.975) * LAW_RELATIVE_ERROR * np.abs(values)) ** 2)
 
 
 def _check(samples: list[MeanForceSample], edges: bool = True) -> np.ndarray:
@@ -509,8 +575,18 @@ def fit_cutting_coefficients_tested(
         # the weights carry the per-channel variance; the factor corrects for its estimate
         phi = max(float(w @ r**2) / dof, 1.0)
         c = np.linalg.pinv((A / sc).T @ (A / sc)) / np.outer(sc, sc) * phi
-        cov[np.ix_(cols, cols)] = c
         half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(c), 0.0))
+        groups = _row_clusters(samples)
+        if groups is not None:
+            cc, g_dof = cluster_covariance(A / sc, r * np.sqrt(w), groups)
+            half_c = stats.t.ppf(0.975, g_dof) * np.sqrt(np.maximum(np.diag(cc / np.outer(sc, sc)), 0.0))
+            # the wider of the two (the sandwich of a few clusters can come out narrow by chance);
+            # the covariance keeps its correlations, its variances widened alike
+            grow = np.where(half > 0, np.maximum(half_c, half) / np.where(half > 0, half, 1.0), 1.0)
+            c = c * np.outer(grow, grow)
+            half = half * grow
+        half = with_law_error(theta, half)
+        cov[np.ix_(cols, cols)] = c
         intervals[cols, 0] = theta - half
         intervals[cols, 1] = theta + half
     noise = np.where(has, scale, np.nan)
@@ -574,9 +650,14 @@ def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: f
     dof = max(J.shape[0] - J.shape[1], 1)
     s2 = float(sol.fun @ sol.fun) / dof
     cov = np.linalg.pinv(J.T @ J) * s2
-    half_b = float(stats.t.ppf(0.975, dof) * np.sqrt(max(cov[0, 0], 0.0)))
+    half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    groups = _row_clusters(samples)
+    if groups is not None:
+        cc, g_dof = cluster_covariance(J, sol.fun, groups)
+        half = np.maximum(half, stats.t.ppf(0.975, g_dof) * np.sqrt(np.maximum(np.diag(cc), 0.0)))
+    half_b = float(half[0])
     # the intervals of K_std from the joint fit (they include the uncertainty of b)
-    half_k = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov)[1:], 0.0)) * sc
+    half_k = with_law_error(coef.values[cols], half[1:] * sc)
     intervals = np.full((6, 2), np.nan)
     intervals[cols, 0] = coef.values[cols] - half_k
     intervals[cols, 1] = coef.values[cols] + half_k

@@ -23,6 +23,7 @@ from ..errors import InvalidInputError
 from ..io.campaign import CampaignData, read_campaign
 from ..io.models import Campaign
 from ..dynamics.modal_fit import fit_modes
+from .baseline import remove_baselines
 from .calibrate import calibrate_campaign
 from .classify import agreement
 from .joints import JointsSection, identify_campaign_joints
@@ -214,8 +215,9 @@ def solve_identification(
     IdentificationReport
     """
     data = campaign if isinstance(campaign, CampaignData) else read_campaign(campaign)
-    c = data.campaign
     notes: list[str] = []
+    data = remove_baselines(data, notes)
+    c = data.campaign
     tick = progress or (lambda f: None)
     tick(0.0)
 
@@ -439,6 +441,7 @@ def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool) -> MeanForc
         cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3, feed_per_tooth=geo.feed_per_tooth,
         entry=entry, exit=exit_, temperature=op.workpiece_temperature_degc,
         force=np.array([mf.get(n, np.nan) for n in ("Fx_N", "Fy_N", "Fz_N")]),
+        spindle_speed=float(cut.spindle_speed_rpm),
     )
 
 
