@@ -327,15 +327,29 @@ def _transfer_fit(ctx: Context, cuts: list[int]) -> tuple[float, float, float] |
         return None
     f, q, w = np.concatenate(fs), np.concatenate(qs), np.concatenate(ws)
     top = min(12000.0, 0.45 * ctx.cases[cuts[0]].sample_rate)
+
+    def cost(fn, z):
+        r = f / fn
+        g = -np.log(np.abs(1 - r**2 + 2j * z * r))
+        return float(np.sum(w * np.minimum((q - g) ** 2, 1.0)))
+
     best = (float("nan"), float("nan"), float(np.sum(w * np.minimum(q**2, 1.0))))
     for fn in np.geomspace(150.0, top, 140):
-        r = f / fn
         for z in np.geomspace(0.01, 0.6, 16):
-            g = -np.log(np.abs(1 - r**2 + 2j * z * r))
-            c = float(np.sum(w * np.minimum((q - g) ** 2, 1.0)))
+            c = cost(fn, z)
             if c < best[2]:
                 best = (float(fn), float(z), c)
-    return best if np.isfinite(best[0]) else None
+    if not np.isfinite(best[0]):
+        return None
+    # the grid steps 3 % in fn and 31 % in zeta: polished in (log fn, log zeta) within the grid
+    lo, hi = np.log([150.0, 0.01]), np.log([top, 0.6])
+    res = optimize.minimize(lambda p: cost(*np.exp(np.clip(p, lo, hi))), np.log(best[:2]), method="Nelder-Mead",
+                            options={"initial_simplex": np.log(best[:2]) + np.array([[0, 0], [0.03, 0], [0, 0.27]]),
+                                     "xatol": 1e-4, "fatol": 1e-9})
+    if res.fun < best[2]:
+        fn, z = np.exp(np.clip(res.x, lo, hi))
+        best = (float(fn), float(z), float(res.fun))
+    return best
 
 
 def sensor_dynamics(ctx: Context, notes: list[str]):
