@@ -3,8 +3,10 @@ and recorded through the simulator's sensor model (a unit-gain second-order reso
 discretised with a zero-order hold at the sample rate). The diagnosis fits a continuous
 resonance to the tooth-harmonic amplitudes against the rigid force law, an independent route
 (transfer and discretisation differ by well under 1 % in magnitude at 2.5 kHz of 20 kHz); with
-12 cuts at six speeds the harmonics sample the resonance densely, so 3 % on the frequency and
-25 % on the damping ratio (the width, set by a few harmonics inside it) are generous.
+12 cuts at six speeds the harmonics sample the resonance densely: 3 % on the frequency, and 8 %
+on the damping ratio (the width, set by a few harmonics inside it; 0.044 lies between two points
+of the fit's starting grid, 11 % from the nearer, so the polish must carry it there; measured
+1.1 %).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from solver.simulate import SensorModel
 
 from _diagnose_kit import seed_model
 
-F_SENSOR, Z_SENSOR = 2500.0, 0.05
+F_SENSOR, Z_SENSOR = 2500.0, 0.044
 
 
 def _campaign(sensor):
@@ -46,7 +48,7 @@ def test_sensor_resonance_is_selected_and_recovered(report):
     assert report.selected == ["sensor_dynamics"]
     (h,) = [h for h in report.hypotheses if h.selected]
     assert h.parameters["frequency_hz"] == pytest.approx(F_SENSOR, rel=0.03)
-    assert h.parameters["damping_ratio"] == pytest.approx(Z_SENSOR, rel=0.3)
+    assert h.parameters["damping_ratio"] == pytest.approx(Z_SENSOR, rel=0.08)
     assert h.delta_bic < -6 and h.cross_validated_gain > 0
     # the sensor shapes the recording, not the cut: the labels stay those of the calibrated model
     assert all(c.predicted_after == c.predicted_before for c in report.cuts)
