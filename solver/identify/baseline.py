@@ -157,6 +157,9 @@ def remove_baselines(data: CampaignData, notes: list[str]) -> CampaignData:
     if c.model is None or not data.recordings:
         return data
     tool = c.model.system.tool
+    if tool.pitch_angles_deg is not None and len(set(tool.pitch_angles_deg)) > 1:
+        notes.append("force baselines: not estimated (an uneven pitch: the gaps between tooth passes differ)")
+        return data
     cut_k = c.model.system.cutting
     K = np.array([cut_k.kt_n_per_mm2 * 1e6, cut_k.kr_n_per_mm2 * 1e6, 0.0,
                   (cut_k.kte_n_per_mm or 0.0) * 1e3, (cut_k.kre_n_per_mm or 0.0) * 1e3, 0.0])

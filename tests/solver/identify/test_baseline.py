@@ -162,3 +162,23 @@ def test_the_idle_segments_read_zero_after_the_baselines_are_removed():
             assert abs(x[:idle].mean()) < 0.2 and abs(x[-idle:].mean()) < 0.2
             raw_idle.append(abs(data.recordings[cid].channels[ch][:idle].mean()))
     assert max(raw_idle) > 2.0  # offsets of up to 10 N were there to remove
+
+
+def test_an_uneven_pitch_keeps_the_recordings_as_they_are():
+    from dataclasses import replace
+
+    from solver.identify.baseline import remove_baselines
+    from solver.identify.synthetic import SyntheticCut, SyntheticTruth, make_campaign
+    from solver.model import ModalSet
+
+    modes = ModalSet(2 * np.pi * np.array([2834.0]), np.array([0.03]), np.array([1e7]), np.eye(3)[:1])
+    truth = SyntheticTruth(modes=modes, coefficients=K, cuts=(SyntheticCut("s0", 16200, 1.0, 0.1),),
+                           frf_pairs=(("x", "x"),), revolutions=20, flutes=2)
+    data = make_campaign(truth)
+    doc = data.campaign.model_dump(mode="json")
+    doc["model"]["system"]["tool"]["pitch_angles_deg"] = [170.0, 190.0]
+    data = replace(data, campaign=type(data.campaign).model_validate(doc))
+    notes: list[str] = []
+    out = remove_baselines(data, notes)
+    assert notes == ["force baselines: not estimated (an uneven pitch: the gaps between tooth passes differ)"]
+    assert out is data
