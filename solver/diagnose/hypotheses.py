@@ -531,11 +531,6 @@ PD_ROUNDS = 5
 START_DAMPING = (0.01, 0.02, 0.04)
 #: natural frequencies are started at most this far below (or above) the chatter frequency [-]
 START_SHIFT = (0.8, 1.25)
-#: first factors of the pattern search that polishes a workpiece mode, for k, f and zeta; each
-#: pass over the three takes their square roots
-PATTERN_STEPS = (1.25, 1.02, 1.4)
-#: rounds of that pattern search (three passes over k, f, zeta)
-PATTERN_ROUNDS = 9
 
 
 def average_directional(entry: float, exit_: float, kr: float) -> tuple[float, float]:
@@ -708,17 +703,11 @@ def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float
             return [mode(f * g, k, z, d) for g in ((0.98, 1.02) if starts else (0.97, 0.94))]
         if level == 2 and kind == "chatter":
             return [mode(f * g, k, z, d) for g in ((0.99, 1.01) if starts else (0.985, 1.015))]
-        if level == 3:
-            return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
-        # then a pattern search in log(k), log(f), log(zeta) with halving steps
-        step = PATTERN_STEPS[(level - 4) % 3] ** (0.5 ** ((level - 4) // 3))
-        which = (level - 4) % 3
-        return [mode(f * g if which == 1 else f, k * g if which == 0 else k, z * g if which == 2 else z, d)
-                for g in (1 / step, step)]
+        return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
 
     o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
                     f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine,
-                    rounds=4 + PATTERN_ROUNDS if kind == "chatter" else 2)
+                    rounds=4 if kind == "chatter" else 2)
     if o is not None and len(idx) < len(ctx.cases):
         o.n_cuts = len(idx)
     return o
