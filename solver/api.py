@@ -150,10 +150,11 @@ def _simulate_along_path(request, system, sensor, progress) -> spec.SimulationRe
     return out.model_copy(update={"path_segments": segments})
 
 
-def solve_diagnosis(campaign, progress: Progress | None = None, workers: int = 1):
+def solve_diagnosis(campaign, progress: Progress | None = None, workers: int = 1, mapper=None):
     """Run a diagnosis on a campaign (``millstab.campaign/1``: loaded data, a folder, a zip path or
     zip bytes) and return its report (``millstab.diagnosis/1``); ``workers`` cut simulations run
-    at once (processes, or threads inside a job worker)."""
+    at once (processes, or threads inside a job worker), or ``mapper(tasks) -> features``
+    simulates them (:class:`solver.diagnose.simulated.Simulator`)."""
     from .diagnose import diagnose
 
-    return diagnose(campaign, progress, workers=workers)
+    return diagnose(campaign, progress, workers=workers, mapper=mapper)

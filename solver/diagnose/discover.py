@@ -37,8 +37,9 @@ def _span(ids: list[str]) -> str:
 
 
 def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | None = None,
-                      workers: int = 1):
-    """Diagnosis report of a campaign whose cuts carry force signals (``millstab.diagnosis/1``)."""
+                      workers: int = 1, mapper=None):
+    """Diagnosis report of a campaign whose cuts carry force signals (``millstab.diagnosis/1``);
+    ``workers`` and ``mapper``: how its cuts are simulated (see :class:`.simulated.Simulator`)."""
     from .report import EFFECTS, CutDiagnosis, DiagnosisReport, FitSection, Hypothesis, Metrics, ModelSection, \
         UntestedEffect, VariantModel
 
@@ -53,7 +54,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
     have_frfs = any(f.location == "tool" and f.id in data.frfs for f in c.frfs)
     tick(0.05)
     flutes = c.model.system.tool.flutes
-    with Simulator(cases, flutes, spindle_forced, workers) as sim:
+    with Simulator(cases, flutes, spindle_forced, workers, mapper) as sim:
         all_idx = list(range(len(cases)))
         sims0 = sim.run(base, all_idx)
         base, sims0 = profile_coefficients(sim, cases, base, sims0, ff, flutes, t_ref, notes)

@@ -179,6 +179,7 @@ def diagnose(
     margin: float = LABEL_MARGIN,
     method: str = "zoa",
     workers: int = 1,
+    mapper=None,
 ) -> DiagnosisReport:
     """Diagnose a campaign: where the nominal model misses, which effect explains it, fitted.
 
@@ -195,6 +196,9 @@ def diagnose(
         milliseconds per boundary).
     workers : int
         Processes that simulate cuts in parallel (campaigns with force signals).
+    mapper : callable, optional
+        ``mapper(tasks) -> features``: simulates the cuts instead of that pool (a job worker
+        spreads them over the idle workers); see :class:`~.simulated.Simulator`.
 
     Returns
     -------
@@ -212,7 +216,7 @@ def diagnose(
         # recordings: every cut is simulated in the time domain and compared feature by feature
         from .discover import diagnose_recorded
 
-        return diagnose_recorded(data, progress, workers)
+        return diagnose_recorded(data, progress, workers, mapper)
     notes: list[str] = ["no force signals: labels and chatter frequencies are compared with the "
                         f"{method} stability limits of the model (a label margin s = {margin:g})"]
     obs = observe(data, notes)

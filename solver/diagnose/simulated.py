@@ -28,7 +28,8 @@ import math
 import multiprocessing
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy import optimize
@@ -159,6 +160,54 @@ class Task:
     spindle_forced: bool
 
 
+def task_to_json(task: Task) -> dict:
+    """``task`` as plain JSON data (its documents, numbers and strings), for a worker elsewhere."""
+    doc = asdict(task)
+    doc["noise"] = [float(v) for v in task.noise]
+    return doc
+
+
+def task_from_json(doc: dict) -> Task:
+    """The :class:`Task` of :func:`task_to_json`'s ``doc``."""
+    return Task(**{**doc, "noise": tuple(float(v) for v in doc["noise"])})
+
+
+def _number(x: float) -> float | str:
+    # JSON has no NaN or infinity: those travel as the strings float() reads back
+    x = float(x)
+    return x if math.isfinite(x) else repr(x)
+
+
+def _numbers(a: np.ndarray) -> list:
+    return [_numbers(v) for v in a] if a.ndim > 1 else [_number(v) for v in a]
+
+
+def features_to_json(f: CutFeatures | None) -> dict | None:
+    """``f`` as plain JSON data: arrays as (nested) lists, a non-finite number as ``"nan"``,
+    ``"inf"`` or ``"-inf"``; None stays None (a cut outside the simulator's domain)."""
+    if f is None:
+        return None
+    return {"ratio": _number(f.ratio), "chatter": bool(f.chatter), "chatter_freq": _number(f.chatter_freq),
+            "peak_freq": _number(f.peak_freq), "mean_force": _numbers(np.asarray(f.mean_force, dtype=float)),
+            "harmonics": _numbers(np.asarray(f.harmonics, dtype=float)),
+            "noise": _numbers(np.asarray(f.noise, dtype=float)), "revolutions": int(f.revolutions)}
+
+
+def _array(v: list) -> np.ndarray:
+    return np.array([_array(x) if isinstance(x, list) else float(x) for x in v], dtype=float)
+
+
+def features_from_json(doc: dict | None) -> CutFeatures | None:
+    """The :class:`CutFeatures` of :func:`features_to_json`'s ``doc`` (None for None)."""
+    if doc is None:
+        return None
+    return CutFeatures(ratio=float(doc["ratio"]), chatter=bool(doc["chatter"]),
+                       chatter_freq=float(doc["chatter_freq"]), peak_freq=float(doc["peak_freq"]),
+                       mean_force=_array(doc["mean_force"]), harmonics=_array(doc["harmonics"]),
+                       noise=_array(doc["noise"]),
+                       revolutions=int(doc["revolutions"]))
+
+
 def simulate_task(task: Task) -> CutFeatures | None:
     """Simulate one cut through the sensor chain and take its features (None if the model is
     outside the simulator's domain)."""
@@ -195,20 +244,44 @@ def _init_worker() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-class Simulator:
-    """Simulates cuts of a campaign for model states, serially or in a process pool, caching."""
+#: maps a list of cut simulations to their features, in order (e.g. spread over job workers)
+Mapper = Callable[[list[Task]], list[CutFeatures | None]]
 
-    def __init__(self, cases: list[Case], flutes: int, spindle_forced: bool, workers: int = 1):
+
+class Simulator:
+    """Simulates cuts of a campaign for model states, serially, in a process pool or through a
+    given ``mapper``, caching.
+
+    Parameters
+    ----------
+    cases : list of Case
+        The recorded cuts.
+    flutes : int
+        Flutes of the tool [-].
+    spindle_forced : bool
+        Whether spindle harmonics count as forced.
+    workers : int
+        Cuts simulated at once in a pool of this many processes (threads inside a daemonic job
+        worker); 1: serially.
+    mapper : callable, optional
+        ``mapper(tasks) -> features`` simulates the tasks elsewhere (each :class:`Task` carries
+        its noise seed, so any mapper gives the features :func:`simulate_task` gives); when
+        given, no pool is started.
+    """
+
+    def __init__(self, cases: list[Case], flutes: int, spindle_forced: bool, workers: int = 1,
+                 mapper: Mapper | None = None):
         self.cases = cases
         self.flutes = flutes
         self.spindle_forced = spindle_forced
         self.workers = max(1, int(workers))
+        self.mapper = mapper
         self._pool: Executor | None = None
         self._cache: dict[str, CutFeatures | None] = {}
         self.simulations = 0
 
     def __enter__(self) -> "Simulator":
-        if self.workers > 1:
+        if self.workers > 1 and self.mapper is None:
             if multiprocessing.current_process().daemon:
                 # a job worker's process may have no children: threads, since the simulation
                 # kernel releases the GIL (``nogil``)
@@ -236,7 +309,11 @@ class Simulator:
         keys = {i: repr(t) for i, t in tasks.items()}
         todo = [i for i in tasks if keys[i] not in self._cache]
         if todo:
-            if self._pool is not None:
+            if self.mapper is not None:
+                results = list(self.mapper([tasks[i] for i in todo]))
+                if len(results) != len(todo):
+                    raise RuntimeError(f"cut simulations: {len(results)} features for {len(todo)} cuts")
+            elif self._pool is not None:
                 results = list(self._pool.map(simulate_task, [tasks[i] for i in todo]))
             else:
                 results = [simulate_task(tasks[i]) for i in todo]
