@@ -24,6 +24,10 @@ Layout (``P`` = prefix)::
     P queued              zset: "<id>:<idx>" of queued units by age (probes first)
     P running             zset: "<id>:<idx>" of running units by lease expiry
     P finished            zset: finished job ids by finished_at (retention)
+    P batch:<id>:<n>      hash: a batch a running unit hands out: state, payload, result, claimed_by, ...
+    P batches:<id>        zset: the job's batch numbers (scored by number)
+    P batchq              zset: "<id>:<n>" of claimable batches by when they are (created; lease expiry)
+    P batchseq            string: the last batch number given
     P blob:<sha256>       string: content-addressed bytes (base64), e.g. a campaign zip
     P blobrefs:<sha256>   set: ids of the campaigns whose zip is that blob
     P campaign:<id>       hash: owner, sha256, created_at, meta (JSON)
@@ -46,7 +50,7 @@ import redis
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
-from .store import ApiKey, IdempotencyConflict, Job, Unit, hash_key
+from .store import ApiKey, Batch, IdempotencyConflict, Job, Unit, hash_key
 
 _PRELUDE = r"""
 local P = ARGV[1]
@@ -69,6 +73,15 @@ local function avg_progress(id)
   end
   return s / n
 end
+local function bkey(id, n) return P .. 'batch:' .. id .. ':' .. n end
+-- the batches of a job go when it ends
+local function drop_batches(id)
+  for _, n in ipairs(redis.call('ZRANGE', P .. 'batches:' .. id, 0, -1)) do
+    redis.call('DEL', bkey(id, n))
+    redis.call('ZREM', P .. 'batchq', id .. ':' .. n)
+  end
+  redis.call('DEL', P .. 'batches:' .. id)
+end
 -- every queued or running unit of a job is cancelled and leaves the queues
 local function stop_units(id, t)
   local n = tonumber(redis.call('HGET', jkey(id), 'units_total')) or 0
@@ -81,6 +94,7 @@ local function stop_units(id, t)
     redis.call('ZREM', P .. 'queued', id .. ':' .. i)
     redis.call('ZREM', P .. 'running', id .. ':' .. i)
   end
+  drop_batches(id)
 end
 local function drop_job(id)
   local jk = jkey(id)
@@ -99,6 +113,7 @@ local function drop_job(id)
   end
   redis.call('ZREM', P .. 'finished', id)
   redis.call('DEL', jk)
+  drop_batches(id)
   return 1
 end
 local function holds(id, i, worker)
@@ -226,6 +241,7 @@ redis.call('ZADD', P .. 'finished', fmt(t), id)
 -- unit results are merged into the job result: keep the store small
 local n = tonumber(redis.call('HGET', jk, 'units_total')) or 0
 for k = 0, n - 1 do redis.call('HDEL', ukey(id, k), 'result') end
+drop_batches(id)
 return 1
 """
 
@@ -332,6 +348,98 @@ if redis.call('SCARD', refs) == 0 then redis.call('DEL', refs, P .. 'blob:' .. c
 return 1
 """
 
+_ADD_BATCHES = r"""
+local id = ARGV[2]
+local t = now()
+local out = {}
+for k = 3, #ARGV do
+  local n = redis.call('INCR', P .. 'batchseq')
+  redis.call('HSET', bkey(id, n), 'state', 'pending', 'payload', ARGV[k], 'attempts', 0, 'created_at', fmt(t))
+  redis.call('ZADD', P .. 'batches:' .. id, n, n)
+  redis.call('ZADD', P .. 'batchq', fmt(t), id .. ':' .. n)
+  out[#out + 1] = n
+end
+return out
+"""
+
+_CLAIM_BATCH = r"""
+local worker, lease, want_id, want_n = ARGV[2], tonumber(ARGV[3]), ARGV[4], ARGV[5]
+local t = now()
+-- true: claimable; false: not now; nil: its job is not running (never again)
+local function claimable(id, n)
+  if redis.call('HGET', jkey(id), 'state') ~= 'running' then return nil end
+  local b = redis.call('HMGET', bkey(id, n), 'state', 'lease_until')
+  if b[1] == 'pending' then return true end
+  if b[1] == 'running' and b[2] and tonumber(b[2]) < t then return true end
+  return false
+end
+local id, n = nil, nil
+if want_id ~= '' and want_n ~= '' then
+  if claimable(want_id, want_n) then id, n = want_id, want_n end
+elseif want_id ~= '' then
+  for _, k in ipairs(redis.call('ZRANGE', P .. 'batches:' .. want_id, 0, -1)) do
+    if claimable(want_id, k) then id, n = want_id, k break end
+  end
+else
+  for _, m in ipairs(redis.call('ZRANGEBYSCORE', P .. 'batchq', '-inf', fmt(t), 'LIMIT', 0, 20)) do
+    local mid, mn = split(m)
+    local ok = claimable(mid, mn)
+    if ok then id, n = mid, mn break end
+    if ok == nil then redis.call('ZREM', P .. 'batchq', m) end
+  end
+end
+if not id then return false end
+local bk = bkey(id, n)
+redis.call('HSET', bk, 'state', 'running', 'claimed_by', worker, 'lease_until', fmt(t + lease))
+redis.call('HINCRBY', bk, 'attempts', 1)
+redis.call('ZADD', P .. 'batchq', fmt(t + lease), id .. ':' .. n)
+return {id, n, redis.call('HGET', bk, 'payload')}
+"""
+
+_RENEW_BATCH = r"""
+local id, n, worker, lease = ARGV[2], ARGV[3], ARGV[4], tonumber(ARGV[5])
+if redis.call('HGET', jkey(id), 'state') ~= 'running' then return 0 end
+local b = redis.call('HMGET', bkey(id, n), 'state', 'claimed_by')
+if b[1] ~= 'running' or b[2] ~= worker then return 0 end
+local t = now()
+redis.call('HSET', bkey(id, n), 'lease_until', fmt(t + lease))
+redis.call('ZADD', P .. 'batchq', fmt(t + lease), id .. ':' .. n)
+return 1
+"""
+
+_FINISH_BATCH = r"""
+local id, n, result = ARGV[2], ARGV[3], ARGV[4]
+local state = redis.call('HGET', bkey(id, n), 'state')
+if not state or state == 'done' then return 0 end
+redis.call('HSET', bkey(id, n), 'state', 'done', 'result', result)
+redis.call('HDEL', bkey(id, n), 'lease_until')
+redis.call('ZREM', P .. 'batchq', id .. ':' .. n)
+return 1
+"""
+
+_RELEASE_BATCH = r"""
+local id, n, worker = ARGV[2], ARGV[3], ARGV[4]
+local bk = bkey(id, n)
+local b = redis.call('HMGET', bk, 'state', 'claimed_by', 'created_at', 'attempts')
+if b[1] ~= 'running' or b[2] ~= worker then return 0 end
+redis.call('HSET', bk, 'state', 'pending')
+redis.call('HDEL', bk, 'claimed_by', 'lease_until')
+if tonumber(b[4] or '0') > 0 then redis.call('HINCRBY', bk, 'attempts', -1) end
+redis.call('ZADD', P .. 'batchq', b[3], id .. ':' .. n)
+return 1
+"""
+
+_DROP_BATCHES = r"""
+local id = ARGV[2]
+if #ARGV == 2 then drop_batches(id) return 1 end
+for k = 3, #ARGV do
+  redis.call('DEL', bkey(id, ARGV[k]))
+  redis.call('ZREM', P .. 'batchq', id .. ':' .. ARGV[k])
+  redis.call('ZREM', P .. 'batches:' .. id, ARGV[k])
+end
+return 1
+"""
+
 _FLOATS = ("progress", "created_at", "started_at", "finished_at", "updated_at")
 _INTS = ("units_total", "units_done")
 _JOB_FIELDS = ("id", "owner", "kind", "state", "progress", "request", "result", "error", "idempotency_key",
@@ -380,7 +488,9 @@ class RedisStore:
             ("create", _CREATE), ("claim", _CLAIM), ("heartbeat", _HEARTBEAT), ("finish", _FINISH),
             ("complete", _COMPLETE), ("fail", _FAIL), ("cancel", _CANCEL), ("delete", _DELETE),
             ("release", _RELEASE), ("requeue", _REQUEUE), ("purge", _PURGE), ("revoke", _REVOKE),
-            ("delete_campaign", _DELETE_CAMPAIGN),
+            ("delete_campaign", _DELETE_CAMPAIGN), ("add_batches", _ADD_BATCHES), ("claim_batch", _CLAIM_BATCH),
+            ("renew_batch", _RENEW_BATCH), ("finish_batch", _FINISH_BATCH), ("release_batch", _RELEASE_BATCH),
+            ("drop_batches", _DROP_BATCHES),
         )}
 
     def _run(self, name: str, *args):
@@ -511,6 +621,65 @@ class RedisStore:
 
     def release(self, unit: Unit) -> None:
         self._run("release", unit.job_id, unit.idx, unit.claimed_by)
+
+    # ------------------------------------------------------------------ batches (work a unit hands out)
+    def add_batches(self, job_id: str, payloads: list[str]) -> list[int]:
+        """See :meth:`Store.add_batches`."""
+        if not payloads:
+            return []
+        return [int(n) for n in self._run("add_batches", job_id, *payloads)]
+
+    def claim_batch(self, worker_id: str, job_id: str | None = None, batch_id: int | None = None) -> Batch | None:
+        """See :meth:`Store.claim_batch` (``batch_id`` needs ``job_id`` here)."""
+        if batch_id is not None and job_id is None:
+            raise ValueError("claim_batch: batch_id needs its job_id")
+        got = self._run("claim_batch", worker_id, self.lease_s, job_id or "", "" if batch_id is None else int(batch_id))
+        if not got:
+            return None
+        jid, n, payload = got
+        return Batch(jid, int(n), payload, worker_id)
+
+    def renew_batch(self, batch: Batch) -> bool:
+        """See :meth:`Store.renew_batch`."""
+        return bool(self._run("renew_batch", batch.job_id, batch.id, batch.claimed_by, self.lease_s))
+
+    def finish_batch(self, batch: Batch, result: str) -> bool:
+        """See :meth:`Store.finish_batch`."""
+        return bool(self._run("finish_batch", batch.job_id, batch.id, result))
+
+    def release_batch(self, batch: Batch) -> None:
+        """See :meth:`Store.release_batch`."""
+        self._run("release_batch", batch.job_id, batch.id, batch.claimed_by)
+
+    def batch_results(self, job_id: str, ids: list[int]) -> dict[int, str]:
+        """See :meth:`Store.batch_results`."""
+        if not ids:
+            return {}
+        with self.r.pipeline(transaction=False) as p:
+            for n in ids:
+                p.hmget(self._k("batch", job_id, int(n)), "state", "result")
+            rows = p.execute()
+        return {int(n): res for n, (state, res) in zip(ids, rows) if state == "done"}
+
+    def drop_batches(self, job_id: str, ids: list[int] | None = None) -> None:
+        """See :meth:`Store.drop_batches`."""
+        if ids is not None and not ids:
+            return
+        self._run("drop_batches", job_id, *([] if ids is None else [int(n) for n in ids]))
+
+    def batch_rows(self, job_id: str) -> list[dict]:
+        """See :meth:`Store.batch_rows`."""
+        ids = [int(n) for n in self.r.zrange(self._k("batches", job_id), 0, -1)]
+        with self.r.pipeline(transaction=False) as p:
+            for n in ids:
+                p.hmget(self._k("batch", job_id, n), "state", "claimed_by", "attempts")
+            rows = p.execute() if ids else []
+        return [{"id": n, "job_id": job_id, "state": st, "claimed_by": c, "attempts": int(a or 0)}
+                for n, (st, c, a) in zip(ids, rows) if st is not None]
+
+    def live_workers(self, within_s: float) -> list[str]:
+        """See :meth:`Store.live_workers`."""
+        return sorted(self.r.zrangebyscore(self._k("workers"), f"{self._now() - within_s:.6f}", "+inf"))
 
     def requeue_claims(self, prefix: str, keep: set[str] = frozenset()) -> int:
         return int(self._run("requeue", prefix, *sorted(keep)))

@@ -71,6 +71,18 @@ CREATE TABLE IF NOT EXISTS units (
     PRIMARY KEY (job_id, idx)
 );
 CREATE INDEX IF NOT EXISTS units_state ON units(state, created_at);
+CREATE TABLE IF NOT EXISTS batches (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    job_id TEXT NOT NULL REFERENCES jobs(id) ON DELETE CASCADE,
+    state TEXT NOT NULL,
+    payload TEXT NOT NULL,
+    result TEXT,
+    claimed_by TEXT,
+    lease_until REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    created_at REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS batches_job ON batches(job_id, state);
 CREATE TABLE IF NOT EXISTS blobs (
     sha256 TEXT PRIMARY KEY,
     data BLOB NOT NULL,
@@ -148,6 +160,17 @@ class Unit:
     kind: str
     payload: str
     attempts: int
+    claimed_by: str
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A batch of work a running unit hands out to idle workers (a diagnosis's cut simulations),
+    as claimed by a worker."""
+
+    job_id: str
+    id: int
+    payload: str
     claimed_by: str
 
 
@@ -320,6 +343,8 @@ class Store:
                 "AND state IN ('queued','running')",
                 (now, job_id),
             )
+            db.execute("DELETE FROM batches WHERE job_id=? AND (SELECT state FROM jobs WHERE id=?) "
+                       "NOT IN ('queued','running')", (job_id, job_id))
             row = db.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         return None if row is None else _job(row)
 
@@ -459,6 +484,8 @@ class Store:
             )
             # unit results are merged into the job result: keep the store small
             db.execute("UPDATE units SET result=NULL WHERE job_id=?", (job_id,))
+            if cur.rowcount == 1:
+                db.execute("DELETE FROM batches WHERE job_id=?", (job_id,))
         return cur.rowcount == 1
 
     def fail_job(self, unit: Unit | None, job_id: str, error: str) -> bool:
@@ -482,7 +509,93 @@ class Store:
                 "WHERE id=? AND state IN ('queued','running')",
                 (error, now, now, job_id),
             )
+            if cur.rowcount == 1:
+                db.execute("DELETE FROM batches WHERE job_id=?", (job_id,))
         return cur.rowcount == 1
+
+    # ------------------------------------------------------------------ batches (work a unit hands out)
+    def add_batches(self, job_id: str, payloads: list[str]) -> list[int]:
+        """Store ``payloads`` as pending batches of job ``job_id``; returns their ids, in order.
+        Any worker may claim them while the job runs; they are deleted when the job ends."""
+        now = time.time()
+        with self._tx() as db:
+            return [db.execute("INSERT INTO batches (job_id, state, payload, created_at) VALUES (?,?,?,?)",
+                               (job_id, "pending", p, now)).lastrowid for p in payloads]
+
+    def claim_batch(self, worker_id: str, job_id: str | None = None, batch_id: int | None = None) -> Batch | None:
+        """Claim a batch of a running job: ``batch_id`` if given, else the oldest claimable one
+        (of ``job_id`` if given). A batch is claimable when pending, or claimed under a lease that
+        has expired (its worker died or stalled). None when there is nothing to claim."""
+        now = time.time()
+        cond = ("(b.state='pending' OR (b.state='running' AND b.lease_until < ?)) AND j.state='running'")
+        args: list = [now]
+        if batch_id is not None:
+            cond += " AND b.id=?"
+            args.append(int(batch_id))
+        if job_id is not None:
+            cond += " AND b.job_id=?"
+            args.append(job_id)
+        with self._tx() as db:
+            row = db.execute(f"SELECT b.id, b.job_id, b.payload FROM batches b JOIN jobs j ON j.id=b.job_id "
+                             f"WHERE {cond} ORDER BY b.id LIMIT 1", args).fetchone()
+            if row is None:
+                return None
+            db.execute("UPDATE batches SET state='running', claimed_by=?, lease_until=?, attempts=attempts+1 "
+                       "WHERE id=?", (worker_id, now + self.lease_s, row["id"]))
+        return Batch(row["job_id"], int(row["id"]), row["payload"], worker_id)
+
+    def renew_batch(self, batch: Batch) -> bool:
+        """Renew the lease of a claimed batch; False if it is no longer ours to run (done,
+        taken over, or its job ended)."""
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE batches SET lease_until=? WHERE id=? AND claimed_by=? AND state='running' AND "
+                "(SELECT state FROM jobs WHERE id=batches.job_id)='running'",
+                (time.time() + self.lease_s, batch.id, batch.claimed_by))
+        return cur.rowcount == 1
+
+    def finish_batch(self, batch: Batch, result: str) -> bool:
+        """Store the result of ``batch``, unless one is stored already: a batch run twice (after
+        its lease expired) gives the same result, and the first one stored wins. True if stored."""
+        with self._tx() as db:
+            cur = db.execute("UPDATE batches SET state='done', result=?, lease_until=NULL WHERE id=? "
+                             "AND state != 'done'", (result, batch.id))
+        return cur.rowcount == 1
+
+    def release_batch(self, batch: Batch) -> None:
+        """Give a claimed batch back (its worker is stopping); the run is not counted."""
+        with self._tx() as db:
+            db.execute("UPDATE batches SET state='pending', claimed_by=NULL, lease_until=NULL, "
+                       "attempts=MAX(attempts-1, 0) WHERE id=? AND claimed_by=? AND state='running'",
+                       (batch.id, batch.claimed_by))
+
+    def batch_results(self, job_id: str, ids: list[int]) -> dict[int, str]:
+        """``id -> result`` of the batches among ``ids`` that are done."""
+        rows = self._conn().execute(
+            f"SELECT id, result FROM batches WHERE job_id=? AND state='done' AND id IN ({','.join('?' * len(ids))})",
+            (job_id, *[int(i) for i in ids])).fetchall() if ids else []
+        return {int(r[0]): r[1] for r in rows}
+
+    def drop_batches(self, job_id: str, ids: list[int] | None = None) -> None:
+        """Delete the batches ``ids`` of ``job_id`` (all of them if None)."""
+        with self._tx() as db:
+            if ids is None:
+                db.execute("DELETE FROM batches WHERE job_id=?", (job_id,))
+            else:
+                db.executemany("DELETE FROM batches WHERE job_id=? AND id=?", [(job_id, int(i)) for i in ids])
+
+    def batch_rows(self, job_id: str) -> list[dict]:
+        """The batches of a job (for tests and diagnostics), oldest first."""
+        rows = self._conn().execute("SELECT id, job_id, state, claimed_by, attempts FROM batches WHERE job_id=? "
+                                    "ORDER BY id", (job_id,)).fetchall()
+        return [dict(r) for r in rows]
+
+    def live_workers(self, within_s: float) -> list[str]:
+        """Ids of the workers that recorded themselves alive (:meth:`worker_beat`) within the
+        last ``within_s`` seconds, sorted."""
+        rows = self._conn().execute("SELECT id FROM workers WHERE last_seen >= ? ORDER BY id",
+                                    (time.time() - within_s,)).fetchall()
+        return [r[0] for r in rows]
 
     def release(self, unit: Unit) -> None:
         """Give a claimed unit back to the queue (the worker is shutting down); the run does not
