@@ -22,6 +22,8 @@ from celery import Celery
 from .config import Settings
 
 TASK_RUN_UNIT = "millstab.run_unit"
+#: a batch of a diagnosis's cut simulations (:mod:`worker.fanout`)
+TASK_CUT_BATCH = "millstab.cut_batch"
 QUEUE = "millstab"
 
 
@@ -41,7 +43,7 @@ def make_celery(settings: Settings) -> Celery:
         task_ignore_result=True,
         result_backend=None,
         task_default_queue=QUEUE,
-        task_routes={TASK_RUN_UNIT: {"queue": QUEUE}},
+        task_routes={TASK_RUN_UNIT: {"queue": QUEUE}, TASK_CUT_BATCH: {"queue": QUEUE}},
         broker_connection_retry_on_startup=True,
         broker_transport_options={"visibility_timeout": settings.visibility_timeout_s},
         worker_hijack_root_logger=False,

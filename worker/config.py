@@ -45,7 +45,14 @@ class Settings(BaseSettings):
     diagnosis_threads: int = Field(
         1, ge=1, le=64,
         description="Cut simulations a diagnosis job runs at once in its worker (threads; the "
-        "simulation kernel releases the GIL). Raise it where a worker has cores to itself.",
+        "simulation kernel releases the GIL) when MILLSTAB_DIAGNOSIS_FANOUT is off. Raise it "
+        "where a worker has cores to itself.",
+    )
+    diagnosis_fanout: bool = Field(
+        True,
+        description="A diagnosis job hands its cut simulations, in batches of a few cuts, to the "
+        "idle workers (embedded and distributed mode), and runs those nobody takes itself. Off: "
+        "a diagnosis runs on its own worker (MILLSTAB_DIAGNOSIS_THREADS at once).",
     )
     job_time_limit_s: float = Field(
         3600.0, gt=0, description="Hard time limit of one job chunk [s]; the job fails after it."

@@ -80,9 +80,14 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
                 store.worker_beat(worker_id)
                 last_beat = time.monotonic()
             unit = store.claim(worker_id)
+            # no unit to run: help a running diagnosis with a batch of its cut simulations
+            batch = store.claim_batch(worker_id) if unit is None and settings.diagnosis_fanout else None
         except Exception:  # noqa: BLE001 - a locked or briefly unavailable store: try again
             log_event(log, "claim.failed", logging.WARNING, exc_info=True, worker=worker_id)
             time.sleep(POLL_S * 5)
+            continue
+        if batch is not None:
+            _run_batch(store, batch, stop, worker_id)
             continue
         if unit is None:
             stop.wait(POLL_S)
@@ -104,6 +109,18 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
                 current.pop(worker_id, None)
     log_event(log, "worker.stopped", worker=worker_id)
     store.close()
+
+
+def _run_batch(store, batch, stop: threading.Event, worker_id: str) -> None:
+    """Run a claimed batch; an infrastructure error leaves it to its lease (the job's unit runs
+    it again)."""
+    from .fanout import run_batch
+
+    try:
+        run_batch(store, batch, stop=stop)
+    except Exception:  # noqa: BLE001 - a failed batch is run again by its job's unit, the worker goes on
+        log_event(log, "batch.interrupted", logging.ERROR, exc_info=True, job_id=batch.job_id, batch=batch.id,
+                  worker=worker_id)
 
 
 def _process_main(settings_json: str, worker_id: str) -> None:

@@ -218,9 +218,13 @@ def diagnose(payload: dict, progress=None):
     from solver.api import solve_diagnosis
 
     from .config import Settings
+    from .fanout import diagnosis_mapper
 
+    settings = Settings()
+    # inside a job unit, the cut simulations spread over the idle workers (worker.fanout)
+    mapper, progress = diagnosis_mapper(progress, settings)
     return solve_diagnosis(base64.b64decode(payload["zip_base64"]), progress,
-                           workers=Settings().diagnosis_threads)
+                           workers=settings.diagnosis_threads, mapper=mapper)
 
 
 # ------------------------------------------------------------------------------------ health

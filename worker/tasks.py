@@ -23,7 +23,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import threading  # noqa: E402
 
-from .celery_app import TASK_RUN_UNIT, make_celery  # noqa: E402
+from .celery_app import TASK_CUT_BATCH, TASK_RUN_UNIT, make_celery  # noqa: E402
 from .config import Settings  # noqa: E402
 from .logs import configure_from, get_logger, log_event  # noqa: E402
 from .store import TRANSIENT_ERRORS, Store, Unit, open_store  # noqa: E402, F401
@@ -143,3 +143,25 @@ def run_unit_task(self, job_id: str, idx: int) -> str:
         return "failed"
     except TimeLimitExceeded:
         return "failed"
+
+
+@app.task(
+    name=TASK_CUT_BATCH,
+    autoretry_for=TRANSIENT_ERRORS,
+    retry_backoff=True,
+    retry_backoff_max=60,
+    max_retries=20,
+)
+def cut_batch_task(job_id: str, batch_id: int) -> str:
+    """Run batch ``batch_id`` of a diagnosis job ``job_id`` (:mod:`worker.fanout`) unless it is
+    done, its job ended or another worker holds it: the job's own unit runs a batch whose worker
+    died, so nothing is retried here."""
+    from .fanout import run_batch
+
+    store = _store()
+    if not settings.diagnosis_fanout:
+        return "fan-out off"
+    batch = store.claim_batch(worker_id(), job_id, int(batch_id))
+    if batch is None:
+        return "nothing to do"
+    return "done" if run_batch(store, batch) else "given up"

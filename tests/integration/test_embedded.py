@@ -3,6 +3,8 @@ SIGKILL and restarted on the same data folder."""
 
 from __future__ import annotations
 
+import time
+
 import httpx
 import pytest
 
@@ -73,3 +75,44 @@ def test_sigterm_stops_the_server_promptly_and_its_job_resumes_after_restart(clu
         job = wait_job(client, loc, timeout=120)
         assert job["state"] == "succeeded", job
         assert len(client.get(loc + "/result").json()["boundary"]) == 1500
+
+
+@pytest.fixture(scope="module")
+def small_campaign(tmp_path_factory):
+    from _diagnosis_kit import direct_report, small_campaign_zip
+
+    blob = small_campaign_zip(tmp_path_factory.mktemp("campaign"))
+    return blob, direct_report(blob)
+
+
+def _diagnose(client: httpx.Client, blob: bytes, timeout: float = 120) -> tuple[dict, dict]:
+    up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+    assert up.status_code == 201, up.text
+    r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+    assert r.status_code == 202, r.text
+    job = wait_job(client, r.headers["location"], timeout=timeout)
+    assert job["state"] == "succeeded", job
+    return job, client.get(r.headers["location"] + "/result").json()
+
+
+@pytest.mark.parametrize("fanout", [True, False])
+def test_a_diagnosis_spreads_its_cut_simulations_over_both_workers(cluster, small_campaign, fanout):
+    """Two local workers: the diagnosis job's unit runs on one, its batches of cut simulations on
+    both; the report is the one of a serial run, and the one with the fan-out off."""
+    from _diagnosis_kit import log_events, without_provenance
+
+    blob, want = small_campaign
+    c = cluster(None, workers=2, lease_s=3, diagnosis_fanout=str(fanout).lower())
+    server = c.serve()
+    with httpx.Client(base_url=c.url, timeout=30) as client:
+        time.sleep(1.5)  # both workers record themselves alive (the fan-out counts the idle ones)
+        job, report = _diagnose(client, blob)
+    runs = [e for e in log_events(server.log, "batch.run") if e["job_id"] == job["id"]]
+    assert without_provenance(report) == want
+    if fanout:
+        unit_worker = report["provenance"]["workers"][0]
+        workers = {e["worker"] for e in runs}
+        assert len(workers) == 2 and unit_worker in workers, workers
+        assert sum(e["cuts"] for e in runs) >= 9
+    else:
+        assert runs == []
