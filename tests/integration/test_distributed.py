@@ -221,3 +221,35 @@ def test_the_request_rate_is_one_budget_over_every_api_replica(cluster, redis_ur
         assert refused.json()["limit"] == "MILLSTAB_RATE_LIMIT_PER_MINUTE"
         assert a1.get("/v1/jobs").status_code == 429
         assert b2.get("/v1/jobs").status_code == 200
+
+
+def test_a_diagnosis_spreads_its_cut_simulations_over_both_celery_workers(cluster, redis_url, tmp_path):
+    """Two `millstab worker`s: the diagnosis job's unit runs on one, and the `millstab.cut_batch`
+    tasks it sends run its batches on both; the report is the one of a serial run, and no batch
+    is left in the store."""
+    from _diagnosis_kit import direct_report, log_events, small_campaign_zip, without_provenance
+
+    broker = f"{redis_url.rsplit('/', 1)[0]}/10"
+    c = cluster(broker, lease_s=3)
+    w1, w2 = c.worker("w1"), c.worker("w2")
+    c.serve()
+    key = c.key()
+    blob = small_campaign_zip(tmp_path)
+    want = direct_report(blob)
+    store = RedisStore(broker)
+    deadline = time.monotonic() + 60
+    while len([w for w in store.live_workers(3.0) if w.startswith("celery:")]) < 2:  # both pools are up
+        assert time.monotonic() < deadline, store.live_workers(60.0)
+        time.sleep(0.2)
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+        assert r.status_code == 202, r.text
+        job = wait_job(client, r.headers["location"], timeout=120)
+        assert job["state"] == "succeeded", job
+        report = client.get(r.headers["location"] + "/result").json()
+    assert without_provenance(report) == want
+    runs = {name: [e for e in log_events(w.log, "batch.run") if e["job_id"] == job["id"]]
+            for name, w in (("w1", w1), ("w2", w2))}
+    assert runs["w1"] and runs["w2"], {k: len(v) for k, v in runs.items()}
+    assert store.batch_rows(job["id"]) == []

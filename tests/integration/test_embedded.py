@@ -116,3 +116,46 @@ def test_a_diagnosis_spreads_its_cut_simulations_over_both_workers(cluster, smal
         assert sum(e["cuts"] for e in runs) >= 9
     else:
         assert runs == []
+
+
+def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cluster, small_campaign):
+    """SIGKILL to the worker running one of the job's batches: the job's unit runs that batch
+    again once its lease expires, and the report is the serial run's."""
+    import os
+    import signal
+
+    from _diagnosis_kit import log_events, without_provenance
+    from worker.store import Store
+
+    blob, want = small_campaign
+    c = cluster(None, workers=2, lease_s=2)
+    server = c.serve()
+    store = Store(c.tmp / "data" / "jobs.sqlite3")
+    with httpx.Client(base_url=c.url, timeout=30) as client:
+        time.sleep(1.5)
+        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+        job_id, loc = r.json()["id"], r.headers["location"]
+        pids = {e["worker"]: e["pid"] for e in log_events(server.log, "worker.started")}
+        deadline = time.monotonic() + 60
+        victim = held = None
+        while victim is None:
+            assert time.monotonic() < deadline, "no batch held by a helper"
+            units = store.unit_rows(job_id)
+            parent = units[0]["claimed_by"] if units else None
+            for b in store.batch_rows(job_id):
+                if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
+                    victim, held = b["claimed_by"], b["id"]
+                    break
+            else:
+                time.sleep(0.005)
+        os.kill(pids[victim], signal.SIGKILL)
+        job = wait_job(client, loc, timeout=120)
+        assert job["state"] == "succeeded", job
+        report = client.get(loc + "/result").json()
+    assert without_provenance(report) == want
+    runs = [e for e in log_events(server.log, "batch.run") if e["job_id"] == job_id and e["batch"] == held]
+    # run to its end once, by the job's own unit (the victim died before it stored anything)
+    assert [e["worker"] for e in runs] == [parent], runs
+    assert any(e["worker"] == victim for e in log_events(server.log, "worker.died"))
+    store.close()
