@@ -154,8 +154,8 @@ def run_unit_task(self, job_id: str, idx: int) -> str:
 )
 def cut_batch_task(job_id: str, batch_id: int) -> str:
     """Run batch ``batch_id`` of a diagnosis job ``job_id`` (:mod:`worker.fanout`) unless it is
-    done, its job ended or another worker holds it: the job's own unit runs a batch whose worker
-    died, so nothing is retried here."""
+    done, its job ended or another worker holds it. A store error is retried with backoff; a
+    batch held elsewhere is not waited for: the job's own unit runs it again if its worker dies."""
     from .fanout import run_batch
 
     store = _store()
