@@ -16,6 +16,7 @@ that are gone).
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -30,6 +31,11 @@ from .logs import configure_from, get_logger, log_event
 from .store import open_store
 
 POLL_S = 0.1
+#: a worker that ran a batch of a diagnosis looks for the next one this often for a while: the
+#: diagnosis hands out its rounds a few milliseconds apart [s]
+BATCH_POLL_S = 0.01
+#: ... for this long after its last batch [s]
+BATCH_LINGER_S = 2.0
 #: seconds between two "alive" records of an idle worker (for the live-workers metric)
 BEAT_S = 1.0
 #: a unit running this much longer than MILLSTAB_JOB_TIME_LIMIT_S (a kernel that never reports
@@ -74,6 +80,7 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
     if ready is not None:
         ready.set()
     last_beat = 0.0
+    last_batch = -math.inf
     while not stop.is_set():
         try:
             if time.monotonic() - last_beat >= BEAT_S:
@@ -88,9 +95,10 @@ def worker_loop(settings: Settings, worker_id: str, stop: threading.Event,
             continue
         if batch is not None:
             _run_batch(store, batch, stop, worker_id)
+            last_batch = time.monotonic()
             continue
         if unit is None:
-            stop.wait(POLL_S)
+            stop.wait(BATCH_POLL_S if time.monotonic() - last_batch < BATCH_LINGER_S else POLL_S)
             continue
         if current is not None:
             current[worker_id] = unit.job_id

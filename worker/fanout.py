@@ -29,9 +29,11 @@ from .store import TRANSIENT_ERRORS, Batch
 log = get_logger("worker")
 
 #: fewest cut simulations in a batch; a round of fewer than two batches runs in the unit itself
-MIN_BATCH = 2
-#: batches per worker in a round: several, so that one slow batch does not hold the round back
-BATCHES_PER_WORKER = 4
+MIN_BATCH = 1
+#: batches per worker in a round: many, so that the workers finish a round together (a cut takes
+#: tens of milliseconds, a batch's claim and result a few) and one slow batch does not hold the
+#: round back
+BATCHES_PER_WORKER = 8
 #: a worker that recorded itself alive within this long counts as one that may help [s]
 LIVE_S = 5.0
 #: seconds between two looks at the batches other workers run, while the unit waits

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import threading
 import time
 
@@ -19,7 +20,7 @@ from solver.diagnose.synthetic import grid_cuts, nominal_model, simulated_campai
 from solver.errors import Cancelled
 from worker.config import Settings
 from worker.execute import Reporter
-from worker.fanout import CutBatches, diagnosis_mapper, run_batch
+from worker.fanout import CutBatches, batch_size, diagnosis_mapper, run_batch
 from worker.store import Store, request_hash
 
 from _diagnosis_kit import SEED_CAMPAIGN
@@ -69,7 +70,7 @@ def test_the_unit_runs_the_batches_nobody_takes_and_gets_the_serial_features(sto
         mapper = CutBatches(store, unit.job_id, unit.claimed_by, lambda: rep(0.5), lambda j, n: added.append(n))
         got = mapper(todo)
     _same(got, want)
-    assert len(added) == 3  # six cuts over two workers: batches of two, each announced
+    assert len(added) == math.ceil(len(todo) / batch_size(len(todo), 2)) > 1  # each batch announced
     assert store.batch_rows(unit.job_id) == []  # the round's batches are gone once it is done
 
 
@@ -112,7 +113,7 @@ def test_a_helper_runs_a_batch_to_the_serial_features(store, tasks):
     with Reporter(store, unit) as rep:
         got = CutBatches(store, unit.job_id, unit.claimed_by, lambda: rep(0.5), helper)(todo)
     _same(got, want)
-    assert len(results) == 3  # the helper ran every batch as it was announced
+    assert len(results) == math.ceil(len(todo) / batch_size(len(todo), 2))  # every one, as announced
 
 
 def test_a_cancelled_job_stops_the_unit_waiting_for_a_helper(store, tasks):
