@@ -10,9 +10,11 @@ alternating rounds (1, 2, 1, 2 workers with ``--rounds 2``), each on a fresh ser
 drift of the machine's load biases neither; each configuration's figure is the median of its
 rounds. Both reports must agree (the fan-out changes where the cuts are simulated, not what).
 
-On 2 cores shared with the API process, the job's unit (which waits and polls between rounds)
-and the batches' serialisation, and with the diagnosis's searches asking for rounds of a few
-cuts each, well under 2x is the ceiling.
+For scale, the same diagnosis is also run in this process as ``millstab diagnose`` runs it
+(no service: serially, then in a pool of 2 processes): the pool's speed-up is what the machine
+gives two processes simulating cuts at once, the ceiling of the service's. On 2 cores shared
+with the API process, and with the diagnosis's searches asking for rounds of 2 to 20 cuts,
+well under 2x is that ceiling.
 
     python benchmarks/diagnose_fanout.py [--rounds 2] [--speeds 5] [--depths 4] [--revolutions 60]
 """
@@ -109,6 +111,15 @@ def run(n_workers: int, blob: bytes, tmp: Path, tag: str) -> tuple[float, dict]:
     return float(report["provenance"]["elapsed_s"]), report
 
 
+def in_process(blob: bytes, workers: int) -> float:
+    """Wall time [s] of the diagnosis run here, as the CLI runs it (a pool of ``workers``)."""
+    from solver.api import solve_diagnosis
+
+    t0 = time.perf_counter()
+    solve_diagnosis(blob, workers=workers)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=2, help="rounds of each configuration, alternating")
@@ -134,6 +145,8 @@ def main() -> None:
         w1, w2 = statistics.median(walls[1]), statistics.median(walls[2])
         print(f"diagnosis job wall time (median of {args.rounds}): 1 worker {w1:.1f} s, 2 workers {w2:.1f} s, "
               f"speed-up {w1 / w2:.2f}x; reports identical: {same}")
+        p1, p2 = in_process(blob, 1), in_process(blob, 2)
+        print(f"in this process (the CLI's path): serial {p1:.1f} s, pool of 2 {p2:.1f} s, speed-up {p1 / p2:.2f}x")
         if not same:
             sys.exit(1)
 

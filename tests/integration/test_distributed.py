@@ -253,3 +253,51 @@ def test_a_diagnosis_spreads_its_cut_simulations_over_both_celery_workers(cluste
             for name, w in (("w1", w1), ("w2", w2))}
     assert runs["w1"] and runs["w2"], {k: len(v) for k, v in runs.items()}
     assert store.batch_rows(job["id"]) == []
+
+
+def test_a_celery_worker_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cluster, redis_url, tmp_path):
+    """SIGKILL to the `millstab worker` running one of a diagnosis's batches (main process and
+    pool child): the job's unit, on the other worker, runs that batch again once its lease
+    expires, and the report is the serial run's."""
+    from _diagnosis_kit import direct_report, log_events, small_campaign_zip, without_provenance
+
+    broker = f"{redis_url.rsplit('/', 1)[0]}/11"
+    c = cluster(broker, lease_s=2)
+    w1, w2 = c.worker("w1"), c.worker("w2")
+    c.serve()
+    key = c.key()
+    blob = small_campaign_zip(tmp_path)
+    want = direct_report(blob)
+    store = RedisStore(broker)
+    deadline = time.monotonic() + 60
+    while len([w for w in store.live_workers(3.0) if w.startswith("celery:")]) < 2:
+        assert time.monotonic() < deadline, store.live_workers(60.0)
+        time.sleep(0.2)
+    with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
+        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+        job_id, loc = r.json()["id"], r.headers["location"]
+        deadline = time.monotonic() + 60
+        victim = held = None
+        while victim is None:
+            assert time.monotonic() < deadline, "no batch held by a helper"
+            units = store.unit_rows(job_id)
+            parent = units[0]["claimed_by"] if units else None
+            for b in store.batch_rows(job_id):
+                if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
+                    victim, held = b["claimed_by"], b["id"]
+                    break
+            else:
+                time.sleep(0.002)
+        victim_proc = w1 if _in_group(int(victim.rsplit(":", 1)[1]), w1.pid) else w2
+        survivor = w2 if victim_proc is w1 else w1
+        victim_proc.kill()
+        job = wait_job(client, loc, timeout=120)
+        assert job["state"] == "succeeded", job
+        report = client.get(loc + "/result").json()
+    assert without_provenance(report) == want
+    assert report["provenance"]["workers"] == [parent]
+    again = [e for e in log_events(survivor.log, "batch.run") if e["job_id"] == job_id and e["batch"] == held]
+    assert [e["worker"] for e in again] == [parent], again
+    assert not [e for e in log_events(victim_proc.log, "batch.run") if e["job_id"] == job_id and e["batch"] == held]
+    assert store.batch_rows(job_id) == []
