@@ -11,6 +11,8 @@ zip alone; the truth file is read only here, afterwards, to score:
   with the offsets kept) against the truth model's coefficients (at the
   calibration's reference temperature when the truth has a temperature law), whether the
   interval holds the truth, and its half-width in percent;
+- the record means of Fx, Fy against the truth's noise-free mean forces, with the baselines
+  removed and with the offsets kept, over the cuts whose baseline was removed;
 - the edge-term decision against the truth's edge coefficients, and K_t, K_r with edge terms
   always fitted (the baseline the nested-model test replaces);
 - the calibrated modes' frequencies against the truth (largest relative error, and largest error
@@ -54,6 +56,24 @@ def _truth_coefficients(truth: dict, t_ref: float | None) -> tuple[float, float,
 def _truth_freqs(truth: dict) -> list[float]:
     sys_ = next(iter(truth["truth_model"]["systems"].values()))
     return [m["frequency_hz"] for m in sys_["machine"]["modes"]]
+
+
+def _mean_force_errors(raw, corrected, truth: dict):
+    """RMS error [N] of the record means of Fx, Fy against the truth file's noise-free mean forces,
+    with and without the baselines, over the cuts whose baseline was removed (None: no such cut)."""
+    clean = {c["id"]: np.asarray(c["mean_force_N"], dtype=float) for c in truth["cuts"] if "mean_force_N" in c}
+    fixed, kept = [], []
+    for cid, rec in corrected.recordings.items():
+        before = raw.recordings[cid]
+        if cid not in clean or rec is before:
+            continue
+        m = lambda r: np.array([np.mean(r.channels["Fx_N"]), np.mean(r.channels["Fy_N"])])  # noqa: E731
+        fixed.append(m(rec) - clean[cid])
+        kept.append(m(before) - clean[cid])
+    if not fixed:
+        return None
+    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))  # noqa: E731
+    return rms(fixed), rms(kept), len(fixed)
 
 
 def run(folder: Path) -> int:
@@ -110,6 +130,11 @@ def run(folder: Path) -> int:
                           f"(+-{50 * (hi - lo) / v:5.1f} %) error {100 * (v / true - 1):+5.1f} %  "
                           f"{'holds' if lo <= true <= hi else 'MISSES'}")
             print(f"  {notes[0] if notes else 'force baselines: no recordings'}")
+            err = _mean_force_errors(raw, data, truth)
+            if err is not None:
+                print(f"    mean forces against the truth's noise-free ones, rms over the {err[2]} corrected cuts: "
+                      f"{err[0][0]:.3f} / {err[0][1]:.3f} N (Fx / Fy) with the baselines removed, "
+                      f"{err[1][0]:.2f} / {err[1][1]:.2f} N with the offsets kept")
             forced = calibrate_campaign(data, edges=True).coefficients
             for k, name, true in ((0, "Kt", kt_t), (1, "Kr", kr_t)):
                 v = forced.values[k] * 1e-6
