@@ -48,6 +48,15 @@ class Baseline:
     samples: int
     gap: float  # gap between tooth passes, fraction of the tooth period
 
+    def values(self, n: int, sample_rate: float) -> np.ndarray:
+        """The baseline at the ``n`` samples of the record, one column per channel (n, 2) [N]."""
+        return np.column_stack([self.offset[c] + self.slope[c] * _centred_time(n, sample_rate) for c in CHANNELS])
+
+
+def _centred_time(n: int, sample_rate: float) -> np.ndarray:
+    """Times of ``n`` samples about the record's middle [s]."""
+    return (np.arange(n) - 0.5 * (n - 1)) / sample_rate
+
 
 def gap_fraction(flutes: int, entry: float, exit_: float, helix_lag: float) -> float:
     """Fraction of the tooth period in which no tooth cuts (negative: the passes overlap)."""
@@ -123,8 +132,7 @@ def estimate_baseline(forces: np.ndarray, sample_rate: float, spindle_freq: floa
     sel = keep[b]
     if sel.sum() < 32:
         return None
-    tc = t - 0.5 * (t[0] + t[-1])
-    X = np.column_stack([np.ones(int(sel.sum())), tc[sel]])
+    X = np.column_stack([np.ones(int(sel.sum())), _centred_time(n, sample_rate)[sel]])
     coef, *_ = np.linalg.lstsq(X, x[sel], rcond=None)
     swing = float(np.linalg.norm(avg.max(axis=1) - avg.min(axis=1)))
     if not _flat(x[sel] - X @ coef, b[sel], swing):
@@ -165,7 +173,7 @@ def remove_baselines(data: CampaignData, notes: list[str]) -> CampaignData:
                   (cut_k.kte_n_per_mm or 0.0) * 1e3, (cut_k.kre_n_per_mm or 0.0) * 1e3, 0.0])
     D = tool.diameter_mm * 1e-3
     recordings = dict(data.recordings)
-    offsets, tried = [], 0
+    offsets, tried, removed = [], 0, 0
     for cut in c.cuts:
         rec = data.recordings.get(cut.id)
         op = c.operation_of(cut)
@@ -182,16 +190,15 @@ def remove_baselines(data: CampaignData, notes: list[str]) -> CampaignData:
                                  geo.feed_per_tooth, entry, exit_, lag, K)
         if base is None:
             continue
-        t = np.arange(forces.shape[0]) / rec.sample_rate
-        tc = t - 0.5 * (t[0] + t[-1])
+        corrected = forces - base.values(forces.shape[0], rec.sample_rate)
         channels = dict(rec.channels)
-        for ch in CHANNELS:
-            channels[ch] = forces[:, CHANNELS.index(ch)] - (base.offset[ch] + base.slope[ch] * tc)
+        channels.update({ch: corrected[:, q] for q, ch in enumerate(CHANNELS)})
         recordings[cut.id] = replace(rec, channels=channels)
         offsets.extend(abs(v) for v in base.offset.values())
+        removed += 1
     if tried:
-        if offsets:
-            notes.append(f"force baselines: offset and drift of Fx, Fy removed on {len(offsets) // 2} of {tried} "
+        if removed:
+            notes.append(f"force baselines: offset and drift of Fx, Fy removed on {removed} of {tried} "
                          f"recorded cuts, from the samples between tooth passes (median offset "
                          f"{float(np.median(offsets)):.2f} N)")
         else:

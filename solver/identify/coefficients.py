@@ -582,7 +582,7 @@ def fit_cutting_coefficients_tested(
             half_c = stats.t.ppf(0.975, g_dof) * np.sqrt(np.maximum(np.diag(cc / np.outer(sc, sc)), 0.0))
             # the wider of the two (the sandwich of a few clusters can come out narrow by chance);
             # the covariance keeps its correlations, its variances widened alike
-            grow = np.where(half > 0, np.maximum(half_c, half) / np.where(half > 0, half, 1.0), 1.0)
+            grow = np.divide(np.maximum(half_c, half), half, out=np.ones_like(half), where=half > 0)
             c = c * np.outer(grow, grow)
             half = half * grow
         half = with_law_error(theta, half)
