@@ -29,6 +29,7 @@ from scipy import optimize
 from .. import model, spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
+    COMB_SPAN,
     FOLDS,
     FREQ_SIGMA,
     frequency_residual,
@@ -590,9 +591,22 @@ def mode_starts(ctx: Context, i: int) -> list[tuple[float, float, float, str]]:
     frequency at the cut's speed (fn = fc / r, k from a_lim = 2 pi / (N Kt alpha Re G(fc))), and the
     lobe's bottom (fn = fc / (1 + zeta), |Re G|min = 1 / (4 k zeta (1 + zeta))) with the ladder's
     limit depth. The first is exact for one mode of the zero-order model, the second holds where
-    the phase is uncertain (low speeds, coarse frequency resolution)."""
+    the phase is uncertain (low speeds, coarse frequency resolution).
+
+    The recorded frequency is the largest member of the chatter comb fc + j f_tooth that an
+    interrupted cut puts in the forces, not always the one the mode vibrates at: where the comb is
+    dense (f_tooth below :data:`~.simulated.COMB_SPAN` of fc), its neighbours j = -1, +1 are read
+    as well."""
     c = ctx.cases[i]
-    fc = float(c.chatter_freq)
+    tooth = ctx.flutes * c.rpm / 60.0
+    f_rec = float(c.chatter_freq)
+    members = [f_rec] + ([f_rec - tooth, f_rec + tooth] if tooth < COMB_SPAN * f_rec else [])
+    return [s for fc in members for s in _mode_starts_at(ctx, i, fc)]
+
+
+def _mode_starts_at(ctx: Context, i: int, fc: float) -> list[tuple[float, float, float, str]]:
+    """:func:`mode_starts` for a mode vibrating at ``fc`` [Hz] in cut ``i``."""
+    c = ctx.cases[i]
     op = c.operation
     cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
                     down_milling=op.milling == "down", temperature=c.temperature)
@@ -693,21 +707,29 @@ def _workpiece_search(ctx: Context, v: str, idx: list[int], kind: str, fn: float
     else:
         states = [mode(fn, k * kref, 0.02, d) for d in ("x", "y") for k in (0.1, 0.3, 1.0, 3.0)]
 
+    if kind == "chatter":
+        # a mode chatters a little above its natural frequency; physical starts already sit below
+        # the chatter, so they are moved either way. The steps narrow: a ladder's limit is a cliff
+        # in the mode's strength. "ridge" moves along the limit's k zeta ridge.
+        steps = [("k", (0.55, 1.8)), ("f", (0.98, 1.02) if starts else (0.97, 0.94)), ("k", (0.8, 1.25)),
+                 ("f", (0.99, 1.01) if starts else (0.985, 1.015)), ("ridge", (0.6, 1.6)), ("k", (0.9, 1.1))]
+    else:
+        steps = [("k", (0.55, 1.8)), ("z", None)]
+
     def refine(p, level):
         f, k, z, d = p["frequency_hz"], p["stiffness_n_per_m"], p["damping_ratio"], p["direction"]
-        if level == 0:
-            return [mode(f, k * g, z, d) for g in (0.55, 1.8)]
-        if level == 1 and kind == "chatter":
-            # a mode chatters a little above its natural frequency; physical starts already sit
-            # below the chatter, so they are moved either way
-            return [mode(f * g, k, z, d) for g in ((0.98, 1.02) if starts else (0.97, 0.94))]
-        if level == 2 and kind == "chatter":
-            return [mode(f * g, k, z, d) for g in ((0.99, 1.01) if starts else (0.985, 1.015))]
+        what, gains = steps[level]
+        if what == "k":
+            return [mode(f, k * g, z, d) for g in gains]
+        if what == "f":
+            return [mode(f * g, k, z, d) for g in gains]
+        if what == "ridge":
+            return [mode(f, k / g, z * g, d) for g in gains]
         return [mode(f, k, zz, d) for zz in (0.01, 0.04)]
 
     o = grid_search(ctx, "workpiece_mode", states, steer, idx, 3,
                     f"{'chatter' if kind == 'chatter' else 'harmonics'} at {fn:.0f} Hz on {v}", refine,
-                    rounds=4 if kind == "chatter" else 2)
+                    rounds=len(steps))
     if o is not None and len(idx) < len(ctx.cases):
         o.n_cuts = len(idx)
     return o
