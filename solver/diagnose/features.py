@@ -118,7 +118,7 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
     forced = spindle_bin if spindle_forced else tooth_bin
     low = freq >= MIN_ORDER * spindle_freq
     free = (~forced) & low & (k > 0)
-    ratio, chatter_f, best_q = 0.0, float("nan"), 0
+    ratio, chatter_f = 0.0, float("nan")
     for q in range(seg.shape[1]):
         a_tooth = float(amp[tooth_bin, q].max()) if tooth_bin.any() else 0.0
         if not free.any() or a_tooth <= 0:
@@ -126,7 +126,7 @@ def cut_features(forces: np.ndarray, sample_rate: float, spindle_freq: float, fl
         j = int(np.argmax(np.where(free, amp[:, q], -1.0)))
         r = float(amp[j, q]) / a_tooth
         if r > ratio:
-            ratio, chatter_f, best_q = r, float(freq[j]), q
+            ratio, chatter_f = r, float(freq[j])
     harm = np.zeros((seg.shape[1], orders))
     top = min(orders, (freq.size - 1) // revs)
     harm[:, :top] = amp[revs: revs * top + 1: revs][:top].T

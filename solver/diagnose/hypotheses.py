@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
-from .. import model, spec
+from .. import spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
     COMB_SPAN,
@@ -264,8 +264,7 @@ def runout(ctx: Context, notes: list[str]):
     for i in stable:
         c = ctx.cases[i]
         op = c.operation
-        cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                        down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+        cut = spec.operation_to_si(op)
         entry, exit_ = cut.immersion_angles(tool["diameter_mm"] * 1e-3)
         geo[i] = (c.depth, cut.feed_per_tooth, entry, exit_)
     if not stable or tool.get("pitch_angles_deg") is not None:
@@ -608,8 +607,7 @@ def _mode_starts_at(ctx: Context, i: int, fc: float) -> list[tuple[float, float,
     """:func:`mode_starts` for a mode vibrating at ``fc`` [Hz] in cut ``i``."""
     c = ctx.cases[i]
     op = c.operation
-    cut = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                    down_milling=op.milling == "down", temperature=c.temperature)
+    cut = spec.operation_to_si(op)
     entry, exit_ = cut.immersion_angles(ctx.tool.diameter_mm * 1e-3)
     kt, kr = float(ctx.K[0]), float(ctx.K[1]) / float(ctx.K[0])
     alphas = dict(zip("xy", average_directional(entry, exit_, kr)))

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import model, spec
+from .. import spec
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
 from ..identify.classify import classify_recording
@@ -215,7 +215,6 @@ def spindle_harmonics(rec, spindle: float, orders: int) -> np.ndarray | None:
 def cut_geometry(obs: CutObservation, diameter: float) -> tuple[float, float, float]:
     """Feed per tooth [m] and entry, exit angles [rad] of a cut."""
     op = obs.operation
-    geo = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                    down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+    geo = spec.operation_to_si(op)
     entry, exit_ = geo.immersion_angles(diameter)
     return geo.feed_per_tooth, entry, exit_

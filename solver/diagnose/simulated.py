@@ -35,7 +35,7 @@ import numpy as np
 from scipy import optimize
 from scipy import signal as sps
 
-from .. import model, spec
+from .. import spec
 from ..dynamics.build import assemble_system
 from ..dynamics.modal_fit import fit_modes
 from ..errors import InvalidInputError
@@ -475,8 +475,7 @@ def _spindle_forced(raw, flutes: int) -> bool:
 
 def _design(case: Case, tool: spec.Tool) -> np.ndarray:
     op = case.operation
-    geo = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                    down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+    geo = spec.operation_to_si(op)
     entry, exit_ = geo.immersion_angles(tool.diameter_mm * 1e-3)
     return mean_force_design(tool.flutes, case.depth, geo.feed_per_tooth, entry, exit_)[:2]
 

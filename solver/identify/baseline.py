@@ -16,9 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .. import model
+from .. import spec
 from ..io.campaign import CampaignData
-from ..io.signals import Recording
 from .coefficients import rigid_cut_forces
 
 #: smallest gap between tooth passes, as a fraction of the tooth period, for a baseline [-]
@@ -180,8 +179,7 @@ def remove_baselines(data: CampaignData, notes: list[str]) -> CampaignData:
         if rec is None or op is None or not all(ch in rec.channels for ch in CHANNELS):
             continue
         tried += 1
-        geo = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                        down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+        geo = spec.operation_to_si(op)
         entry, exit_ = geo.immersion_angles(D)
         depth = cut.axial_depth_mm * 1e-3
         lag = 2 * depth * math.tan(math.radians(tool.helix_angle_deg)) / D

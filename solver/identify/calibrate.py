@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from .. import model, spec
+from .. import spec
 from ..dynamics.modal_fit import fit_modes
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData
@@ -470,8 +470,7 @@ def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, 
     for cut, op, cc in stable:
         if op.workpiece_temperature_degc != t_ref:
             continue
-        geo = model.Cut(radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-                        down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc)
+        geo = spec.operation_to_si(op)
         entry, exit_ = geo.immersion_angles(tool.diameter_mm * 1e-3)
         mf = cc.features.mean_force
         force = np.array([mf.get(ch, np.nan) for ch in ("Fx_N", "Fy_N", "Fz_N")])

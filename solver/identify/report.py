@@ -17,7 +17,7 @@ from typing import Annotated, BinaryIO, Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .. import model, spec
+from .. import spec
 from ..dynamics.build import assemble_system
 from ..errors import InvalidInputError
 from ..io.campaign import CampaignData, read_campaign
@@ -432,10 +432,7 @@ def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool) -> MeanForc
     mf = features.mean_force
     if not ({"Fx_N", "Fy_N"} & set(mf)):
         return None
-    geo = model.Cut(
-        radial_depth=op.radial_depth_mm * 1e-3, feed_per_tooth=op.feed_per_tooth_mm * 1e-3,
-        down_milling=op.milling == "down", temperature=op.workpiece_temperature_degc,
-    )
+    geo = spec.operation_to_si(op)
     entry, exit_ = geo.immersion_angles(tool.diameter_mm * 1e-3)
     return MeanForceSample(
         cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3, feed_per_tooth=geo.feed_per_tooth,

@@ -19,7 +19,7 @@ from ._common import FiniteFloat, Int, NonNegative, NotBool, Positive, _Model  #
 from .system import (  # noqa: F401
     BlockGeometry, ClampPlane, Cutting, Direction, Machine, MeasuredFrf, MeshGeometry, Mode,
     Operation, ProcessDamping, System, TBarGeometry, TemperatureLaw, Tool, Workpiece,
-    WorkpieceGeometry, WorkpieceMaterial, mesh_geometry_to_si, modes_to_si, system_to_si,
+    WorkpieceGeometry, WorkpieceMaterial, mesh_geometry_to_si, modes_to_si, operation_to_si, system_to_si,
     fe_workpiece_to_si, _check_pair,
 )
 from .jobs import (  # noqa: F401

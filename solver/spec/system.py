@@ -385,6 +385,16 @@ def _check_pair(system: System, operation: Operation, prefix: str = "") -> None:
         )
 
 
+def operation_to_si(operation: Operation) -> model.Cut:
+    """The cut of ``operation`` in SI (unit conversion only)."""
+    return model.Cut(
+        radial_depth=operation.radial_depth_mm * 1e-3,
+        feed_per_tooth=operation.feed_per_tooth_mm * 1e-3,
+        down_milling=operation.milling == "down",
+        temperature=operation.workpiece_temperature_degc,
+    )
+
+
 def system_to_si(system: System, operation: Operation) -> model.MillingSystem:
     """Convert a validated system and operation to SI (unit conversion only).
 
@@ -426,12 +436,7 @@ def system_to_si(system: System, operation: Operation) -> model.MillingSystem:
         )
         for f in (system.machine.frf or [])
     )
-    cut = model.Cut(
-        radial_depth=operation.radial_depth_mm * 1e-3,
-        feed_per_tooth=operation.feed_per_tooth_mm * 1e-3,
-        down_milling=operation.milling == "down",
-        temperature=operation.workpiece_temperature_degc,
-    )
+    cut = operation_to_si(operation)
     wp = system.workpiece
     return model.MillingSystem(
         tool=tool,
