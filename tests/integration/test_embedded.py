@@ -118,6 +118,19 @@ def test_a_diagnosis_spreads_its_cut_simulations_over_both_workers(cluster, smal
         assert runs == []
 
 
+def _held_by_a_helper(store, job_id: str, timeout: float = 60) -> tuple[str, str, int]:
+    """(the job unit's worker, another worker, the batch it runs) once a helper holds a batch."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert time.monotonic() < deadline, "no batch held by a helper"
+        units = store.unit_rows(job_id)
+        parent = units[0]["claimed_by"] if units else None
+        for b in store.batch_rows(job_id):
+            if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
+                return parent, b["claimed_by"], b["id"]
+        time.sleep(0.005)
+
+
 def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cluster, small_campaign):
     """SIGKILL to the worker running one of the job's batches: the job's unit runs that batch
     again once its lease expires, and the report is the serial run's."""
@@ -137,18 +150,7 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
         r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
         job_id, loc = r.json()["id"], r.headers["location"]
         pids = {e["worker"]: e["pid"] for e in log_events(server.log, "worker.started")}
-        deadline = time.monotonic() + 60
-        victim = held = None
-        while victim is None:
-            assert time.monotonic() < deadline, "no batch held by a helper"
-            units = store.unit_rows(job_id)
-            parent = units[0]["claimed_by"] if units else None
-            for b in store.batch_rows(job_id):
-                if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
-                    victim, held = b["claimed_by"], b["id"]
-                    break
-            else:
-                time.sleep(0.005)
+        parent, victim, held = _held_by_a_helper(store, job_id)
         os.kill(pids[victim], signal.SIGKILL)
         job = wait_job(client, loc, timeout=120)
         assert job["state"] == "succeeded", job
@@ -158,4 +160,40 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
     # run to its end once, by the job's own unit (the victim died before it stored anything)
     assert [e["worker"] for e in runs] == [parent], runs
     assert any(e["worker"] == victim for e in log_events(server.log, "worker.died"))
+    store.close()
+
+
+def test_a_diagnosis_cancelled_while_a_helper_holds_a_batch_frees_both_workers(cluster, small_campaign):
+    """DELETE while another worker runs one of the job's batches: the job ends cancelled, its unit
+    stops, its batches go with it, the helper lets its batch go, and the next jobs run."""
+    from _diagnosis_kit import log_events
+    from worker.store import Store
+
+    blob, _ = small_campaign
+    c = cluster(None, workers=2, lease_s=2)
+    server = c.serve()
+    store = Store(c.tmp / "data" / "jobs.sqlite3")
+    with httpx.Client(base_url=c.url, timeout=30) as client:
+        time.sleep(1.5)
+        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+        job_id, loc = r.json()["id"], r.headers["location"]
+        _, helper, _ = _held_by_a_helper(store, job_id)
+        gone = client.delete(loc)
+        assert gone.status_code == 202 and gone.json()["state"] == "cancelled", gone.text
+
+        def helper_done():  # it gave its batch up, or finished it into a store that keeps nothing
+            return any(e["worker"] == helper and e["job_id"] == job_id for name in ("batch.given_up", "batch.run")
+                       for e in log_events(server.log, name))
+
+        deadline = time.monotonic() + 20
+        while store.batch_rows(job_id) or any(u["state"] == "running" for u in store.unit_rows(job_id)) \
+                or not helper_done():
+            assert time.monotonic() < deadline, (store.batch_rows(job_id), store.unit_rows(job_id))
+            time.sleep(0.05)
+        quick = [client.post("/v1/lobes", json=benchmark_lobe_request(count=30)) for _ in range(2)]
+        done = [wait_job(client, q.headers["location"], timeout=60) for q in quick]
+        assert [j["state"] for j in done] == ["succeeded", "succeeded"], done
+        assert client.get(loc).json()["state"] == "cancelled"
+        assert client.get(loc + "/result").status_code == 409
     store.close()
