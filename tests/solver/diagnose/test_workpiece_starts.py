@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize
 
+from solver import spec
 from solver.diagnose.hypotheses import START_DAMPING, average_directional, hopf_ratio, ladder_limit, mode_starts
 
 
@@ -82,21 +83,31 @@ def _one_mode_lobe(fn, k, zeta, alpha, flutes, kt, tooth_hz):
     return best
 
 
-def test_mode_starts_recover_a_single_mode_from_its_chatter_cut_and_ladder():
-    fn, k, zeta, flutes, kt, kr_ratio, rpm = 635.0, 2.6e6, 0.02, 2, 8.0e8, 0.33, 15240.0
-    op = SimpleNamespace(radial_depth_mm=6.0, feed_per_tooth_mm=0.1, milling="down")
+def _ladder_context(fn, k, zeta, rpm, read=0):
+    """A depth ladder of one mode's cuts at ``rpm``, its chatter read ``read`` teeth off the mode's
+    own frequency (the largest member of the comb), and the context mode_starts reads."""
+    flutes, kt, kr_ratio = 2, 8.0e8, 0.33
+    op = spec.Operation(radial_depth_mm=6.0, feed_per_tooth_mm=0.1, milling="down")
     entry, exit_ = math.pi / 2, math.pi  # half immersion, down milling
     alpha_y = average_directional(entry, exit_, kr_ratio)[1]
-    fc, a_lim = _one_mode_lobe(fn, k, zeta, alpha_y, flutes, kt, flutes * rpm / 60.0)
+    tooth = flutes * rpm / 60.0
+    fc, a_lim = _one_mode_lobe(fn, k, zeta, alpha_y, flutes, kt, tooth)
 
     def case(depth, label):
         return SimpleNamespace(variant="bar", rpm=rpm, temperature=25.0, operation=op, depth=depth, label=label,
-                               chatter_freq=fc if label == "chatter" else float("nan"))
+                               chatter_freq=fc + read * tooth if label == "chatter" else float("nan"))
 
     cases = [case(0.5 * a_lim, "stable"), case(0.9 * a_lim, "stable"), case(1.1 * a_lim, "chatter"),
              case(1.6 * a_lim, "chatter")]
     ctx = SimpleNamespace(cases=cases, tool=SimpleNamespace(diameter_mm=12.0), K=np.array([kt, kr_ratio * kt]),
                           flutes=flutes)
+    return ctx, fc, a_lim
+
+
+def test_mode_starts_recover_a_single_mode_from_its_chatter_cut_and_ladder():
+    fn, k, zeta = 635.0, 2.6e6, 0.02
+    ctx, fc, a_lim = _ladder_context(fn, k, zeta, 15240.0)
+
     assert ladder_limit(ctx, 2) == pytest.approx(a_lim, rel=1e-12)
     starts = mode_starts(ctx, 2)
     assert zeta in START_DAMPING
@@ -107,6 +118,30 @@ def test_mode_starts_recover_a_single_mode_from_its_chatter_cut_and_ladder():
     # natural frequency, which the recorded phase does not give
     assert {d for _, _, _, d in starts} == {"y"}
     assert all(f < fc for f, _, _, _ in starts)
+
+
+@pytest.mark.parametrize("read", [-1, 0, 1])
+def test_at_low_speed_the_starts_read_the_chatter_combs_neighbours_too(read):
+    """1070 rpm, two flutes: the comb's teeth 36 Hz apart, under 15 % of the chatter frequency;
+    whether the recording's largest peak is the mode's own member or a neighbour, a start sits
+    on the mode."""
+    fn, k, zeta = 635.0, 2.6e6, 0.02
+    ctx, fc, _ = _ladder_context(fn, k, zeta, 1070.0, read=read)
+    starts = mode_starts(ctx, 2)
+    near = [kk for f, kk, z, d in starts if z == zeta and d == "y" and abs(f / fn - 1) < 1e-3]
+    assert near and near[0] == pytest.approx(k, rel=1e-3), (fc, starts)
+    # the recorded member and its two neighbours, each read by the phase and by the lobe's bottom
+    fs = [f for f, _, z, d in starts if z == zeta and d == "y"]
+    tooth, r = 2 * 1070.0 / 60.0, fc / fn
+    assert len(fs) == 6
+    for j in (-1, 0, 1):
+        assert min(abs(f - (fc + (read + j) * tooth) / r) for f in fs) < 1e-6 * fn
+
+
+def test_at_high_speed_the_starts_read_the_recorded_member_only():
+    ctx, _, _ = _ladder_context(635.0, 2.6e6, 0.02, 15240.0)
+    starts = mode_starts(ctx, 2)
+    assert len([s for s in starts if s[2] == 0.02 and s[3] == "y"]) == 2  # the phase and the lobe's bottom
 
 
 def test_the_ladder_of_a_cut_is_its_workpiece_speed_temperature_and_cut():
