@@ -463,6 +463,62 @@ def _vector(direction) -> np.ndarray:
 FRF_HIDDEN_TURN = math.degrees(math.atan(math.sqrt(0.03)))
 
 
+def _axis(direction) -> str | None:
+    v = _vector(direction)
+    for k, name in enumerate("xyz"):
+        if abs(abs(v[k]) - np.linalg.norm(v)) < 1e-9:
+            return name
+    return None
+
+
+def overlapping_pairs(modes: list[dict]) -> list[tuple[int, int]]:
+    """(x mode, y mode) index pairs whose frequencies lie closer than the sum of their half-power
+    half-widths (zeta f each), nearest first: one peak per direct FRF to a modal fit, which cannot
+    tell whether the two are one mode per axis or two turned modes each seen in both."""
+    xs = [i for i, m in enumerate(modes) if _axis(m["direction"]) == "x"]
+    ys = [j for j, m in enumerate(modes) if _axis(m["direction"]) == "y"]
+    cands = []
+    for i in xs:
+        for j in ys:
+            a, b = modes[i], modes[j]
+            gap = abs(a["frequency_hz"] - b["frequency_hz"])
+            if gap < a["damping_ratio"] * a["frequency_hz"] + b["damping_ratio"] * b["frequency_hz"]:
+                cands.append((gap, i, j))
+    out, used = [], set()
+    for _, i, j in sorted(cands):
+        if i not in used and j not in used:
+            out.append((i, j))
+            used |= {i, j}
+    return out
+
+
+def turned_modes(modes: list[dict], theta_deg: float) -> list[dict]:
+    """The machine modes turned by ``theta_deg`` about z, each keeping the direct FRF it was fitted
+    to: a mode alone at its frequency keeps its compliance on its axis (k cos^2 theta, as its
+    peak there); an x and a y mode of :func:`overlapping_pairs` become two orthogonal modes of the
+    turned frame, each seen in both FRFs, whose stiffnesses reproduce both peaks:
+    c^2 / kA + s^2 / kB = 1 / kx and s^2 / kA + c^2 / kB = 1 / ky (c, s of theta; the pair is
+    treated as single modes where theta is near 45 deg or the solution is not positive)."""
+    t = math.radians(theta_deg)
+    c2, s2 = math.cos(t) ** 2, math.sin(t) ** 2
+    R = np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    stiff = {i: m["stiffness_n_per_m"] * c2 for i, m in enumerate(modes)}
+    det = c2 - s2  # c^4 - s^4
+    for i, j in overlapping_pairs(modes):
+        if det < 0.1:
+            continue
+        cx, cy = 1.0 / modes[i]["stiffness_n_per_m"], 1.0 / modes[j]["stiffness_n_per_m"]
+        a, b = (c2 * cx - s2 * cy) / det, (c2 * cy - s2 * cx) / det
+        if a > 0 and b > 0:
+            stiff[i], stiff[j] = 1.0 / a, 1.0 / b
+    out = []
+    for i, m in enumerate(modes):
+        v = R @ _vector(m["direction"])
+        out.append({**m, "direction": [float(x) for x in v / np.linalg.norm(v)],
+                    "stiffness_n_per_m": float(stiff[i])})
+    return out
+
+
 def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (), have_frfs: bool = False):
     modes = _modes(ctx.base)
     if not modes:
@@ -472,13 +528,7 @@ def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (),
 
     def rotated(theta_deg):
         st = ctx.base.copy()
-        t = math.radians(theta_deg)
-        R = np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
-        for m in _modes(st):
-            v = R @ _vector(m["direction"])
-            m["direction"] = [float(x) for x in v / np.linalg.norm(v)]
-            # the turned mode keeps the direct FRF it was fitted to: k / cos^2(theta) along its axis
-            m["stiffness_n_per_m"] = float(m["stiffness_n_per_m"] * math.cos(t) ** 2)
+        st.system["machine"]["modes"] = turned_modes(_modes(st), theta_deg)
         return st, {"rotation_deg": float(theta_deg)}
 
     steer = informative(ctx, labelled, STEER_CUTS + 2)
