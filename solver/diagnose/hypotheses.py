@@ -271,6 +271,9 @@ def runout(ctx: Context, notes: list[str]):
         notes.append("runout: not tested (no stable cut with signals, or an uneven pitch)")
         return None, None, [], []
     m = ctx.flutes - 1
+    if ctx.flutes == 2:
+        notes.append("runout: with two flutes the radii differ by 2 rho cos(a) whatever rho and a are, so "
+                     "runout_um is the runout's component along the flutes (a kept at 0)")
 
     def cost(rho, train):
         tot = 0.0

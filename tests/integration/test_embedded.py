@@ -85,14 +85,20 @@ def small_campaign(tmp_path_factory):
     return blob, direct_report(blob)
 
 
-def _diagnose(client: httpx.Client, blob: bytes, timeout: float = 120) -> tuple[dict, dict]:
+def _submit(client: httpx.Client, blob: bytes) -> tuple[str, str]:
+    """Upload the campaign and submit its diagnosis: the job's id and location."""
     up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
     assert up.status_code == 201, up.text
     r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
     assert r.status_code == 202, r.text
-    job = wait_job(client, r.headers["location"], timeout=timeout)
+    return r.json()["id"], r.headers["location"]
+
+
+def _diagnose(client: httpx.Client, blob: bytes, timeout: float = 120) -> tuple[dict, dict]:
+    _, loc = _submit(client, blob)
+    job = wait_job(client, loc, timeout=timeout)
     assert job["state"] == "succeeded", job
-    return job, client.get(r.headers["location"] + "/result").json()
+    return job, client.get(loc + "/result").json()
 
 
 @pytest.mark.parametrize("fanout", [True, False])
@@ -146,9 +152,7 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
     store = Store(c.tmp / "data" / "jobs.sqlite3")
     with httpx.Client(base_url=c.url, timeout=30) as client:
         time.sleep(1.5)
-        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
-        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
-        job_id, loc = r.json()["id"], r.headers["location"]
+        job_id, loc = _submit(client, blob)
         pids = {e["worker"]: e["pid"] for e in log_events(server.log, "worker.started")}
         parent, victim, held = _held_by_a_helper(store, job_id)
         os.kill(pids[victim], signal.SIGKILL)
@@ -175,9 +179,7 @@ def test_a_diagnosis_cancelled_while_a_helper_holds_a_batch_frees_both_workers(c
     store = Store(c.tmp / "data" / "jobs.sqlite3")
     with httpx.Client(base_url=c.url, timeout=30) as client:
         time.sleep(1.5)
-        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
-        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
-        job_id, loc = r.json()["id"], r.headers["location"]
+        job_id, loc = _submit(client, blob)
         _, helper, _ = _held_by_a_helper(store, job_id)
         gone = client.delete(loc)
         assert gone.status_code == 202 and gone.json()["state"] == "cancelled", gone.text
