@@ -564,6 +564,9 @@ def process_damping(ctx: Context, notes: list[str]):
     low = [i for i in labelled if ctx.cases[i].rpm < split]
     if not low:
         return None
+    if not any(ctx.cases[i].label == "chatter" for i in low):
+        notes.append(f"process_damping: no cut below {split:.0f} rpm chatters, so the cuts bound C from below "
+                     "only: a larger C fits them about as well as the one fitted")
 
     def damped(C):
         st = ctx.base.copy()
