@@ -25,8 +25,6 @@ import argparse
 import copy
 import json
 import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,27 +36,11 @@ import httpx
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from service import free_port, stop, wait_healthy  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SEED = ROOT / "tests" / "data" / "seed-paper-stability" / "campaign.json"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        os.killpg(p.pid, signal.SIGTERM)
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-    try:
-        os.killpg(p.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 def campaign_zip(folder: Path, speeds: int, depths: int, revolutions: int) -> bytes:
@@ -88,16 +70,7 @@ def run(n_workers: int, blob: bytes, tmp: Path, tag: str) -> tuple[float, dict]:
                          start_new_session=True)
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60) as c:
-            deadline = time.monotonic() + 180
-            while True:
-                try:
-                    if c.get("/healthz").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"service did not become healthy (log: {tmp / f'serve-{tag}.log'})")
-                time.sleep(0.3)
+            wait_healthy(c, 180, tmp / f"serve-{tag}.log")
             time.sleep(2.0)  # every worker warm and recorded alive (the fan-out counts the idle ones)
             cid = c.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"}).json()["id"]
             loc = c.post("/v1/diagnoses", json={"campaign_id": cid}).headers["location"]

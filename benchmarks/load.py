@@ -39,7 +39,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from service import free_port, start, stop  # noqa: E402
+from service import free_port, start, stop, wait_healthy  # noqa: E402
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,16 +126,7 @@ def main() -> None:
         key = subprocess.run([*cli, "keys", "create", "--name", "load"], env=env, capture_output=True,
                              text=True, check=True).stdout.strip()
         c = httpx.Client(base_url=f"http://127.0.0.1:{port}", headers={"X-API-Key": key}, timeout=60)
-        deadline = time.monotonic() + 180
-        while True:
-            try:
-                if c.get("/healthz").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("service did not become healthy")
-            time.sleep(0.5)
+        wait_healthy(c, 180, period=0.5)
         cid = c.post("/v1/campaigns", content=campaign_zip(), headers={"content-type": "application/zip"}).json()["id"]
         # warm every worker's pool child on every kind before measuring memory
         warm = [c.post(path, json=body).headers["location"] for _ in range(2)

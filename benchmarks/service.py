@@ -66,6 +66,20 @@ def start(args, env, log):
     return subprocess.Popen(args, env=env, stdout=open(log, "ab"), stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def wait_healthy(client: httpx.Client, timeout: float, log: Path | None = None, period: float = 0.3) -> None:
+    """Poll ``/healthz`` until it answers 200; RuntimeError (naming ``log``) after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if client.get("/healthz").status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        if time.monotonic() > deadline:
+            raise RuntimeError("service did not become healthy" + (f" (log: {log})" if log else ""))
+        time.sleep(period)
+
+
 def stop(p):
     if p.poll() is None:
         os.killpg(p.pid, signal.SIGTERM)
@@ -92,16 +106,7 @@ def run(n_workers: int, n_jobs: int, tmp: Path, redis_port: int, db: int) -> dic
                              text=True, check=True).stdout.strip()
         base = f"http://127.0.0.1:{port}"
         with httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=60) as c:
-            deadline = time.monotonic() + 120
-            while True:  # every worker up and warm: as many probes in a row as workers
-                try:
-                    if c.get("/healthz").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if time.monotonic() > deadline:
-                    raise RuntimeError("service did not become healthy")
-                time.sleep(0.3)
+            wait_healthy(c, 120)
             # every worker warm and the whole path exercised: with prefetch 1, 4 jobs per worker
             # sent at once reach every worker
             warm = [c.post("/v1/lobes", json=WARM_REQUEST).headers["location"] for _ in range(4 * n_workers)]

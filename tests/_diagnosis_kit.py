@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import time
 from pathlib import Path
 
 SEED_CAMPAIGN = Path(__file__).resolve().parent / "data" / "seed-paper-stability" / "campaign.json"
@@ -49,3 +50,26 @@ def log_events(path: Path, event: str) -> list[dict]:
         if doc.get("event") == event:
             out.append(doc)
     return out
+
+
+def held_by_a_helper(store, job_id: str, timeout: float = 60) -> tuple[str, str, int]:
+    """(the job unit's worker, another worker, the batch it runs) once a worker other than the
+    unit's holds one of the job's batches (either store)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert time.monotonic() < deadline, "no batch held by a helper"
+        units = store.unit_rows(job_id)
+        parent = units[0]["claimed_by"] if units else None
+        for b in store.batch_rows(job_id):
+            if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
+                return parent, b["claimed_by"], b["id"]
+        time.sleep(0.002)
+
+
+def submit_diagnosis(client, blob: bytes) -> tuple[str, str]:
+    """Upload the campaign ``blob`` and submit its diagnosis: the job's id and location."""
+    up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
+    assert up.status_code == 201, up.text
+    r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
+    assert r.status_code == 202, r.text
+    return r.json()["id"], r.headers["location"]

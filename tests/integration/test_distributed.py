@@ -223,31 +223,36 @@ def test_the_request_rate_is_one_budget_over_every_api_replica(cluster, redis_ur
         assert b2.get("/v1/jobs").status_code == 200
 
 
+def _two_celery_workers(cluster, broker: str, lease_s: float):
+    """A server and two `millstab worker`s on ``broker``, returned once both pools record
+    themselves alive: the cluster, the two workers and the Redis store."""
+    c = cluster(broker, lease_s=lease_s)
+    workers = c.worker("w1"), c.worker("w2")
+    c.serve()
+    store = RedisStore(broker)
+    deadline = time.monotonic() + 60
+    while len([w for w in store.live_workers(3.0) if w.startswith("celery:")]) < 2:
+        assert time.monotonic() < deadline, store.live_workers(60.0)
+        time.sleep(0.2)
+    return c, workers, store
+
+
 def test_a_diagnosis_spreads_its_cut_simulations_over_both_celery_workers(cluster, redis_url, tmp_path):
     """Two `millstab worker`s: the diagnosis job's unit runs on one, and the `millstab.cut_batch`
     tasks it sends run its batches on both; the report is the one of a serial run, and no batch
     is left in the store."""
-    from _diagnosis_kit import direct_report, log_events, small_campaign_zip, without_provenance
+    from _diagnosis_kit import direct_report, log_events, small_campaign_zip, submit_diagnosis, without_provenance
 
     broker = f"{redis_url.rsplit('/', 1)[0]}/10"
-    c = cluster(broker, lease_s=3)
-    w1, w2 = c.worker("w1"), c.worker("w2")
-    c.serve()
+    c, (w1, w2), store = _two_celery_workers(cluster, broker, lease_s=3)
     key = c.key()
     blob = small_campaign_zip(tmp_path)
     want = direct_report(blob)
-    store = RedisStore(broker)
-    deadline = time.monotonic() + 60
-    while len([w for w in store.live_workers(3.0) if w.startswith("celery:")]) < 2:  # both pools are up
-        assert time.monotonic() < deadline, store.live_workers(60.0)
-        time.sleep(0.2)
     with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
-        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
-        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
-        assert r.status_code == 202, r.text
-        job = wait_job(client, r.headers["location"], timeout=120)
+        _, loc = submit_diagnosis(client, blob)
+        job = wait_job(client, loc, timeout=120)
         assert job["state"] == "succeeded", job
-        report = client.get(r.headers["location"] + "/result").json()
+        report = client.get(loc + "/result").json()
     assert without_provenance(report) == want
     runs = {name: [e for e in log_events(w.log, "batch.run") if e["job_id"] == job["id"]]
             for name, w in (("w1", w1), ("w2", w2))}
@@ -259,36 +264,17 @@ def test_a_celery_worker_killed_while_it_holds_a_batch_the_diagnosis_still_compl
     """SIGKILL to the `millstab worker` running one of a diagnosis's batches (main process and
     pool child): the job's unit, on the other worker, runs that batch again once its lease
     expires, and the report is the serial run's."""
-    from _diagnosis_kit import direct_report, log_events, small_campaign_zip, without_provenance
+    from _diagnosis_kit import (direct_report, held_by_a_helper, log_events, small_campaign_zip, submit_diagnosis,
+                                without_provenance)
 
     broker = f"{redis_url.rsplit('/', 1)[0]}/11"
-    c = cluster(broker, lease_s=2)
-    w1, w2 = c.worker("w1"), c.worker("w2")
-    c.serve()
+    c, (w1, w2), store = _two_celery_workers(cluster, broker, lease_s=2)
     key = c.key()
     blob = small_campaign_zip(tmp_path)
     want = direct_report(blob)
-    store = RedisStore(broker)
-    deadline = time.monotonic() + 60
-    while len([w for w in store.live_workers(3.0) if w.startswith("celery:")]) < 2:
-        assert time.monotonic() < deadline, store.live_workers(60.0)
-        time.sleep(0.2)
     with httpx.Client(base_url=c.url, headers={"X-API-Key": key}, timeout=30) as client:
-        up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
-        r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
-        job_id, loc = r.json()["id"], r.headers["location"]
-        deadline = time.monotonic() + 60
-        victim = held = None
-        while victim is None:
-            assert time.monotonic() < deadline, "no batch held by a helper"
-            units = store.unit_rows(job_id)
-            parent = units[0]["claimed_by"] if units else None
-            for b in store.batch_rows(job_id):
-                if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
-                    victim, held = b["claimed_by"], b["id"]
-                    break
-            else:
-                time.sleep(0.002)
+        job_id, loc = submit_diagnosis(client, blob)
+        parent, victim, held = held_by_a_helper(store, job_id)
         victim_proc = w1 if _in_group(int(victim.rsplit(":", 1)[1]), w1.pid) else w2
         survivor = w2 if victim_proc is w1 else w1
         victim_proc.kill()

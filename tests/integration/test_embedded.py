@@ -10,6 +10,7 @@ import pytest
 
 from _service_kit import benchmark_lobe_request
 from _cluster_kit import wait_job
+from _diagnosis_kit import submit_diagnosis
 
 pytestmark = pytest.mark.integration
 
@@ -85,17 +86,8 @@ def small_campaign(tmp_path_factory):
     return blob, direct_report(blob)
 
 
-def _submit(client: httpx.Client, blob: bytes) -> tuple[str, str]:
-    """Upload the campaign and submit its diagnosis: the job's id and location."""
-    up = client.post("/v1/campaigns", content=blob, headers={"content-type": "application/zip"})
-    assert up.status_code == 201, up.text
-    r = client.post("/v1/diagnoses", json={"campaign_id": up.json()["id"]})
-    assert r.status_code == 202, r.text
-    return r.json()["id"], r.headers["location"]
-
-
 def _diagnose(client: httpx.Client, blob: bytes, timeout: float = 120) -> tuple[dict, dict]:
-    _, loc = _submit(client, blob)
+    _, loc = submit_diagnosis(client, blob)
     job = wait_job(client, loc, timeout=timeout)
     assert job["state"] == "succeeded", job
     return job, client.get(loc + "/result").json()
@@ -124,17 +116,15 @@ def test_a_diagnosis_spreads_its_cut_simulations_over_both_workers(cluster, smal
         assert runs == []
 
 
-def _held_by_a_helper(store, job_id: str, timeout: float = 60) -> tuple[str, str, int]:
-    """(the job unit's worker, another worker, the batch it runs) once a helper holds a batch."""
-    deadline = time.monotonic() + timeout
-    while True:
-        assert time.monotonic() < deadline, "no batch held by a helper"
-        units = store.unit_rows(job_id)
-        parent = units[0]["claimed_by"] if units else None
-        for b in store.batch_rows(job_id):
-            if b["state"] == "running" and parent and b["claimed_by"] not in (None, parent):
-                return parent, b["claimed_by"], b["id"]
-        time.sleep(0.005)
+def _two_workers(cluster):
+    """`millstab serve` with two workers and 2 s leases, once both have recorded themselves alive
+    (the fan-out counts the idle ones): the cluster, the server and its job store."""
+    from worker.store import Store
+
+    c = cluster(None, workers=2, lease_s=2)
+    server = c.serve()
+    time.sleep(1.5)
+    return c, server, Store(c.tmp / "data" / "jobs.sqlite3")
 
 
 def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cluster, small_campaign):
@@ -143,18 +133,14 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
     import os
     import signal
 
-    from _diagnosis_kit import log_events, without_provenance
-    from worker.store import Store
+    from _diagnosis_kit import held_by_a_helper, log_events, without_provenance
 
     blob, want = small_campaign
-    c = cluster(None, workers=2, lease_s=2)
-    server = c.serve()
-    store = Store(c.tmp / "data" / "jobs.sqlite3")
+    c, server, store = _two_workers(cluster)
     with httpx.Client(base_url=c.url, timeout=30) as client:
-        time.sleep(1.5)
-        job_id, loc = _submit(client, blob)
+        job_id, loc = submit_diagnosis(client, blob)
         pids = {e["worker"]: e["pid"] for e in log_events(server.log, "worker.started")}
-        parent, victim, held = _held_by_a_helper(store, job_id)
+        parent, victim, held = held_by_a_helper(store, job_id)
         os.kill(pids[victim], signal.SIGKILL)
         job = wait_job(client, loc, timeout=120)
         assert job["state"] == "succeeded", job
@@ -170,17 +156,13 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
 def test_a_diagnosis_cancelled_while_a_helper_holds_a_batch_frees_both_workers(cluster, small_campaign):
     """DELETE while another worker runs one of the job's batches: the job ends cancelled, its unit
     stops, its batches go with it, the helper lets its batch go, and the next jobs run."""
-    from _diagnosis_kit import log_events
-    from worker.store import Store
+    from _diagnosis_kit import held_by_a_helper, log_events
 
     blob, _ = small_campaign
-    c = cluster(None, workers=2, lease_s=2)
-    server = c.serve()
-    store = Store(c.tmp / "data" / "jobs.sqlite3")
+    c, server, store = _two_workers(cluster)
     with httpx.Client(base_url=c.url, timeout=30) as client:
-        time.sleep(1.5)
-        job_id, loc = _submit(client, blob)
-        _, helper, _ = _held_by_a_helper(store, job_id)
+        job_id, loc = submit_diagnosis(client, blob)
+        _, helper, _ = held_by_a_helper(store, job_id)
         gone = client.delete(loc)
         assert gone.status_code == 202 and gone.json()["state"] == "cancelled", gone.text
 

@@ -7,26 +7,12 @@ from __future__ import annotations
 
 import threading
 import time
-import uuid
 
 import pytest
 
-from worker.redis_store import RedisStore
 from worker.store import IdempotencyConflict, Store, request_hash
 
-LEASE_S = 0.6  # short, so that expiry is tested in well under a second of waiting
-
-
-@pytest.fixture(params=["sqlite", "redis"])
-def store(request, tmp_path):
-    if request.param == "sqlite":
-        s = Store(tmp_path / "jobs.sqlite3", lease_s=LEASE_S)
-    else:
-        url = request.getfixturevalue("redis_url")
-        # a prefix of its own: tests share the server but never see each other's keys
-        s = RedisStore(url, lease_s=LEASE_S, prefix=f"test:{uuid.uuid4().hex}:")
-    yield s
-    s.close()
+from _store_kit import LEASE_S
 
 
 def make_job(store, owner="alice", units=1, key=None, body=None):

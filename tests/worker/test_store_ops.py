@@ -8,23 +8,10 @@ import json
 import time
 import uuid
 
-import pytest
-
 from worker.execute import run_unit
-from worker.redis_store import RedisStore
 from worker.store import Store, request_hash
 
-LEASE_S = 0.6
-
-
-@pytest.fixture(params=["sqlite", "redis"])
-def store(request, tmp_path):
-    if request.param == "sqlite":
-        s = Store(tmp_path / "jobs.sqlite3", lease_s=LEASE_S)
-    else:
-        s = RedisStore(request.getfixturevalue("redis_url"), lease_s=LEASE_S, prefix=f"test:{uuid.uuid4().hex}:")
-    yield s
-    s.close()
+from _store_kit import LEASE_S
 
 
 def ping_job(store, owner="alice", request_id=None, kind="ping"):
