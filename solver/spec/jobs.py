@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, StrictBool, model_validator
 
 from ._common import Int, NonNegative, NotBool, Positive, _Model
 from .system import Operation, System, _check_pair
@@ -109,7 +109,7 @@ class ThermalSpec(_Model):
         None,
         description="Heat conductance to the surroundings [W/K]; null: see heat_capacity_j_per_k."
     )
-    expansion: bool = Field(
+    expansion: StrictBool = Field(
         False, description="Along a pass with the finite-element field (null capacity): the wall's "
         "thermal expansion adds to the workpiece displacement at the tool.")
 

@@ -102,6 +102,18 @@ async def test_a_boolean_speed_or_depth_of_a_simulation_is_not_a_number(client, 
         {"field": "axial_depth_mm", "message": "Input should be a number, not a boolean", "value": False}]
 
 
+@pytest.mark.parametrize("value", [0, 1, "true"])
+async def test_a_number_or_a_string_is_not_a_boolean(client, lobe_request, value):
+    body = lobe_request(count=3)
+    sim = {"system": body["system"], "operation": body["operation"], "spindle_speed_rpm": 8000.0,
+           "axial_depth_mm": 0.5, "thermal": {"heat_fraction": 0.1, "heat_capacity_j_per_k": 50.0,
+                                               "conductance_w_per_k": 0.0, "expansion": value}}
+    r = await client.post("/v1/simulations", json=sim)
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"] == [{"field": "thermal.expansion", "message": "Input should be a valid boolean",
+                                   "value": value}]
+
+
 async def test_an_unknown_tag_is_a_choice_at_its_field(client, lobe_request):
     body = lobe_request(count=3)
     body["system"]["workpiece"] = {"geometry": {"kind": "wall", "length_mm": 120}}
