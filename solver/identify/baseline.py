@@ -24,8 +24,10 @@ from .coefficients import rigid_cut_forces
 MIN_GAP = 0.08
 #: part of the gap left out at each of its ends (the waveform's phase is known to a few bins) [-]
 GAP_MARGIN = 0.25
-#: bins of the tooth-synchronous average
+#: bins of the tooth-synchronous average, at most (fewer where the samples fall on fewer phases)
 BINS = 256
+#: ... and at least
+MIN_BINS = 32
 #: smallest share of the average's variance the rigid waveform must explain to trust its phase [-]
 MIN_MATCH = 0.5
 #: axial slices of the rigid waveform with a helix
@@ -108,13 +110,14 @@ def estimate_baseline(forces: np.ndarray, sample_rate: float, spindle_freq: floa
     tooth_freq = flutes * spindle_freq
     if g < MIN_GAP or n < 4 * BINS or not np.all(np.isfinite(x)) or n * tooth_freq / sample_rate < 2:
         return None
-    t = np.arange(n) / sample_rate
-    b = np.minimum((np.mod(t * tooth_freq, 1.0) * BINS).astype(int), BINS - 1)
-    count = np.bincount(b, minlength=BINS)
-    if np.any(count == 0):
+    phase = np.mod(np.arange(n) / sample_rate * tooth_freq, 1.0)
+    found = _phase_bins(phase)
+    if found is None:
         return None
-    avg = np.stack([np.bincount(b, x[:, q], minlength=BINS) / count for q in range(2)])
-    wave = tooth_waveform(spindle_freq, flutes, axial_depth, feed, entry, exit_, helix_lag, coefficients)
+    b, bins = found
+    count = np.bincount(b, minlength=bins)
+    avg = np.stack([np.bincount(b, x[:, q], minlength=bins) / count for q in range(2)])
+    wave = tooth_waveform(spindle_freq, flutes, axial_depth, feed, entry, exit_, helix_lag, coefficients, bins)
     a0 = avg - avg.mean(axis=1, keepdims=True)
     w0 = wave - wave.mean(axis=1, keepdims=True)
     # circular cross-correlation of the average with the waveform shifted by s bins, both channels
@@ -126,7 +129,7 @@ def estimate_baseline(forces: np.ndarray, sample_rate: float, spindle_freq: floa
     shifted = np.roll(wave, s, axis=1)
     zero = np.all(np.abs(shifted) <= 1e-9 * float(np.max(np.abs(wave))), axis=0)
     keep = zero.copy()
-    for k in range(1, max(1, int(math.ceil(GAP_MARGIN * g * BINS))) + 1):
+    for k in range(1, max(1, int(math.ceil(GAP_MARGIN * g * bins))) + 1):
         keep &= np.roll(zero, k) & np.roll(zero, -k)
     sel = keep[b]
     if sel.sum() < 32:
@@ -139,6 +142,20 @@ def estimate_baseline(forces: np.ndarray, sample_rate: float, spindle_freq: floa
     return Baseline(offset={c: float(coef[0, q]) for q, c in enumerate(CHANNELS)},
                     slope={c: float(coef[1, q]) for q, c in enumerate(CHANNELS)},
                     samples=int(sel.sum()), gap=float(g))
+
+
+def _phase_bins(phase: np.ndarray) -> tuple[np.ndarray, int] | None:
+    """Bin of each sample's phase in the tooth period [0, 1) and the number of bins: :data:`BINS`,
+    halved while a bin stays empty (down to :data:`MIN_BINS`; None below). Where the tooth period
+    is a ratio of small whole numbers of samples (24000 rpm with three flutes at 50 kHz: 125
+    samples in three periods), the samples fall on that many phases only."""
+    bins = BINS
+    while bins >= MIN_BINS:
+        b = np.minimum((phase * bins).astype(int), bins - 1)
+        if np.all(np.bincount(b, minlength=bins) > 0):
+            return b, bins
+        bins //= 2
+    return None
 
 
 def _flat(residual: np.ndarray, bins: np.ndarray, swing: float) -> bool:
@@ -191,7 +208,7 @@ def remove_baselines(data: CampaignData, notes: list[str]) -> CampaignData:
         corrected = forces - base.values(forces.shape[0], rec.sample_rate)
         channels = dict(rec.channels)
         channels.update({ch: corrected[:, q] for q, ch in enumerate(CHANNELS)})
-        recordings[cut.id] = replace(rec, channels=channels)
+        recordings[cut.id] = replace(rec, channels=channels, zero_offsets=dict(base.offset))
         offsets.extend(abs(v) for v in base.offset.values())
         removed += 1
     if tried:

@@ -56,6 +56,18 @@ def test_offset_and_drift_are_recovered_from_the_gaps(seed):
     np.testing.assert_allclose(corrected_mean, clean.mean(axis=0), atol=0.1)
 
 
+@pytest.mark.parametrize("rpm, flutes", [(24000.0, 3), (12000.0, 2), (15000.0, 4)])
+def test_a_tooth_period_of_few_sample_phases_still_gives_the_baseline(rpm, flutes):
+    # at 50 kHz a tooth period of 41 2/3, 125 or 50 samples: the samples fall on 125, 125 or 50
+    # phases of it only, fewer than the average's 256 bins
+    rng = np.random.default_rng(7)
+    x, clean, g = _record(rng, rpm=rpm, flutes=flutes, ae=2.5e-3, depth=1e-3)
+    b = estimate_baseline(x, coefficients=K, **g)
+    assert b is not None
+    corrected_mean = x.mean(axis=0) - np.array([b.offset["Fx_N"], b.offset["Fy_N"]])
+    np.testing.assert_allclose(corrected_mean, clean.mean(axis=0), atol=0.1)
+
+
 def test_the_rigid_mean_force_follows_from_the_corrected_record():
     # a whole number of revolutions: the mean of the clean helical forces is the closed form
     rng = np.random.default_rng(5)
