@@ -65,7 +65,9 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         tick(0.2)
         scatter, n_ref = force_scatter(cases, sims0, t_ref)
         notes.append(f"mean-force scatter of a channel between recordings and the calibrated simulation: "
-                     f"{scatter.force:.2f} N + 2 % (robust, over {n_ref} stable reference cuts)")
+                     f"{scatter.force:.2f} N + 2 % (robust, over {n_ref} stable reference cuts)"
+                     + (f"; {scatter.force_unzeroed:.2f} N + 2 % on the recordings that keep their amplifier's "
+                        "offset" if scatter.force_unzeroed is not None else ""))
         ll0 = np.array([cut_loglik(cases[i], sims0[i], scatter, flutes) for i in all_idx])
         ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K)
         n = len(cases)
@@ -225,7 +227,7 @@ def _where(cases, sims0, scatter, flutes):
                 frequency_residual(k.chatter_freq, s.chatter_freq, flutes * k.spindle_freq) > 0.06:
             groups.setdefault(("frequency",) + key, []).append(k.id)
         elif k.features is not None and not k.features.chatter and not s.chatter:
-            sig = np.sqrt(scatter.force**2 + (scatter.force_rel * np.abs(s.mean_force)) ** 2)
+            sig = scatter.mean_force_sigma(k, s.mean_force)
             if np.mean(((k.features.mean_force - s.mean_force) / sig) ** 2) > 9:
                 groups.setdefault(("force",) + key, []).append(k.id)
             if harmonic_chi2(k, s, flutes) > 9:

@@ -105,6 +105,9 @@ class Case:
     features: CutFeatures | None
     recorded_label: str | None
     recorded_freq: float
+    #: offsets removed from the force channels where their zero was read off the recording
+    #: (:mod:`solver.identify.baseline`); None: the recording keeps its amplifier's offset
+    zero_offsets: tuple[float, ...] | None = None
 
     @property
     def label(self) -> str | None:
@@ -338,6 +341,19 @@ class Scatter:
 
     force: float  # absolute mean-force scatter of a channel (offset, drift, calibration) [N]
     force_rel: float  # relative mean-force scatter [-]
+    #: the absolute scatter of a recording that keeps its amplifier's offset, where others had
+    #: theirs removed [N] (None: every recording alike, ``force``)
+    force_unzeroed: float | None = None
+
+    def absolute(self, case: Case) -> float:
+        """Absolute mean-force scatter of a channel of ``case`` [N]."""
+        if self.force_unzeroed is not None and case.zero_offsets is None:
+            return self.force_unzeroed
+        return self.force
+
+    def mean_force_sigma(self, case: Case, simulated: np.ndarray) -> np.ndarray:
+        """Standard deviation of each mean-force channel of ``case`` about its simulation [N]."""
+        return np.sqrt(self.absolute(case) ** 2 + (self.force_rel * np.abs(simulated)) ** 2)
 
 
 def frequency_residual(recorded: float, simulated: float, tooth_freq: float) -> float:
@@ -376,7 +392,7 @@ def cut_loglik(case: Case, sim: CutFeatures | None, scatter: Scatter, flutes: in
         ll -= 0.5 * min(z * z, CAP**2)
     if rec is None or rec.chatter or sim.chatter:
         return ll
-    sig = np.sqrt(scatter.force**2 + (scatter.force_rel * np.abs(sim.mean_force)) ** 2)
+    sig = scatter.mean_force_sigma(case, sim.mean_force)
     z2 = float(np.mean(((rec.mean_force - sim.mean_force) / sig) ** 2))
     ll -= 0.5 * min(z2, CAP**2)
     ll -= 0.5 * min(harmonic_chi2(case, sim, flutes), CAP**2)
@@ -448,8 +464,17 @@ def observe_cases(data: CampaignData, notes: list[str]) -> tuple[list[Case], boo
             id=cut.id, index=i, rpm=float(cut.spindle_speed_rpm), depth=cut.axial_depth_mm * 1e-3, operation=op,
             variant=cut.workpiece or "(default)", temperature=op.workpiece_temperature_degc, sample_rate=sr,
             samples=n, features=feats, recorded_label=cut.label,
-            recorded_freq=float(cut.chatter_frequency_hz) if cut.chatter_frequency_hz else float("nan")))
+            recorded_freq=float(cut.chatter_frequency_hz) if cut.chatter_frequency_hz else float("nan"),
+            zero_offsets=_zero_offsets(rec) if feats is not None else None))
     return cases, spindle_forced
+
+
+def _zero_offsets(rec) -> tuple[float, float] | None:
+    """The offsets removed from a recording's Fx_N, Fy_N (None where it keeps its own)."""
+    z = getattr(rec, "zero_offsets", None)
+    if not z or not all(ch in z for ch in ("Fx_N", "Fy_N")):
+        return None
+    return float(z["Fx_N"]), float(z["Fy_N"])
 
 
 def _spindle_forced(raw, flutes: int) -> bool:
@@ -599,9 +624,27 @@ def force_scatter(cases: list[Case], sims: dict, t_ref: float) -> tuple[Scatter,
     calibration error): a robust scale over the stable reference cuts at ``t_ref``, plus 2 %;
     and the number of cuts it was taken over."""
     ref = [i for i in stable_force_cuts(cases, t_ref) if sims.get(i) is not None and not sims[i].chatter]
-    res = np.array([cases[i].features.mean_force - sims[i].mean_force for i in ref]).ravel()
+    zeroed = [i for i in ref if cases[i].zero_offsets is not None]
+    kept = [i for i in ref if cases[i].zero_offsets is None]
+    offsets = np.array([o for c in cases if c.zero_offsets is not None for o in c.zero_offsets])
+    recorded = [c for c in cases if c.features is not None]
+    if not offsets.size or all(c.zero_offsets is not None for c in recorded):
+        # one kind of recording only: one scale
+        return Scatter(force=_robust_scale(cases, sims, ref), force_rel=0.02), len(ref)
+    # some recordings had their zero read off, others keep their amplifier's offset: the latter
+    # scatter by that offset too, as large as those removed from the others (where too few of
+    # them are stable reference cuts to measure their scatter directly)
+    force = _robust_scale(cases, sims, zeroed) if len(zeroed) >= 2 else _robust_scale(cases, sims, ref)
+    from_offsets = math.sqrt(force**2 + float(np.mean(offsets**2)))
+    unzeroed = _robust_scale(cases, sims, kept) if len(kept) >= 3 else from_offsets
+    return Scatter(force=force, force_rel=0.02, force_unzeroed=max(unzeroed, force)), len(ref)
+
+
+def _robust_scale(cases: list[Case], sims: dict, idx: list[int]) -> float:
+    """Robust scale of the mean-force residuals of the cuts ``idx`` (1 N where fewer than two), at least 0.05 N."""
+    res = np.array([cases[i].features.mean_force - sims[i].mean_force for i in idx]).ravel()
     scale = 1.4826 * float(np.median(np.abs(res))) if res.size >= 4 else 1.0
-    return Scatter(force=max(scale, 0.05), force_rel=0.02), len(ref)
+    return max(scale, 0.05)
 
 
 def parabola_vertex(x, y) -> float | None:

@@ -35,10 +35,14 @@ class Recording:
         Sampling rate [Hz].
     channels : dict of str to ndarray
         Samples per channel, in the unit its name carries (``Fx_N`` in N).
+    zero_offsets : dict of str to float, optional
+        Offsets subtracted from the channels they name, where their zero was estimated from the
+        recording (:func:`solver.identify.baseline.remove_baselines`); None: as recorded.
     """
 
     sample_rate: float
     channels: dict[str, np.ndarray] = field(default_factory=dict)
+    zero_offsets: dict[str, float] | None = None
 
     @property
     def samples(self) -> int:

@@ -1,5 +1,6 @@
 """The per-cut likelihood of the time-domain diagnosis: one bounded vote per cut."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 
 from solver import spec
 from solver.diagnose.features import CutFeatures
-from solver.diagnose.simulated import CAP, LABEL_FLOOR, Case, Scatter, cut_loglik
+from solver.diagnose.simulated import CAP, LABEL_FLOOR, Case, Scatter, cut_loglik, force_scatter
 
 FLUTES = 4
 SCATTER = Scatter(force=1.0, force_rel=0.02)
@@ -95,3 +96,41 @@ def test_the_frequency_residual_is_the_distance_to_the_nearest_comb_member():
     assert frequency_residual(5000.0, 4300.0, 35.0) == pytest.approx(0.0, abs=1e-12)  # 20 teeth, 14 %
     assert frequency_residual(5000.0, 4000.0, 35.0) == pytest.approx((1000.0 - 21 * 35.0) / 5000.0)
     assert frequency_residual(1000.0, float("nan"), 100.0) == math.inf
+
+
+def _zeroed(case, offsets):
+    return dataclasses.replace(case, zero_offsets=offsets)
+
+
+def test_recordings_that_keep_their_offset_scatter_by_the_offsets_removed_from_the_others():
+    # six stable reference cuts whose zero was read off the recording (residuals of 0.1 N) and
+    # two that keep their amplifier's offset (2 N and 3 N off); the others' offsets were about 2.5 N
+    rng = np.random.default_rng(0)
+    sim = _features(0.01, mean=(-10.0, -20.0))
+    cases, sims = [], {}
+    for i in range(8):
+        kept = i >= 6
+        off = np.array([2.0, -3.0]) if kept else 0.1 * rng.standard_normal(2)
+        rec = _features(0.01, mean=tuple(np.array([-10.0, -20.0]) + off))
+        c = dataclasses.replace(_case(rec), id=f"c{i}", index=i)
+        cases.append(c if kept else _zeroed(c, (2.5, -2.5)))
+        sims[i] = sim
+    scatter, n = force_scatter(cases, sims, 25.0)
+    assert n == 8
+    assert scatter.force < 0.3  # the zeroed cuts' own scatter, not the offsets'
+    assert scatter.force_unzeroed == pytest.approx(math.sqrt(scatter.force**2 + 2.5**2), rel=1e-9)
+    # the cut 3 N off costs about a standard deviation where it kept its offset, the cap where zeroed
+    kept = cut_loglik(cases[7], sim, scatter, FLUTES)
+    zeroed = cut_loglik(_zeroed(cases[7], (0.0, 0.0)), sim, scatter, FLUTES)
+    assert kept > -1.0 and zeroed == pytest.approx(-0.5 * CAP**2 + math.log(1 - LABEL_FLOOR))
+
+
+def test_one_kind_of_recording_has_one_scatter():
+    sim = _features(0.01)
+    cases = [dataclasses.replace(_case(_features(0.01, mean=(-10.0 + 0.2 * i, -20.0))), id=f"c{i}", index=i)
+             for i in range(5)]
+    scatter, _ = force_scatter(cases, {i: sim for i in range(5)}, 25.0)
+    assert scatter.force_unzeroed is None
+    zeroed = [_zeroed(c, (1.0, 1.0)) for c in cases]
+    scatter, _ = force_scatter(zeroed, {i: sim for i in range(5)}, 25.0)
+    assert scatter.force_unzeroed is None
