@@ -237,17 +237,17 @@ def edge_forces(ctx: Context, notes: list[str]):
             return None
         among = [i for i in range(len(ctx.cases)) if i not in held]
         st, _ = profile_coefficients(ctx.sim, ctx.cases, st, ctx.sim.run(st, among), ff, ctx.flutes, ctx.t_ref,
-                                     [], what="edge_forces", among=among)
+                                     [], what="edge_forces", among=among, both=True)
         return st, parameters(st)
 
     st, ff = fit_with(ref)
     if st is None:
         return None, None, [], []
     affected = list(range(len(ctx.cases)))
-    # the four coefficients from mean forces leave Kt and Kr loose along one direction, which the
-    # limits of every cut fix: profiled as the calibration's are
+    # the four coefficients from mean forces leave Kt and Kr loose, which the limits of every cut
+    # fix: profiled as the calibration's are, then along the other direction of (Kt, Kr) too
     st, _ = profile_coefficients(ctx.sim, ctx.cases, st, ctx.sim.run(st, affected), ff, ctx.flutes, ctx.t_ref,
-                                 [], what="edge_forces")
+                                 [], what="edge_forces", both=True)
     ll = ctx.evaluate(st, affected)
     return Outcome("edge_forces", parameters(st), st, 2, ll, f"mean forces at {len(feeds)} feeds"), fit, ref, affected
 

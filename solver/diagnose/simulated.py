@@ -712,7 +712,7 @@ def limit_gradient(cases: list[Case], state: State, idx: list[int]) -> np.ndarra
 
 def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: dict, ff: ForceFit | None,
                          flutes: int, t_ref: float, notes: list[str], what: str = "calibration",
-                         among: list[int] | None = None):
+                         among: list[int] | None = None, both: bool = False):
     """The calibrated model with its cutting coefficients moved, within their uncertainty, to the
     value the whole campaign supports best (a profile over the nuisance).
 
@@ -729,7 +729,11 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
     explained. Returns the profiled state and its simulations of every cut.
 
     ``among`` restricts the profile to those cuts (a cross-validation fold's training cuts); the
-    simulations returned are then those of ``among`` alone."""
+    simulations returned are then those of ``among`` alone. With ``both`` the best step is then
+    stepped the same way along the other direction of (Kt, Kr), the one that leaves the mean limit
+    unchanged (orthogonal to the first where S is the unit): where the mean forces also carry edge
+    terms, they leave Kt and Kr loose in every direction, and the limits of cuts at different
+    engagements and speeds tell Kr from Kt."""
     if ff is None or not np.all(np.isfinite(ff.cov[:2, :2])):
         return base, sims0
     S = ff.cov[:2, :2]
@@ -753,43 +757,72 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
         return base, sims0
     scatter, _ = force_scatter(cases, sims0, t_ref)  # the calibrated model's, held fixed over the steps
 
-    def state(t):
+    def state(dK):
         st = base.copy()
-        dK = t * direction
         (Kt, Kr), E = K0 + dK, E0 + gain @ dK
         if Kt <= 0 or Kr < 0:
             return None
         _set_cutting(st.system, np.array([Kt, Kr, max(E[0], 0.0), max(E[1], 0.0)]))
         return st
 
-    def score(sims, t):
-        return float(sum(cut_loglik(cases[i], sims[i], scatter, flutes) for i in all_idx)) - 0.5 * t * t
+    def score(sims, t2):  # t2: the squared length of the step in standard deviations
+        return float(sum(cut_loglik(cases[i], sims[i], scatter, flutes) for i in all_idx)) - 0.5 * t2
 
-    tried = {0.0: (base, sims0, score(sims0, 0.0))}
+    base_score = score(sims0, 0.0)
+    best, st, sc = _line_search(sim, all_idx, lambda t: state(t * direction), score, 0.0, base, base_score)
+    steps = f"{best:+.2f} standard deviations"
+    if both:
+        other = _other_direction(S, direction)
+        if other is not None:
+            start = best * direction
+            best2, st, sc = _line_search(sim, all_idx, lambda t: state(start + t * other), score, best**2, st, sc)
+            steps += f", then {best2:+.2f} along the other direction"
+    sims = sims0 if st is base else sim.run(st, list(pool))
+    c = st.system["cutting"]
+    notes.append(f"{what}: Kt and Kr profiled along {how} over the cuts at "
+                 f"{t_ref:g} degC ({steps}, log-likelihood gain {sc - base_score:.1f}): "
+                 f"Kt {c['kt_n_per_mm2']:.1f}, Kr {c['kr_n_per_mm2']:.1f} N/mm2 is the baseline")
+    return st, sims
+
+
+def _other_direction(S: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+    """The step of one standard deviation of (Kt, Kr) that is orthogonal to ``direction`` (a step
+    of one standard deviation) in the metric of the covariance ``S``; None where S is singular."""
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return None
+    u = np.linalg.solve(L, direction)
+    if not np.linalg.norm(u) > 0:
+        return None
+    u = u / np.linalg.norm(u)
+    return L @ np.array([-u[1], u[0]])
+
+
+def _line_search(sim: Simulator, idx: list[int], state: Callable[[float], State | None],
+                 score: Callable[[dict, float], float], t0_sq: float, st0: State,
+                 score0: float) -> tuple[float, State, float]:
+    """The best of the steps ``t`` of :data:`NUISANCE_STEPS` (and the vertex of the parabola through
+    the best and its neighbours) along a line of states ``state(t)``, t = 0 being ``st0`` with
+    ``score0``; ``t0_sq`` is the squared length already stepped, for the prior. Returns (t, state,
+    score)."""
+    tried = {0.0: (st0, score0)}
     for t in NUISANCE_STEPS:
         st = state(t)
         if st is not None:
-            sims = sim.run(st, all_idx)
-            tried[t] = (st, sims, score(sims, t))
+            tried[t] = (st, score(sim.run(st, idx), t0_sq + t * t))
     ts = sorted(tried)
-    best = max(ts, key=lambda t: tried[t][2])
+    best = max(ts, key=lambda t: tried[t][1])
     j = ts.index(best)
-    if 0 < j < len(ts) - 1:  # the vertex of the parabola through the best step and its neighbours
-        tv = parabola_vertex(ts[j - 1: j + 2], [tried[t][2] for t in ts[j - 1: j + 2]])
-        if tv is not None:
+    if 0 < j < len(ts) - 1:
+        tv = parabola_vertex(ts[j - 1: j + 2], [tried[t][1] for t in ts[j - 1: j + 2]])
+        if tv is not None and all(abs(tv - t) > 0.1 for t in ts):
             st = state(tv)
-            if st is not None and all(abs(tv - t) > 0.1 for t in ts):
-                sims = sim.run(st, all_idx)
-                tried[tv] = (st, sims, score(sims, tv))
-                if tried[tv][2] > tried[best][2]:
+            if st is not None:
+                tried[tv] = (st, score(sim.run(st, idx), t0_sq + tv * tv))
+                if tried[tv][1] > tried[best][1]:
                     best = tv
-    st, _, sc = tried[best]
-    sims = sims0 if best == 0.0 else sim.run(st, list(pool))
-    c = st.system["cutting"]
-    notes.append(f"{what}: Kt and Kr profiled along {how} over the cuts at "
-                 f"{t_ref:g} degC ({best:+.2f} standard deviations, log-likelihood gain {sc - tried[0.0][2]:.1f}): "
-                 f"Kt {c['kt_n_per_mm2']:.1f}, Kr {c['kr_n_per_mm2']:.1f} N/mm2 is the baseline")
-    return st, sims
+    return best, tried[best][0], tried[best][1]
 
 
 #: modes of the two direct FRFs closer than this in frequency are one mode seen in both [-]

@@ -39,9 +39,9 @@ def _base(kt, kr):
 def profile(monkeypatch):
     monkeypatch.setattr(simulated, "cut_loglik", lambda case, sim, scatter, flutes: sim)
     monkeypatch.setattr(simulated, "stable_force_cuts", lambda cases, t_ref=None: [])
-    cases = [SimpleNamespace(temperature=25.0) for _ in range(6)] + [SimpleNamespace(temperature=100.0)]
+    cases = [SimpleNamespace(temperature=t, features=None, zero_offsets=None) for t in [25.0] * 6 + [100.0]]
 
-    def run(K0, cov, edges=(0.0, 0.0), gradient=None, target=None):
+    def run(K0, cov, edges=(0.0, 0.0), gradient=None, target=None, both=False):
         # gradient: that of the cuts' mean log limit (None: no cut has a limit, the eigenvector is stepped)
         monkeypatch.setattr(simulated, "limit_gradient", lambda cases, state, idx: gradient)
         sim = FakeSimulator(cases) if target is None else target(cases)
@@ -50,7 +50,7 @@ def profile(monkeypatch):
         sims0 = sim.run(base, range(len(cases)))
         ff = SimpleNamespace(cov=cov if cov.shape == (4, 4) else np.pad(cov, ((0, 2), (0, 2))))
         notes = []
-        st, sims = simulated.profile_coefficients(sim, cases, base, sims0, ff, 2, 25.0, notes)
+        st, sims = simulated.profile_coefficients(sim, cases, base, sims0, ff, 2, 25.0, notes, both=both)
         c = st.system["cutting"]
         run.edges = np.array([c["kte_n_per_mm"], c["kre_n_per_mm"]]) * 1e3
         return np.array([c["kt_n_per_mm2"], c["kr_n_per_mm2"]]) * 1e6, sims, notes, sim
@@ -118,6 +118,19 @@ def test_an_even_calibration_is_stepped_where_the_limits_look(profile):
     assert abs(K[0] - KT_TRUE) < 0.3 * 100e6
     assert K[1] == pytest.approx(K0[1])  # Kr, which the limits do not see, keeps its calibration
     assert any("zero-order limits" in n for n in notes)
+
+
+def test_both_directions_are_stepped_where_edge_terms_leave_kt_and_kr_loose(profile):
+    # a four-coefficient fit leaves Kt and Kr loose alike; the limits' gradient points along Kt, the
+    # error lies along both: one direction moves Kt alone, both find Kr too
+    cov = (80e6) ** 2 * np.eye(2)
+    K0 = np.array([KT_TRUE + 100e6, KR_TRUE + 100e6])
+    g = np.array([-1.0 / KT_TRUE, 0.0])
+    one, _, _, _ = profile(K0, cov, gradient=g)
+    K, _, notes, _ = profile(K0, cov, gradient=g, both=True)
+    assert one[1] == pytest.approx(K0[1])
+    assert abs(K[0] - KT_TRUE) < 0.3 * 100e6 and abs(K[1] - KR_TRUE) < 0.3 * 100e6
+    assert any("along the other direction" in n for n in notes)
 
 
 def test_limits_the_calibration_fixes_tightly_are_not_profiled(profile):
