@@ -41,6 +41,7 @@ from ..dynamics.modal_fit import fit_modes
 from ..errors import InvalidInputError
 from ..identify.coefficients import mean_force_design
 from ..io.campaign import CampaignData
+from ..io.signals import Recording
 from ..simulate import SensorModel, apply_sensor, simulate_cut
 from .features import CHATTER_THRESHOLD, CutFeatures, cut_features
 from .likelihood import with_workpiece_modes
@@ -469,9 +470,9 @@ def observe_cases(data: CampaignData, notes: list[str]) -> tuple[list[Case], boo
     return cases, spindle_forced
 
 
-def _zero_offsets(rec) -> tuple[float, float] | None:
+def _zero_offsets(rec: Recording) -> tuple[float, float] | None:
     """The offsets removed from a recording's Fx_N, Fy_N (None where it keeps its own)."""
-    z = getattr(rec, "zero_offsets", None)
+    z = rec.zero_offsets
     if not z or not all(ch in z for ch in ("Fx_N", "Fy_N")):
         return None
     return float(z["Fx_N"]), float(z["Fy_N"])
