@@ -34,7 +34,7 @@ from .simulated import (
     FREQ_SIGMA,
     frequency_residual,
     harmonic_chi2,
-    parabola_vertex,
+    line_search,
     Case,
     Scatter,
     Simulator,
@@ -126,37 +126,20 @@ def analytic_cv(ctx: Context, fit: Callable[[list[int], list[int]], tuple[State,
     return cv, labels
 
 
-#: steps of a profiled parameter about its steered estimate, in that estimate's standard errors
-PROFILE_STEPS = (-2.0, -1.0, 1.0, 2.0)
-
-
 def profile_scalar(ctx: Context, make: Callable[[float], State], x0: float, sd: float, idx: list[int],
                    lo: float, hi: float) -> float:
     """A steered estimate ``x0`` (standard error ``sd``) moved to where the cuts ``idx``, simulated
-    at ``x0`` + t ``sd`` (t of :data:`PROFILE_STEPS`, then the vertex of the parabola through the
-    best step and its neighbours, all within [lo, hi]), support it best under their log-likelihood
-    plus the estimate's Gaussian prior: the forces and the limits of the cuts combined."""
+    at ``x0`` + t ``sd`` (the steps of :func:`~.simulated.line_search`, within [lo, hi]), support
+    it best under their log-likelihood plus the estimate's Gaussian prior: the forces and the
+    limits of the cuts combined."""
     if not (sd > 0 and math.isfinite(sd)) or not idx:
         return x0
 
-    def score(x):
-        return float(np.sum(ctx.evaluate(make(x), idx)[idx])) - 0.5 * ((x - x0) / sd) ** 2
+    def score(t):
+        return float(np.sum(ctx.evaluate(make(x0 + t * sd), idx)[idx])) - 0.5 * t * t
 
-    tried = {x0: score(x0)}
-    for t in PROFILE_STEPS:
-        x = float(np.clip(x0 + t * sd, lo, hi))
-        if all(abs(x - v) > 1e-3 * sd for v in tried):
-            tried[x] = score(x)
-    xs = sorted(tried)
-    best = max(xs, key=tried.get)
-    j = xs.index(best)
-    if 0 < j < len(xs) - 1:
-        v = parabola_vertex(xs[j - 1: j + 2], [tried[x] for x in xs[j - 1: j + 2]])
-        if v is not None and all(abs(v - x) > 0.05 * sd for x in xs):
-            tried[v] = score(v)
-            if tried[v] > tried[best]:
-                best = v
-    return best
+    best, _ = line_search(score, score(0.0), clip=lambda t: (float(np.clip(x0 + t * sd, lo, hi)) - x0) / sd)
+    return x0 + best * sd
 
 
 # ---------------------------------------------------------------------------------------------

@@ -660,6 +660,8 @@ def parabola_vertex(x, y) -> float | None:
 
 #: steps along the calibration's least-determined direction of (Kt, Kr), in its standard deviations
 NUISANCE_STEPS = (-2.0, -1.0, 1.0, 2.0)
+#: the parabola's vertex is simulated where it lies at least this far from every step [standard deviations]
+VERTEX_GAP = 0.05
 #: relative step of Kt and Kr for the gradient of the zero-order limits [-]
 GRADIENT_STEP = 0.01
 #: depth up to which the zero-order limits are sought for that gradient [m]
@@ -800,30 +802,46 @@ def _other_direction(S: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
     return L @ np.array([-u[1], u[0]])
 
 
+def line_search(score: Callable[[float], float | None], score0: float,
+                clip: Callable[[float], float] = lambda t: t) -> tuple[float, float]:
+    """The best of the steps ``t`` of :data:`NUISANCE_STEPS` (in standard deviations, each moved
+    by ``clip`` into the parameter's domain) and of the vertex of the parabola through the best
+    and its neighbours, under ``score(t)`` (None: no model there); t = 0 scores ``score0``.
+    Returns (t, its score)."""
+    tried = {0.0: score0}
+
+    def add(t):
+        if all(abs(t - v) > 1e-3 for v in tried):
+            sc = score(t)
+            if sc is not None:
+                tried[t] = sc
+
+    for t in NUISANCE_STEPS:
+        add(clip(t))
+    ts = sorted(tried)
+    best = max(ts, key=tried.get)
+    j = ts.index(best)
+    if 0 < j < len(ts) - 1:
+        tv = parabola_vertex(ts[j - 1: j + 2], [tried[t] for t in ts[j - 1: j + 2]])
+        if tv is not None and all(abs(tv - t) > VERTEX_GAP for t in ts):
+            add(tv)
+            if tried.get(tv, -math.inf) > tried[best]:
+                best = tv
+    return best, tried[best]
+
+
 def _line_search(sim: Simulator, idx: list[int], state: Callable[[float], State | None],
                  score: Callable[[dict, float], float], t0_sq: float, st0: State,
                  score0: float) -> tuple[float, State, float]:
-    """The best of the steps ``t`` of :data:`NUISANCE_STEPS` (and the vertex of the parabola through
-    the best and its neighbours) along a line of states ``state(t)``, t = 0 being ``st0`` with
-    ``score0``; ``t0_sq`` is the squared length already stepped, for the prior. Returns (t, state,
-    score)."""
-    tried = {0.0: (st0, score0)}
-    for t in NUISANCE_STEPS:
+    """:func:`line_search` along a line of states ``state(t)`` simulated on the cuts ``idx``, t = 0
+    being ``st0``; ``t0_sq`` is the squared length already stepped, for the prior. Returns (t,
+    state, score)."""
+    def at(t):
         st = state(t)
-        if st is not None:
-            tried[t] = (st, score(sim.run(st, idx), t0_sq + t * t))
-    ts = sorted(tried)
-    best = max(ts, key=lambda t: tried[t][1])
-    j = ts.index(best)
-    if 0 < j < len(ts) - 1:
-        tv = parabola_vertex(ts[j - 1: j + 2], [tried[t][1] for t in ts[j - 1: j + 2]])
-        if tv is not None and all(abs(tv - t) > 0.1 for t in ts):
-            st = state(tv)
-            if st is not None:
-                tried[tv] = (st, score(sim.run(st, idx), t0_sq + tv * tv))
-                if tried[tv][1] > tried[best][1]:
-                    best = tv
-    return best, tried[best][0], tried[best][1]
+        return None if st is None else score(sim.run(st, idx), t0_sq + t * t)
+
+    best, sc = line_search(at, score0)
+    return best, (st0 if best == 0.0 else state(best)), sc
 
 
 #: modes of the two direct FRFs closer than this in frequency are one mode seen in both [-]

@@ -167,3 +167,22 @@ def test_the_parabola_vertex_is_the_maximum_through_three_points():
     assert parabola_vertex([0.0, 1.0, 2.0], [f(0.0), f(1.0), f(2.0)]) == pytest.approx(0.7)
     assert parabola_vertex([0.0, 1.0, 2.0], [0.0, -1.0, 0.0]) is None  # a minimum
     assert parabola_vertex([0.0, 1.0, 2.0], [0.0, 1.0, 1.9]) == 2.0  # clipped to the bracket
+
+
+def test_the_line_search_steps_clips_and_takes_the_vertex():
+    from solver.diagnose.simulated import line_search
+
+    calls = []
+
+    def score(t):
+        calls.append(t)
+        return None if t < -1.5 else -((t - 0.7) ** 2)
+
+    # steps -2 (no model there), -1, +1, +2 clipped to +1.2; then the vertex of -1, 0, 1... of 0, 1, 1.2
+    best, sc = line_search(score, score0=-(0.7**2), clip=lambda t: min(t, 1.2))
+    assert best == pytest.approx(0.7, abs=1e-9) and sc == pytest.approx(0.0, abs=1e-12)
+    assert calls == [-2.0, -1.0, 1.0, 1.2, pytest.approx(0.7)]
+    # clipped onto one point, a step is simulated once
+    calls.clear()
+    line_search(score, score0=-1.0, clip=lambda t: max(min(t, 0.5), -0.5))
+    assert sorted(calls[:2]) == [-0.5, 0.5] and len(set(round(c, 9) for c in calls)) == len(calls)
