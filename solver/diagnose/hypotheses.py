@@ -32,6 +32,7 @@ from .simulated import (
     COMB_SPAN,
     FOLDS,
     FREQ_SIGMA,
+    HARMONIC_FLOOR,
     frequency_residual,
     harmonic_chi2,
     line_search,
@@ -235,6 +236,10 @@ def edge_forces(ctx: Context, notes: list[str]):
     return Outcome("edge_forces", parameters(st), st, 2, ll, f"mean forces at {len(feeds)} feeds"), fit, ref, affected
 
 
+#: resolution of the fitted runout [um]
+RUNOUT_TOL_UM = 0.01
+
+
 def runout(ctx: Context, notes: list[str]):
     if ctx.flutes < 2:
         notes.append("runout: not tested (a single-flute cutter has no flute-to-flute runout signature)")
@@ -259,24 +264,29 @@ def runout(ctx: Context, notes: list[str]):
                      "runout_um is the runout's component along the flutes (a kept at 0)")
 
     def cost(rho, train):
+        # a robust (Cauchy) loss of each cut's relative residual: the rigid chip model leaves out
+        # the tool's deflection under the once-per-revolution force and any vibration at that
+        # order, which near a cut's limit take half of it away
         tot = 0.0
         for i in train:
             d, fz, en, ex = geo[i]
             pred = runout_harmonics(angles, rho, 0.0, d, fz, en, ex, K5, ctx.flutes)[:, :m]
             meas = ctx.cases[i].features.harmonics[:, :m]
-            tot += float(np.sum((meas - pred) ** 2)) / max(float(np.sum(meas**2)), 1e-12)
+            rel = float(np.sum((meas - pred) ** 2)) / max(float(np.sum(meas**2)), 1e-12)
+            tot += math.log1p(rel / HARMONIC_FLOOR**2)
         return tot
 
     def fit(train, held=()):
         train = [i for i in train if i in geo]
         if not train:
             return None
-        grid = np.linspace(0.0, 60e-6, 31)
-        vals = [cost(r, train) for r in grid]
+        grid = np.linspace(0.0, 60.0, 31)  # [um]: the bounded search's tolerance is absolute
+        vals = [cost(r * 1e-6, train) for r in grid]
         k = int(np.argmin(vals))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-        opt = optimize.minimize_scalar(lambda x: cost(x, train), bounds=(lo, hi), method="bounded")
-        r = float(opt.x) if opt.fun < vals[k] else float(grid[k])  # the bounded search never tries its ends
+        opt = optimize.minimize_scalar(lambda x: cost(x * 1e-6, train), bounds=(lo, hi), method="bounded",
+                                       options={"xatol": RUNOUT_TOL_UM})
+        r = 1e-6 * (float(opt.x) if opt.fun < vals[k] else float(grid[k]))  # the bounded search never tries its ends
         st = ctx.base.copy()
         st.system["tool"]["runout_um"] = float(r * 1e6)
         st.system["tool"]["runout_angle_deg"] = 0.0
