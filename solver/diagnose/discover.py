@@ -69,7 +69,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                      + (f"; {scatter.force_unzeroed:.2f} N + 2 % on the recordings that keep their amplifier's "
                         "offset" if scatter.force_unzeroed is not None else ""))
         ll0 = np.array([cut_loglik(cases[i], sims0[i], scatter, flutes) for i in all_idx])
-        ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K)
+        ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K, ff)
         n = len(cases)
 
         outcomes: list[H.Outcome] = []

@@ -37,6 +37,7 @@ from .simulated import (
     harmonic_chi2,
     line_search,
     Case,
+    ForceFit,
     Scatter,
     Simulator,
     State,
@@ -88,6 +89,8 @@ class Context:
     t_ref: float
     tool: spec.Tool
     K: np.ndarray  # calibrated Kt, Kr, Kte, Kre (SI)
+    #: the calibration's fit of Kt and Kr to the mean forces, before their profile (None: not fitted)
+    ff: ForceFit | None = None
 
     @staticmethod
     def labels(sims: dict) -> dict[int, str]:
@@ -348,6 +351,21 @@ def _transfer_fit(ctx: Context, cuts: list[int]) -> tuple[float, float, float] |
     return best
 
 
+def reprofiled(ctx: Context, st: State, held, what: str) -> State:
+    """``st`` with Kt and Kr profiled again from the calibration's fit, the effect in place, on
+    every cut but ``held``: the baseline's profile moved them to explain what the cuts show,
+    the effect's part of it included (a sensor resonance lifts the recorded ratio of every cut
+    near its frequency, and the baseline can only move its limits for it)."""
+    if ctx.ff is None:
+        return st
+    start = st.copy()
+    _set_cutting(start.system, ctx.ff.K)
+    among = [i for i in range(len(ctx.cases)) if i not in held]
+    out, _ = profile_coefficients(ctx.sim, ctx.cases, start, ctx.sim.run(start, among), ctx.ff, ctx.flutes,
+                                  ctx.t_ref, [], what=what, among=among)
+    return out
+
+
 def sensor_dynamics(ctx: Context, notes: list[str]):
     pool = [i for i in stable_force_cuts(ctx.cases)]
     if not pool:
@@ -360,7 +378,7 @@ def sensor_dynamics(ctx: Context, notes: list[str]):
             return None
         st = ctx.base.copy()
         st.sensor = {"frequency_hz": r[0], "damping_ratio": r[1]}
-        return st, {"frequency_hz": r[0], "damping_ratio": r[1]}
+        return reprofiled(ctx, st, held, "sensor_dynamics"), {"frequency_hz": r[0], "damping_ratio": r[1]}
 
     res = fit(pool)
     if res is None:

@@ -169,6 +169,37 @@ def test_the_parabola_vertex_is_the_maximum_through_three_points():
     assert parabola_vertex([0.0, 1.0, 2.0], [0.0, 1.0, 1.9]) == 2.0  # clipped to the bracket
 
 
+def test_an_effect_is_fitted_with_the_coefficients_profiled_again_from_the_calibration(profile, monkeypatch):
+    from solver.diagnose import hypotheses
+
+    monkeypatch.setattr(simulated, "limit_gradient", lambda cases, state, idx: None)
+    # cuts 0-5 favour the true coefficients; cut 6 (at the reference temperature too) favours half Kt
+    cases = [SimpleNamespace(temperature=25.0, features=None, zero_offsets=None) for _ in range(7)]
+
+    class Sim(FakeSimulator):
+        def run(self, state, idx):
+            self.runs += 1
+            c = state.system["cutting"]
+            kt, kr = c["kt_n_per_mm2"] * 1e6, c["kr_n_per_mm2"] * 1e6
+            return {i: -(((kt - (KT_TRUE if i < 6 else 0.5 * KT_TRUE)) / 30e6) ** 2 + ((kr - KR_TRUE) / 30e6) ** 2)
+                    for i in idx}
+
+    v = np.array([1.0, 0.0])
+    ff = SimpleNamespace(K=np.array([KT_TRUE + 60e6, KR_TRUE, 0.0, 0.0]),
+                         cov=np.pad((80e6) ** 2 * np.outer(v, v) + 1e10 * np.eye(2) * 1e-6, ((0, 2), (0, 2))))
+    moved = _base(KT_TRUE - 150e6, KR_TRUE)  # where the baseline's own profile left them
+    moved.sensor = {"frequency_hz": 1650.0, "damping_ratio": 0.04}
+    ctx = SimpleNamespace(ff=ff, cases=cases, sim=Sim(cases), flutes=2, t_ref=25.0)
+    held_out = hypotheses.reprofiled(ctx, moved, [6], "sensor_dynamics")
+    kt = held_out.system["cutting"]["kt_n_per_mm2"] * 1e6
+    assert abs(kt - KT_TRUE) < 25e6  # from the calibration's 960, not the baseline's 750
+    assert held_out.sensor == moved.sensor  # the effect is kept
+    with_all = hypotheses.reprofiled(ctx, moved, [], "sensor_dynamics")
+    assert with_all.system["cutting"]["kt_n_per_mm2"] * 1e6 < kt - 5e6  # cut 6 pulls only when not held out
+    ctx.ff = None
+    assert hypotheses.reprofiled(ctx, moved, [], "sensor_dynamics") is moved
+
+
 def test_the_line_search_steps_clips_and_takes_the_vertex():
     from solver.diagnose.simulated import line_search
 
