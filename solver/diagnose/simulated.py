@@ -513,8 +513,12 @@ class ForceFit:
     K: np.ndarray  # Kt, Kr [N/m^2], Kte, Kre [N/m]
     cov: np.ndarray
     rss: float
-    residual_scale: float  # robust scale of a channel's residual [N]
+    residual_scale: float  # robust scale of a channel's residual (of a zeroed recording where some keep their offset) [N]
     cuts: list[int]
+
+
+#: stable cuts of each kind of recording (zeroed, offset kept) for each to be weighed by its own scatter
+MIN_KIND_CUTS = 3
 
 
 def fit_forces(cases: list[Case], idx: list[int], tool: spec.Tool, edges: bool,
@@ -535,13 +539,24 @@ def fit_forces(cases: list[Case], idx: list[int], tool: spec.Tool, edges: bool,
     if X.shape[0] <= len(cols) + 1:
         return None
     Xc = X[:, cols]
-    w = np.ones(y.size)
-    for _ in range(5):  # Huber reweighting: an offset-ridden channel weighs less
-        # every coefficient is >= 0 (a negative one is noise, and no cutting law has it)
-        sol = optimize.lsq_linear(Xc * w[:, None], y * w, bounds=(0.0, np.inf)).x
-        r = y - Xc @ sol
-        s = 1.4826 * float(np.median(np.abs(r))) + 1e-9
-        w = np.sqrt(np.minimum(1.0, 1.5 * s / np.maximum(np.abs(r), 1e-12)))
+    # recordings whose zero was read off and those that keep their amplifier's offset scatter
+    # apart: each kind weighed by its own robust scale, once a first fit gives the residuals
+    kept = np.repeat([cases[i].zero_offsets is None for i in idx], 2)
+    prior = np.ones(y.size)
+    for rnd in range(2):
+        w = prior.copy()
+        for _ in range(5):  # Huber reweighting: an offset-ridden channel weighs less
+            # every coefficient is >= 0 (a negative one is noise, and no cutting law has it)
+            sol = optimize.lsq_linear(Xc * w[:, None], y * w, bounds=(0.0, np.inf)).x
+            r = y - Xc @ sol
+            s = 1.4826 * float(np.median(np.abs(r * prior))) + 1e-9
+            w = prior * np.sqrt(np.minimum(1.0, 1.5 * s / np.maximum(np.abs(r * prior), 1e-12)))
+        if rnd or min(kept.sum(), (~kept).sum()) < 2 * MIN_KIND_CUTS:
+            break
+        scale = {k: 1.4826 * float(np.median(np.abs(r[kept == k]))) + 1e-9 for k in (True, False)}
+        if scale[True] <= scale[False]:
+            break
+        prior = np.where(kept, scale[False] / scale[True], 1.0)
     K = np.zeros(4)
     K[cols] = sol
     dof = max(y.size - len(cols), 1)

@@ -88,3 +88,30 @@ def test_the_force_fit_recovers_exact_coefficients_and_never_returns_a_negative_
         f = fit_forces(cases(K0, noise=3.0, seed=seed), list(range(len(plan))), tool, edges=True)
         assert np.all(f.K >= 0.0)
         assert f.K[0] == pytest.approx(800e6, rel=0.3)
+
+
+def test_recordings_that_keep_their_offset_weigh_by_their_own_scatter():
+    # half the recordings had their zero read off (0.05 N left), half keep an offset of a few newtons
+    import dataclasses
+
+    from solver import spec
+    from solver.diagnose.simulated import _design, fit_forces
+
+    tool = spec.Tool(diameter_mm=12.0, flutes=3)
+    plan = [(d, fz) for d in (0.5, 1.0, 1.5) for fz in (0.05, 0.1, 0.15)] * 2
+    K = np.array([800e6, 240e6, 0.0, 0.0])
+    errors = []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        cases = []
+        for i, (d, fz) in enumerate(plan):
+            c = _force_case(i, d, fz, [0.0, 0.0])
+            zeroed = i % 2 == 0
+            mean = _design(c, tool)[:2][:, [0, 1, 3, 4]] @ K + rng.normal(size=2) * (0.05 if zeroed else 4.0)
+            cases.append(dataclasses.replace(_force_case(i, d, fz, mean), zero_offsets=(0.0, 0.0) if zeroed else None))
+        fit = fit_forces(cases, list(range(len(plan))), tool, edges=False)
+        sd = np.sqrt(np.diag(fit.cov)[:2])
+        errors.append(np.abs(fit.K[:2] - K[:2]) / K[:2])
+        assert np.all(np.abs(fit.K[:2] - K[:2]) < 3.0 * sd)  # the interval holds the truth
+        assert sd[0] < 0.005 * K[0]  # as narrow as the zeroed recordings allow
+    assert np.max(errors) < 0.005
