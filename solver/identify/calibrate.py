@@ -63,6 +63,9 @@ class CutCalibration:
         Ratios, mean forces, tooth and spindle harmonic amplitudes.
     noise : dict of str to float
         Standard deviation of the white measurement noise of each channel [N].
+    zeroed : bool or None
+        Whether the recording's zero was read off it (:func:`~.baseline.remove_baselines`);
+        None: not known.
     """
 
     cut_id: str
@@ -72,6 +75,7 @@ class CutCalibration:
     chatter_frequency: float
     features: SpectrumFeatures
     noise: dict[str, float]
+    zeroed: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -276,7 +280,7 @@ def calibrate_campaign(
             cuts[cut.id] = CutCalibration(
                 cut_id=cut.id, label=f.label, recorded_label=cut.label, ratio=f.ratio,
                 chatter_frequency=f.chatter_freq if f.chatter else float("nan"), features=f,
-                noise=channel_noise(rec.sample_rate, f),
+                noise=channel_noise(rec.sample_rate, f), zeroed=rec.zero_offsets is not None,
             )
 
     noise = {}
@@ -477,7 +481,7 @@ def _calibrate_coefficients(c, cuts: dict[str, CutCalibration], nominal, alpha, 
         samples.append(MeanForceSample(
             cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3,
             feed_per_tooth=geo.feed_per_tooth, entry=entry, exit=exit_, temperature=t_ref, force=force,
-            spindle_speed=float(cut.spindle_speed_rpm),
+            spindle_speed=float(cut.spindle_speed_rpm), zeroed=cc.zeroed,
         ))
     try:
         coef = fit_cutting_coefficients_tested(samples, alpha=alpha, edges=edges)

@@ -69,6 +69,10 @@ class MeanForceSample:
     spindle_speed : float
         [rpm]; NaN where unknown. Cuts at one speed share a cluster in the intervals
         (:func:`cluster_covariance`).
+    zeroed : bool or None
+        Whether the recording's zero was read off it (:mod:`solver.identify.baseline`) or it keeps
+        its amplifier's offset; None: not known. Where the cuts hold :data:`MIN_KIND_CUTS` or more
+        of each, each kind has its own scale in the fit.
     """
 
     cut_id: str
@@ -80,6 +84,7 @@ class MeanForceSample:
     temperature: float
     force: np.ndarray
     spindle_speed: float = float("nan")
+    zeroed: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -408,22 +413,32 @@ def fit_cutting_coefficients(samples: list[MeanForceSample]) -> CuttingCoefficie
 
 
 def _channels(samples: list[MeanForceSample]) -> np.ndarray:
-    return np.array([q for s in samples for q in range(3) if np.isfinite(s.force[q])], dtype=int)
+    """The scale group of each row: its channel (0-2), plus 3 for a recording that keeps its
+    amplifier's offset where the cuts hold :data:`MIN_KIND_CUTS` or more of each kind."""
+    kinds = sum(s.zeroed is True for s in samples) >= MIN_KIND_CUTS and \
+        sum(s.zeroed is False for s in samples) >= MIN_KIND_CUTS
+    return np.array([q + (3 if kinds and s.zeroed is False else 0)
+                     for s in samples for q in range(3) if np.isfinite(s.force[q])], dtype=int)
+
+
+#: cuts of each kind of recording (zeroed, offset kept) for each to have its own scale [-]
+MIN_KIND_CUTS = 3
 
 
 def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray, floor: np.ndarray,
                 iterations: int = 8):
-    """Huber-weighted least squares with a robust scale per channel (Huber's proposal 2).
+    """Huber-weighted least squares with a robust scale per group of rows ``chan`` (Huber's
+    proposal 2): the channel, and the kind of recording (:func:`_channels`).
 
     Returns the coefficients on ``cols``, the per-row weights (1 / variance, Huber-downweighted)
-    and the per-channel scale [N].
+    and the per-channel scale [N] (of the zeroed recordings where the kinds have their own).
     """
     A = X[:, cols]
     sc = np.linalg.norm(A, axis=0)
     sc[sc == 0] = 1.0
     As = A / sc
     w = np.ones(y.size)
-    scale = np.full(3, np.nan)
+    scale = np.full(6, np.nan)
     theta = np.zeros(cols.size)
     c = HUBER_C
     # E[min(Z^2, c^2)] for a standard normal Z: makes Huber's proposal-2 scale consistent
@@ -434,7 +449,7 @@ def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray
         ts, *_ = np.linalg.lstsq(As * sw[:, None], y * sw, rcond=None)
         theta = ts / sc
         r = y - A @ theta
-        for q in range(3):
+        for q in range(6):
             rq = r[chan == q]
             if not rq.size:
                 continue
@@ -449,7 +464,7 @@ def _robust_wls(X: np.ndarray, y: np.ndarray, chan: np.ndarray, cols: np.ndarray
         s_row = scale[chan]
         u = np.abs(r) / (c * s_row)
         w = np.where(u <= 1, 1.0, 1.0 / np.maximum(u, 1e-300)) / s_row**2
-    return theta, w, scale
+    return theta, w, np.where(np.isfinite(scale[:3]), scale[:3], scale[3:])
 
 
 def _pure_error(samples: list[MeanForceSample]) -> np.ndarray:
@@ -470,6 +485,15 @@ def _pure_error(samples: list[MeanForceSample]) -> np.ndarray:
         if dof >= 3:
             out[q] = np.sqrt(ss / dof)
     return out
+
+
+def _pure_errors(samples: list[MeanForceSample], groups: np.ndarray) -> np.ndarray:
+    """:func:`_pure_error` of each scale group of :func:`_channels` (6: the channels of the zeroed
+    recordings, then of those that keep their offset; the same where the kinds share one)."""
+    if not np.any(groups >= 3):
+        return np.tile(_pure_error(samples), 2)
+    return np.concatenate([_pure_error([s for s in samples if s.zeroed is not False]),
+                           _pure_error([s for s in samples if s.zeroed is False])])
 
 
 def fit_cutting_coefficients_tested(
@@ -522,8 +546,7 @@ def fit_cutting_coefficients_tested(
     feeds = {round(s.feed_per_tooth, 12) for s in samples}
     X, y = _assemble(samples)
     chan = _channels(samples)
-    pure = _pure_error(samples)
-    floor = np.nan_to_num(pure, nan=0.0)
+    floor = np.nan_to_num(_pure_errors(samples, chan), nan=0.0)
     c0, c1 = np.flatnonzero(ident_cut), np.flatnonzero(ident_full)
     q = c1.size - c0.size
     n = y.size
@@ -597,6 +620,10 @@ def fit_cutting_coefficients_tested(
     )
 
 
+#: refits of the temperature law with the kinds of recording weighed by their scales
+LAW_REWEIGHTS = 3
+
+
 def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: float | None = None,
                         edges: bool = True) -> TemperatureLawFit:
     """Coefficients and the exponent b of K(T) = K_std (T / T_ref)^(-b) (seed paper eq. 9, c = 1/T_ref).
@@ -641,11 +668,25 @@ def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: f
     def resid(p):
         b, k = p[0], p[1:] * sc
         X, y = _assemble(samples, np.exp(-b * lr))
-        return X[:, cols] @ k - y
+        return (X[:, cols] @ k - y) * weight
 
+    # recordings that keep their amplifier's offset among zeroed ones: each kind and channel
+    # weighed by the robust scale of its residuals, refitted until the scales settle
+    weight = np.ones(_assemble(samples)[1].size)
+    chan = _channels(samples)
     sol = least_squares(resid, np.concatenate([[b0], k0 / sc]), method="lm")
+    for _ in range(LAW_REWEIGHTS if np.any(chan >= 3) else 0):
+        r = sol.fun / weight
+        scale = np.array([1.4826 * float(np.median(np.abs(r[chan == g]))) if np.any(chan == g) else 1.0
+                          for g in range(6)])
+        weight = 1.0 / np.maximum(scale, 1e-9 * max(float(np.max(np.abs(r))), 1.0))[chan]
+        sol = least_squares(resid, sol.x, method="lm")
     b = float(sol.x[0])
     coef, _, _ = profile(b)
+    if np.any(chan >= 3):  # the weighted fit's own coefficients, not those of the plain one at its b
+        values = coef.values.copy()
+        values[cols] = sol.x[1:] * sc
+        coef = CuttingCoefficients(values, coef.intervals, coef.identified, coef.residual_rms, coef.cuts, coef.dof)
     J = sol.jac
     dof = max(J.shape[0] - J.shape[1], 1)
     s2 = float(sol.fun @ sol.fun) / dof

@@ -282,7 +282,7 @@ def solve_identification(
         ))
         op = c.operation_of(cut)
         if cc.label == "stable" and cut.label != "chatter" and op is not None:
-            s = _mean_forces(cut, op, f, c.model.system.tool)
+            s = _mean_forces(cut, op, f, c.model.system.tool, cc.zeroed)
             if s is not None:
                 samples.append(s)
                 planned[cut.id] = (op.feed_per_tooth_mm, cut.axial_depth_mm)
@@ -427,7 +427,8 @@ def _predict(c: Campaign, system: spec.System, which: str, parts: list[str], met
     )
 
 
-def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool) -> MeanForceSample | None:
+def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool, zeroed: bool | None = None
+                 ) -> MeanForceSample | None:
     """Mean forces of a stable cut over the criterion's whole revolutions, with its geometry."""
     mf = features.mean_force
     if not ({"Fx_N", "Fy_N"} & set(mf)):
@@ -438,7 +439,7 @@ def _mean_forces(cut, op: spec.Operation, features, tool: spec.Tool) -> MeanForc
         cut_id=cut.id, flutes=tool.flutes, axial_depth=cut.axial_depth_mm * 1e-3, feed_per_tooth=geo.feed_per_tooth,
         entry=entry, exit=exit_, temperature=op.workpiece_temperature_degc,
         force=np.array([mf.get(n, np.nan) for n in ("Fx_N", "Fy_N", "Fz_N")]),
-        spindle_speed=float(cut.spindle_speed_rpm),
+        spindle_speed=float(cut.spindle_speed_rpm), zeroed=zeroed,
     )
 
 

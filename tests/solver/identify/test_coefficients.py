@@ -108,3 +108,28 @@ def test_the_mean_force_rows_name_each_cut_as_the_campaign_does():
     rep = solve_identification(make_campaign(truth))
     rows = {m.cut: (m.axial_depth_mm, m.feed_per_tooth_mm) for m in rep.cutting.mean_forces}
     assert rows == {f"s{i}": p for i, p in enumerate(plan)}
+
+
+@pytest.mark.parametrize("temps", [(25.0,), (25.0, 100.0)])
+def test_recordings_that_keep_their_offset_have_their_own_scale(temps):
+    # every other cut had its zero read off (0.05 N left), the rest keep an offset of a few newtons:
+    # each kind weighs by its own scatter, in the fit at one temperature and in the law over two
+    import dataclasses
+
+    from solver.identify.coefficients import fit_cutting_coefficients_tested
+
+    widths = []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        samples = [dataclasses.replace(s, force=s.force + rng.standard_normal(3) * (0.05 if k % 2 else 4.0),
+                                       zeroed=bool(k % 2))
+                   for k, s in enumerate(_samples(rng, 0.0, temps, b=0.2) * 2)]
+        if len(temps) == 1:
+            coef = fit_cutting_coefficients_tested(samples, edges=True)
+        else:
+            coef = fit_temperature_law(samples, reference_temperature=25.0).coefficients
+        for j in (0, 1):  # K_t, K_r: the intervals hold the truth and are as narrow as the zeroed cuts allow
+            lo, hi = coef.intervals[j]
+            assert lo <= K[j] <= hi
+            widths.append((hi - lo) / 2 / K[j])
+    assert max(widths) < 0.05  # 5-40 % when every recording weighs alike
