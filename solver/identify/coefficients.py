@@ -672,8 +672,8 @@ def fit_temperature_law(samples: list[MeanForceSample], reference_temperature: f
 
     # recordings that keep their amplifier's offset among zeroed ones: each kind and channel
     # weighed by the robust scale of its residuals, refitted until the scales settle
-    weight = np.ones(_assemble(samples)[1].size)
-    chan = _channels(samples)
+    chan = _channels(samples)  # one per row of _assemble
+    weight = np.ones(chan.size)
     sol = least_squares(resid, np.concatenate([[b0], k0 / sc]), method="lm")
     for _ in range(LAW_REWEIGHTS if np.any(chan >= 3) else 0):
         r = sol.fun / weight
