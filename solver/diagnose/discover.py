@@ -54,6 +54,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
     t_ref = t_nom if t_nom in temps or not temps else min(temps, key=lambda t: abs(t - t_nom))
     base, ff, frf_angles = calibrate(data, cases, t_ref, notes)
     have_frfs = any(f.location == "tool" and f.id in data.frfs for f in c.frfs)
+    nominal_modes = c.model.system.model_dump(mode="json")["machine"]["modes"]
     tick(0.05)
     flutes = c.model.system.tool.flutes
     with Simulator(cases, flutes, spindle_forced, workers, mapper) as sim:
@@ -86,7 +87,7 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
         for o in H.workpiece_modes(ctx, notes):
             outcomes.append(o)
         tick(0.6)
-        for fn in (H.process_damping, lambda ctx, notes: H.cross_coupling(ctx, notes, frf_angles, have_frfs)):
+        for fn in (H.process_damping, lambda ctx, notes: H.cross_coupling(ctx, notes, frf_angles, have_frfs, nominal_modes)):
             o = fn(ctx, notes)
             if o is not None:
                 outcomes.append(o)
@@ -95,12 +96,13 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
             # the penalty's sample size is the number of cuts the parameters are estimated from
             # (Raftery 1995, the effective sample size of BIC): a fixture's mode is fitted on
             # that fixture's cuts alone
-            o.delta_bic = float(-2.0 * np.sum(o.ll - ll0) + o.n_params * math.log(max(o.n_cuts or n, 2)))
+            o.delta_bic = float(-2.0 * (np.sum(o.ll - ll0) + o.extra_gain)
+                                + o.n_params * math.log(max((o.n_cuts or n) + o.n_extra, 2)))
             if o.delta_bic < -BIC_EVIDENCE and o.cv_ll is None and o.effect in fits:
                 fit, pool, affected = fits[o.effect]
                 o.cv_ll, o.cv_labels = H.analytic_cv(ctx, fit, pool, affected)
             if o.cv_ll is not None:
-                o.cv_gain = float(np.mean(o.cv_ll - ll0))
+                o.cv_gain = float((np.sum(o.cv_ll - ll0) + o.extra_cv_gain) / (len(ll0) + o.n_extra))
         tick(0.9)
         # one hypothesis per effect: the best workpiece variant
         best: dict[str, H.Outcome] = {}

@@ -29,6 +29,7 @@ from scipy import optimize
 from .. import spec
 from .features import CHATTER_THRESHOLD
 from .simulated import (
+    CAP,
     COMB_SPAN,
     FOLDS,
     FREQ_SIGMA,
@@ -75,6 +76,11 @@ class Outcome:
     #: the cuts the effect's parameters act on, when fewer than the campaign's (a mode of one
     #: fixture acts on that fixture's cuts only): the sample size of its BIC penalty
     n_cuts: int | None = None
+    #: observations other than the cuts (a turned mode the FRFs show): their number, their
+    #: log-likelihood gain over the baseline, and that gain with each predicted by a fit without it
+    n_extra: int = 0
+    extra_gain: float = 0.0
+    extra_cv_gain: float = 0.0
 
 
 @dataclass
@@ -426,22 +432,30 @@ def informative(ctx: Context, pool: list[int], limit: int = STEER_CUTS) -> list[
 def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], steer: list[int],
                 affected: list[int], n_params: int, seed: str,
                 refine: Callable[[dict, int], list[tuple[State, dict]]] | None = None,
-                rounds: int = 2) -> Outcome | None:
+                rounds: int = 2, extra: Callable[[dict], np.ndarray] | None = None) -> Outcome | None:
     """Fit by simulating the steering cuts for every candidate; the best is then simulated on every
     cut it may change; the held-out log-likelihood picks, for each steering cut left out, the best
     candidate on the others (leave-one-out: every candidate has been simulated on every steering
-    cut, so it costs no simulation, and a few decisive cuts are never left out together)."""
+    cut, so it costs no simulation, and a few decisive cuts are never left out together).
+
+    ``extra(params)``: log-likelihood gains over the baseline of observations other than the cuts
+    (one per observation), added to the cuts' in the choice and held out one by one like them."""
     if not states or not steer:
         return None
     mats = [ctx.evaluate(st, steer)[steer] for st, _ in states]
     states = list(states)
+
+    def extras():
+        return np.array([extra(p) for _, p in states]) if extra is not None else np.zeros((len(states), 0))
+
     for level in range(rounds if refine is not None else 0):
-        best = int(np.argmax([m.sum() for m in mats]))
+        best = int(np.argmax(np.array([m.sum() for m in mats]) + extras().sum(axis=1)))
         more = refine(states[best][1], level)
         states += more
         mats += [ctx.evaluate(st, steer)[steer] for st, _ in more]
-    M = np.array(mats)
-    best = int(np.argmax(M.sum(axis=1)))
+    M, E = np.array(mats), extras()
+    total = M.sum(axis=1) + E.sum(axis=1)
+    best = int(np.argmax(total))
     st, params = states[best]
     ll = ctx.evaluate(st, affected)
     cv = ll.copy()
@@ -450,13 +464,15 @@ def grid_search(ctx: Context, effect: str, states: list[tuple[State, dict]], ste
     labels.update(ctx.labels(ctx.sim.run(st, affected)))
     pos = {i: j for j, i in enumerate(steer)}
     for i in steer:
-        train = [pos[j] for j in steer if j != i]
-        b = int(np.argmax(M[:, train].sum(axis=1))) if train else best
+        b = int(np.argmax(total - M[:, pos[i]])) if len(steer) > 1 or E.shape[1] else best
         cv[i] = M[b, pos[i]]
         labels.update(ctx.labels(ctx.sim.run(states[b][0], [i])))
     out = Outcome(effect, params, st, n_params, ll, seed)
     out.cv_ll = cv
     out.cv_labels = labels
+    out.n_extra = E.shape[1]
+    out.extra_gain = float(E[best].sum())
+    out.extra_cv_gain = float(sum(E[int(np.argmax(total - E[:, j])), j] for j in range(E.shape[1])))
     return out
 
 
@@ -533,7 +549,47 @@ def turned_modes(modes: list[dict], theta_deg: float) -> list[dict]:
     return out
 
 
-def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (), have_frfs: bool = False):
+#: standard deviation of a mode's turn read off its two direct FRFs [deg] (a weak copy's
+#: peak to a few percent: d tan^2 a / tan^2 a = 2 da / (sin a cos a), about 1 deg at 30 deg)
+FRF_TURN_SD = 2.0
+
+
+def frf_turn_gain(theta_deg: float, frf_turns: list[float]) -> np.ndarray:
+    """Log-likelihood gain over the untouched machine of each turn the FRFs show [deg], given all
+    modes turned by ``theta_deg``: one observation per mode (its weak copy's size), Gaussian with
+    :data:`FRF_TURN_SD` and capped at :data:`~.simulated.CAP` standard deviations like a cut's terms.
+    The sign of a turn is not seen in xx and yy."""
+    a = np.asarray(frf_turns, dtype=float)
+
+    def ll(t):
+        return -0.5 * np.minimum(((abs(t) - a) / FRF_TURN_SD) ** 2, CAP**2)
+
+    return ll(theta_deg) - ll(0.0)
+
+
+def frf_evidence(frf_angles: list[tuple[float, float]], nominal_modes: list[dict],
+                 notes: list[str]) -> list[float]:
+    """The turns [deg] the FRFs show that the nominal model does not have: a mode seen in both
+    direct FRFs where the nominal model's mode nearest in frequency (within 10 %) lies on an axis,
+    or where it has none."""
+    out = []
+    for f, a in frf_angles:
+        near = [m for m in nominal_modes if abs(m["frequency_hz"] - f) <= 0.1 * f]
+        m = min(near, key=lambda m: abs(m["frequency_hz"] - f)) if near else None
+        if m is not None and _axis(m["direction"]) is None:
+            notes.append(f"cross_coupling: the {f:.1f} Hz mode is turned in the nominal model too; "
+                         "its FRFs are no evidence of a turn it lacks")
+            continue
+        out.append(float(a))
+    return out
+
+
+def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[tuple[float, float]] = (),
+                   have_frfs: bool = False, nominal_modes: list[dict] = ()):
+    """A turn of the machine modes' directions, steered by the cuts' limits and chatter frequencies,
+    and where the FRFs show modes in both direct FRFs (``frf_angles``: frequency [Hz], |turn|
+    [deg]), by those too: a turn the nominal model lacks is then measured by the FRFs (its size)
+    as well as by the cuts (its sign, and its size again)."""
     modes = _modes(ctx.base)
     if not modes:
         notes.append("cross_coupling: not tested (no machine modes)")
@@ -546,9 +602,13 @@ def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (),
         return st, {"rotation_deg": float(theta_deg)}
 
     steer = informative(ctx, labelled, STEER_CUTS + 2)
+    turns = frf_evidence(list(frf_angles), list(nominal_modes), notes)
+    extra = None
     if frf_angles:  # the FRFs give the angle's size, the cuts its sign
-        grid = sorted({round(s * a, 3) for a in frf_angles for s in (-1.0, 1.0)})
+        grid = sorted({round(s * a, 3) for _, a in frf_angles for s in (-1.0, 1.0)})
         refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-2.5, 2.5)]  # noqa: E731
+        if turns:
+            extra = lambda p: frf_turn_gain(p["rotation_deg"], turns)  # noqa: E731
     elif have_frfs:
         # a turn shows in both direct FRFs; where they show every mode on one axis, only a turn
         # they cannot see is left
@@ -561,8 +621,17 @@ def cross_coupling(ctx: Context, notes: list[str], frf_angles: list[float] = (),
         grid = [-40.0, -30.0, -20.0, -10.0, 10.0, 20.0, 30.0, 40.0]
         refine = lambda p, lev: [rotated(p["rotation_deg"] + d / 2**lev) for d in (-5.0, 5.0)]  # noqa: E731
     states = [rotated(t) for t in grid]
-    return grid_search(ctx, "cross_coupling", states, steer, labelled, 1, "limits and chatter frequencies "
-                       "of every fixture", refine)
+    o = grid_search(ctx, "cross_coupling", states, steer, labelled, 1, "limits and chatter frequencies "
+                    "of every fixture" + (f" and {len(turns)} turned mode(s) of the FRFs" if turns else ""),
+                    refine, extra=extra)
+    if o is not None and turns:
+        notes.append("cross_coupling: the FRFs show modes turned " + ", ".join(f"{a:.1f}" for a in turns)
+                     + f" deg from the nominal model's axes; a turn of {o.parameters['rotation_deg']:.1f} deg "
+                     f"(its sign from the cuts) gains {o.extra_gain:.1f} in their log-likelihood")
+        if o.n_extra < 2:
+            # one mode's turn is predicted by none but itself: nothing of the FRFs is held out
+            o.extra_cv_gain = 0.0
+    return o
 
 
 def process_damping(ctx: Context, notes: list[str]):

@@ -586,9 +586,9 @@ def _set_cutting(system: dict, K: np.ndarray) -> None:
 
 
 def calibrate(data: CampaignData, cases: list[Case], t_ref: float,
-              notes: list[str]) -> tuple[State, ForceFit | None, list[float]]:
+              notes: list[str]) -> tuple[State, ForceFit | None, list[tuple[float, float]]]:
     """The campaign's own model: modes from its FRFs, Kt and Kr from its stable reference cuts;
-    and the |angles| [deg] of the modes the FRFs show turned from the axes."""
+    and (frequency [Hz], |angle| [deg]) of each mode the FRFs show turned from the axes."""
     c = data.campaign
     system = c.model.system.model_dump(mode="json")
     tool_frfs = [f for f in c.frfs if f.location == "tool" and f.id in data.frfs]
@@ -632,7 +632,7 @@ def calibrate(data: CampaignData, cases: list[Case], t_ref: float,
     else:
         notes.append("calibration: too few stable cuts with signals at the reference temperature; "
                      "nominal cutting coefficients kept")
-    return State(system), ff, [a for _, a in angles]
+    return State(system), ff, angles
 
 
 def force_scatter(cases: list[Case], sims: dict, t_ref: float) -> tuple[Scatter, int]:
