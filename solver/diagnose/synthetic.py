@@ -601,10 +601,22 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
     else:
         sims = [_simulate_shop_cut(j) for j in jobs]
 
+    # a cut whose response diverged (a displacement of a tool radius: the tool would have broken)
+    # has no record to keep: a shop stops such a cut, and it leaves the campaign
+    n_rec = int(round(record_s * fs))
+    dropped = [{"id": c.id, "reason": "the simulated response diverged before the record"}
+               for c, s in zip(cuts, sims) if len(s["force"]) < n_rec]
+    if dropped:
+        keep = [len(s["force"]) >= n_rec for s in sims]
+        cuts = [c for c, k in zip(cuts, keep) if k]
+        sims = [s for s, k in zip(sims, keep) if k]
+        log.info("cuts dropped from the campaign", extra={"campaign_id": drawn.campaign_id, "cuts": dropped})
+        if not cuts:
+            raise InvalidInputError("cut_ids", cut_ids, "cuts whose simulated response stays bounded")
+
     # ---- measurement chain
     sensor = None if drawn.sensor is None else SensorModel(resonance=drawn.sensor["frequency_hz"],
                                                            damping_ratio=drawn.sensor["damping_ratio"])
-    n_rec = int(round(record_s * fs))
     measured = [(s["force"] if sensor is None else apply_sensor(s["force"], fs, sensor))[-n_rec:] for s in sims]
     for s in sims:
         s["force"] = s["force"][-n_rec:]
@@ -694,6 +706,7 @@ def simulate_shop_campaign(drawn: ShopCampaign, workers: int = 1, cut_ids=None) 
                         "measured_force": "cutting force on the workpiece (dynamometer frame)"},
         "nominal_model": {"system": drawn.nominal_system, "operation": drawn.operation},
         "plan": drawn.plan,
+        "dropped_cuts": dropped,
         "measurement": {**meas, "dynamometer_range_N": full_scale, "quantisation_lsb_N": 2 * full_scale / 2**16,
                         "label_rule": "non-tooth" if sync_ref is None else "asynchronous",
                         "sync_reference": sync_ref},

@@ -28,6 +28,17 @@ SEED = 5
 FS = 50_000.0
 
 
+def test_a_cut_whose_response_diverges_leaves_the_campaign():
+    """A soft bar mode (0.39 MN/m) that a 2 mm cut at 1210 rpm drives past a tool radius: the
+    simulation stops there, no record is left to keep, and the cut is dropped, said in the truth."""
+    d = draw_campaign("workpiece_mode", 9001, 1)
+    assert d.parameters["stiffness_n_per_m"] < 4e5
+    gen = simulate_shop_campaign(d, cut_ids=["c034", "c035"])
+    assert [c.id for c in gen.data.campaign.cuts] == ["c034"] == [t["id"] for t in gen.truth["cuts"]]
+    assert [x["id"] for x in gen.truth["dropped_cuts"]] == ["c035"]
+    assert gen.data.recordings["c034"].channels["Fx_N"].size == 10000
+
+
 # ---- the dynamometer chain --------------------------------------------------------------------
 
 def test_chain_quantises_to_the_converter_step_and_clips_at_the_range():
