@@ -18,12 +18,17 @@ from .simulated import (
     INCONCLUSIVE_BIC,
     Simulator,
     calibrate,
-    cut_loglik,
+    EARLY_WARMUP_TEETH,
+    WARMUP_S,
+    WARMUP_TEETH,
+    best_window,
     force_scatter,
     frequency_residual,
     harmonic_chi2,
     observe_cases,
     profile_coefficients,
+    window,
+    window_logliks,
 )
 
 log = logging.getLogger(__name__)
@@ -69,8 +74,14 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                      f"{scatter.force:.2f} N + 2 % (robust, over {n_ref} stable reference cuts)"
                      + (f"; {scatter.force_unzeroed:.2f} N + 2 % on the recordings that keep their amplifier's "
                         "offset" if scatter.force_unzeroed is not None else ""))
-        ll0 = np.array([cut_loglik(cases[i], sims0[i], scatter, flutes) for i in all_idx])
-        ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K, ff)
+        ll0w = window_logliks(cases, sims0, scatter, flutes, all_idx)
+        w0 = best_window(ll0w)
+        ll0 = ll0w[w0]
+        notes.append(warmup_note(ll0w, w0))
+        # the baseline's cuts as read at its warm-up: what steers the searches and is reported
+        # (every candidate is then read at the warm-up that suits it best, Context.evaluate)
+        sims0 = {i: window(s, w0) for i, s in sims0.items()}
+        ctx = H.Context(cases, sim, base, ll0, sims0, scatter, flutes, t_ref, c.model.system.tool, K, ff, ll0w)
         n = len(cases)
 
         outcomes: list[H.Outcome] = []
@@ -126,13 +137,16 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
                 notes.append(note)
         final = choice.state if choice is not None else base
         if choice is None:
-            held_labels = H.Context.labels(sims0)
+            held_labels = ctx.labels(sims0)
         elif choice.cv_labels is None and choice.effect in fits:
             _, held_labels = H.analytic_cv(ctx, *fits[choice.effect])
         else:
             held_labels = choice.cv_labels
         sims1 = sim.run(final, all_idx)
-    ll1 = np.array([cut_loglik(cases[i], sims1[i], scatter, flutes) for i in all_idx])
+    ll1w = window_logliks(cases, sims1, scatter, flutes, all_idx)
+    w1 = best_window(ll1w)
+    ll1 = ll1w[w1]
+    sims1 = {i: window(s, w1) for i, s in sims1.items()}
 
     def metrics(sims, ll, held=None):
         lab = [(cases[i].label, sims[i].label) for i in all_idx if cases[i].label and sims[i] is not None]
@@ -178,10 +192,21 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
     return DiagnosisReport(
         mismatch_found=choice is not None,
         where=where, hypotheses=hyps, selected=[choice.effect] if choice is not None else ["none"],
-        fit=FitSection(before=metrics(sims0, ll0, H.Context.labels(sims0)),
+        fit=FitSection(before=metrics(sims0, ll0, {i: (s.label if s is not None else "chatter")
+                                                     for i, s in sims0.items()}),
                        after=metrics(sims1, ll1, held_labels)),
         model=ModelSection(system=main, operation=c.model.operation), models=models, cuts=rows,
         boundaries=[], method="time-domain", untested=untested, notes=notes)
+
+
+def warmup_note(lls: np.ndarray, w: int) -> str:
+    """What the notes say of the warm-up the recordings are matched at (``lls`` by warm-up)."""
+    teeth = list(EARLY_WARMUP_TEETH) + [WARMUP_TEETH]
+    tot = lls.sum(axis=1)
+    others = ", ".join(f"{t}: {v - tot[w]:+.1f}" for t, v in zip(teeth, tot) if t != teeth[w])
+    return (f"how long each cut had run before its record is not in the campaign: the calibrated simulation "
+            f"matches the recordings best read after {teeth[w]} tooth periods (at least {WARMUP_S:g} s); "
+            f"log-likelihood of the other warm-ups [tooth periods] against it: {others}")
 
 
 def undecided_note(ranked: list, ll0: np.ndarray, cases: list) -> str | None:

@@ -51,6 +51,10 @@ class CutFeatures:
         White-noise standard deviation of each channel [N].
     revolutions : int
         Revolutions in the window.
+    earlier : tuple of CutFeatures
+        A simulated cut's features of the records that start after shorter warm-ups
+        (:data:`solver.diagnose.simulated.EARLY_WARMUP_TEETH`), shortest first; empty for a
+        recording, or where those records are this one.
     """
 
     ratio: float
@@ -61,6 +65,7 @@ class CutFeatures:
     harmonics: np.ndarray
     noise: np.ndarray
     revolutions: int
+    earlier: tuple = ()
 
     @property
     def label(self) -> str:

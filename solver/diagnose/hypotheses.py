@@ -43,10 +43,12 @@ from .simulated import (
     Simulator,
     State,
     _set_cutting,
-    cut_loglik,
     fit_forces,
     profile_coefficients,
     stable_force_cuts,
+    best_window,
+    window,
+    window_logliks,
 )
 from .spectrum import runout_harmonics
 
@@ -97,19 +99,35 @@ class Context:
     K: np.ndarray  # calibrated Kt, Kr, Kte, Kre (SI)
     #: the calibration's fit of Kt and Kr to the mean forces, before their profile (None: not fitted)
     ff: ForceFit | None = None
+    #: the baseline's log-likelihood of every cut at every warm-up (:func:`.simulated.window_logliks`)
+    ll0_windows: np.ndarray | None = None
 
-    @staticmethod
-    def labels(sims: dict) -> dict[int, str]:
-        """Predicted label per simulated cut (a simulation outside the model's domain: chatter)."""
-        return {i: (s.label if s is not None else "chatter") for i, s in sims.items()}
+    #: the warm-up of the last evaluation (an index of :func:`.simulated.window`); the baseline's
+    #: before any
+    window: int = -1
+
+    def __post_init__(self):
+        if self.ll0_windows is None:
+            self.ll0_windows = window_logliks(self.cases, self.sims0, self.scatter, self.flutes,
+                                              range(len(self.cases)))
+        self.window = best_window(self.ll0_windows)
+
+    def labels(self, sims: dict) -> dict[int, str]:
+        """Predicted label per simulated cut, read at the warm-up of the last evaluation (a
+        simulation outside the model's domain: chatter)."""
+        return {i: (window(s, self.window).label if s is not None else "chatter") for i, s in sims.items()}
 
     def evaluate(self, state: State, idx) -> np.ndarray:
-        """Per-cut log-likelihood of every cut; those outside ``idx`` keep the baseline's."""
-        ll = self.ll0.copy()
+        """Per-cut log-likelihood of every cut at the warm-up that suits ``state`` best (a profile
+        over the campaign's warm-up, one for all its cuts); those outside ``idx`` keep the
+        baseline's at that warm-up."""
         sims = self.sim.run(state, list(idx))
-        for i, s in sims.items():
-            ll[i] = cut_loglik(self.cases[i], s, self.scatter, self.flutes)
-        return ll
+        ids = list(sims)
+        lls = self.ll0_windows.copy()
+        if ids:
+            lls[:, ids] = window_logliks(self.cases, sims, self.scatter, self.flutes, ids)
+        self.window = best_window(lls)
+        return lls[self.window]
 
 
 def folds(n: int, idx, k: int = FOLDS, seed: int = 0) -> list[list[int]]:

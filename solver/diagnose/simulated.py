@@ -23,6 +23,7 @@ cuts held out of its fit are predicted better.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import math
 import multiprocessing
@@ -55,6 +56,12 @@ WARMUP_S = 0.15
 #: marginal cut to show what it will do (at 1070 rpm and two flutes, 12 tooth periods: the entry's
 #: transient of a stiff mode still dominates a workpiece mode's growing chatter) [-]
 WARMUP_TEETH = 40
+#: how long a recorded cut had run before its record is not in the campaign: the records after
+#: these shorter warm-ups [tooth periods] (each at least WARMUP_S) are taken from the same
+#: simulation, and the campaign's likelihood is profiled over the warm-up, one for all its cuts,
+#: under every model compared (a cut near its limit grows or decays slowly: its label is that of
+#: the time it is read)
+EARLY_WARMUP_TEETH = (20,)
 #: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
 ANTI_ALIAS = 0.4
 #: soft label: P(chatter) = logistic(ln(ratio_sim / threshold) / LABEL_SCALE); the ratio of a cut
@@ -194,7 +201,8 @@ def features_to_json(f: CutFeatures | None) -> dict | None:
     return {"ratio": _number(f.ratio), "chatter": bool(f.chatter), "chatter_freq": _number(f.chatter_freq),
             "peak_freq": _number(f.peak_freq), "mean_force": _numbers(np.asarray(f.mean_force, dtype=float)),
             "harmonics": _numbers(np.asarray(f.harmonics, dtype=float)),
-            "noise": _numbers(np.asarray(f.noise, dtype=float)), "revolutions": int(f.revolutions)}
+            "noise": _numbers(np.asarray(f.noise, dtype=float)), "revolutions": int(f.revolutions),
+            "earlier": [features_to_json(e) for e in f.earlier]}
 
 
 def _array(v: list) -> np.ndarray:
@@ -209,7 +217,8 @@ def features_from_json(doc: dict | None) -> CutFeatures | None:
                        chatter_freq=float(doc["chatter_freq"]), peak_freq=float(doc["peak_freq"]),
                        mean_force=_array(doc["mean_force"]), harmonics=_array(doc["harmonics"]),
                        noise=_array(doc["noise"]),
-                       revolutions=int(doc["revolutions"]))
+                       revolutions=int(doc["revolutions"]),
+                       earlier=tuple(features_from_json(e) for e in doc.get("earlier") or ()))
 
 
 def simulate_task(task: Task) -> CutFeatures | None:
@@ -237,10 +246,23 @@ def simulate_task(task: Task) -> CutFeatures | None:
     if f.shape[0] > 64:
         sos = sps.butter(4, ANTI_ALIAS * 2, output="sos")
         f = sps.sosfiltfilt(sos, f, axis=0)
-    f = f[-task.samples:]
-    rng = np.random.default_rng(task.seed)
-    f = f + rng.normal(0.0, 1.0, f.shape) * np.asarray(task.noise)[None, :]
-    return cut_features(f, task.sample_rate, task.rpm / 60.0, task.flutes, task.orders, task.spindle_forced)
+    n = min(task.samples, f.shape[0])
+    noise = np.random.default_rng(task.seed).normal(0.0, 1.0, (n, 2)) * np.asarray(task.noise)[None, :]
+
+    def features(stop: int) -> CutFeatures:
+        return cut_features(f[stop - n: stop] + noise, task.sample_rate, task.rpm / 60.0, task.flutes,
+                            task.orders, task.spindle_forced)
+
+    earlier = []
+    for teeth in EARLY_WARMUP_TEETH:
+        start = round(max(WARMUP_S, teeth * 60.0 / (task.rpm * task.flutes)) * task.sample_rate)
+        if start + n < f.shape[0] - n // 20:
+            earlier.append(features(start + n))
+        else:  # the same record as the last one
+            earlier.append(None)
+    last = features(f.shape[0])
+    earlier = tuple(e if e is not None else last for e in earlier)
+    return dataclasses.replace(last, earlier=earlier) if any(e is not last for e in earlier) else last
 
 
 def _init_worker() -> None:
@@ -416,6 +438,27 @@ def harmonic_chi2(case: Case, sim: CutFeatures, flutes: int) -> float:
     sig = np.sqrt(nb_r**2 + nb_s**2 + (HARMONIC_FLOOR * np.maximum(ar, as_)) ** 2)
     z = (ar - as_) / sig
     return float(np.mean(z[big] ** 2))
+
+
+def window(sim: CutFeatures | None, w: int) -> CutFeatures | None:
+    """The features of simulation ``sim`` recorded after warm-up ``w``: an index of
+    :data:`EARLY_WARMUP_TEETH`, or its length for the last record (:data:`WARMUP_TEETH`)."""
+    earlier = getattr(sim, "earlier", ())  # None, or a simulation of one record, has no other
+    return earlier[w] if 0 <= w < len(earlier) else sim
+
+
+def window_logliks(cases: list[Case], sims: dict[int, CutFeatures | None], scatter: Scatter, flutes: int,
+                   idx) -> np.ndarray:
+    """Log-likelihood of the cuts ``idx`` at every warm-up: shape (len(EARLY_WARMUP_TEETH) + 1, len(idx))."""
+    return np.array([[cut_loglik(cases[i], window(sims[i], w), scatter, flutes) for i in idx]
+                     for w in range(len(EARLY_WARMUP_TEETH) + 1)])
+
+
+def best_window(lls: np.ndarray) -> int:
+    """The warm-up of the largest campaign log-likelihood among the rows of ``lls`` (the last,
+    the longest, where they tie)."""
+    tot = lls.sum(axis=1)
+    return int(len(tot) - 1 - np.argmax(tot[::-1]))
 
 
 def loglik_vector(cases: list[Case], sims: dict[int, CutFeatures | None], scatter: Scatter,
@@ -751,7 +794,8 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
     stepped the same way along the other direction of (Kt, Kr), the one that leaves the mean limit
     unchanged (orthogonal to the first where S is the unit): where the mean forces also carry edge
     terms, they leave Kt and Kr loose in every direction, and the limits of cuts at different
-    engagements and speeds tell Kr from Kt."""
+    engagements and speeds tell Kr from Kt. The campaign's warm-up is profiled with the
+    coefficients (:func:`window_logliks`)."""
     if ff is None or not np.all(np.isfinite(ff.cov[:2, :2])):
         return base, sims0
     S = ff.cov[:2, :2]
@@ -784,7 +828,7 @@ def profile_coefficients(sim: Simulator, cases: list[Case], base: State, sims0: 
         return st
 
     def score(sims, t2):  # t2: the squared length of the step in standard deviations
-        return float(sum(cut_loglik(cases[i], sims[i], scatter, flutes) for i in all_idx)) - 0.5 * t2
+        return float(window_logliks(cases, sims, scatter, flutes, all_idx).sum(axis=1).max()) - 0.5 * t2
 
     base_score = score(sims0, 0.0)
     best, st, sc = _line_search(sim, all_idx, lambda t: state(t * direction), score, 0.0, base, base_score)
