@@ -18,7 +18,7 @@ from .simulated import (
     INCONCLUSIVE_BIC,
     Simulator,
     calibrate,
-    EARLY_WARMUP_TEETH,
+    EARLY_WARMUP,
     WARMUP_S,
     WARMUP_TEETH,
     best_window,
@@ -201,12 +201,12 @@ def diagnose_recorded(data: CampaignData, progress: Callable[[float], None] | No
 
 def warmup_note(lls: np.ndarray, w: int) -> str:
     """What the notes say of the warm-up the recordings are matched at (``lls`` by warm-up)."""
-    teeth = list(EARLY_WARMUP_TEETH) + [WARMUP_TEETH]
+    fractions = list(EARLY_WARMUP) + [1.0]
     tot = lls.sum(axis=1)
-    others = ", ".join(f"{t}: {v - tot[w]:+.1f}" for t, v in zip(teeth, tot) if t != teeth[w])
+    others = ", ".join(f"{f:g}: {v - tot[w]:+.1f}" for f, v in zip(fractions, tot) if f != fractions[w])
     return (f"how long each cut had run before its record is not in the campaign: the calibrated simulation "
-            f"matches the recordings best read after {teeth[w]} tooth periods (at least {WARMUP_S:g} s); "
-            f"log-likelihood of the other warm-ups [tooth periods] against it: {others}")
+            f"matches the recordings best read after {fractions[w]:g} of the warm-up (of {WARMUP_S:g} s and "
+            f"at least {WARMUP_TEETH} tooth periods); log-likelihood at the other fractions against it: {others}")
 
 
 def undecided_note(ranked: list, ll0: np.ndarray, cases: list) -> str | None:

@@ -53,7 +53,7 @@ class CutFeatures:
         Revolutions in the window.
     earlier : tuple of CutFeatures
         A simulated cut's features of the records that start after shorter warm-ups
-        (:data:`solver.diagnose.simulated.EARLY_WARMUP_TEETH`), shortest first; empty for a
+        (:data:`solver.diagnose.simulated.EARLY_WARMUP`), shortest first; empty for a
         recording, or where those records are this one.
     """
 

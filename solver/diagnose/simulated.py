@@ -57,11 +57,11 @@ WARMUP_S = 0.15
 #: transient of a stiff mode still dominates a workpiece mode's growing chatter) [-]
 WARMUP_TEETH = 40
 #: how long a recorded cut had run before its record is not in the campaign: the records after
-#: these shorter warm-ups [tooth periods] (each at least WARMUP_S) are taken from the same
-#: simulation, and the campaign's likelihood is profiled over the warm-up, one for all its cuts,
+#: these fractions of the warm-up (of max(WARMUP_S, WARMUP_TEETH tooth periods)) are taken from
+#: the same simulation, and the campaign's likelihood is profiled over the warm-up, one for all its cuts,
 #: under every model compared (a cut near its limit grows or decays slowly: its label is that of
 #: the time it is read)
-EARLY_WARMUP_TEETH = (20,)
+EARLY_WARMUP = (0.5,)
 #: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
 ANTI_ALIAS = 0.4
 #: soft label: P(chatter) = logistic(ln(ratio_sim / threshold) / LABEL_SCALE); the ratio of a cut
@@ -254,8 +254,8 @@ def simulate_task(task: Task) -> CutFeatures | None:
                             task.orders, task.spindle_forced)
 
     earlier = []
-    for teeth in EARLY_WARMUP_TEETH:
-        start = round(max(WARMUP_S, teeth * 60.0 / (task.rpm * task.flutes)) * task.sample_rate)
+    for fraction in EARLY_WARMUP:
+        start = round(fraction * warmup * task.sample_rate)
         if start + n < f.shape[0] - n // 20:
             earlier.append(features(start + n))
         else:  # the same record as the last one
@@ -442,16 +442,16 @@ def harmonic_chi2(case: Case, sim: CutFeatures, flutes: int) -> float:
 
 def window(sim: CutFeatures | None, w: int) -> CutFeatures | None:
     """The features of simulation ``sim`` recorded after warm-up ``w``: an index of
-    :data:`EARLY_WARMUP_TEETH`, or its length for the last record (:data:`WARMUP_TEETH`)."""
+    :data:`EARLY_WARMUP`, or its length for the last record (after the whole warm-up)."""
     earlier = getattr(sim, "earlier", ())  # None, or a simulation of one record, has no other
     return earlier[w] if 0 <= w < len(earlier) else sim
 
 
 def window_logliks(cases: list[Case], sims: dict[int, CutFeatures | None], scatter: Scatter, flutes: int,
                    idx) -> np.ndarray:
-    """Log-likelihood of the cuts ``idx`` at every warm-up: shape (len(EARLY_WARMUP_TEETH) + 1, len(idx))."""
+    """Log-likelihood of the cuts ``idx`` at every warm-up: shape (len(EARLY_WARMUP) + 1, len(idx))."""
     return np.array([[cut_loglik(cases[i], window(sims[i], w), scatter, flutes) for i in idx]
-                     for w in range(len(EARLY_WARMUP_TEETH) + 1)])
+                     for w in range(len(EARLY_WARMUP) + 1)])
 
 
 def best_window(lls: np.ndarray) -> int:

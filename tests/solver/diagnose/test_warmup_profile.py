@@ -1,5 +1,5 @@
 """How long a recorded cut had run before its record is not in the campaign: every simulated cut
-also gives the record after a shorter warm-up (EARLY_WARMUP_TEETH), read from the same
+also gives the record after a fraction of its warm-up (EARLY_WARMUP), read from the same
 simulation, and the campaign's likelihood is profiled over the warm-up, one for all its cuts,
 under every model compared."""
 
@@ -16,7 +16,7 @@ from solver.diagnose import simulated
 from solver.diagnose.features import CutFeatures
 from solver.diagnose.hypotheses import Context
 from solver.diagnose.simulated import (
-    EARLY_WARMUP_TEETH,
+    EARLY_WARMUP,
     WARMUP_S,
     WARMUP_TEETH,
     Case,
@@ -55,29 +55,22 @@ def _task(rpm: float, flutes: int) -> Task:
     return Task({}, {}, None, rpm, 1e-3, FS, SAMPLES, (0.0, 0.0), 0, flutes, 10, False)
 
 
-@pytest.mark.parametrize("rpm, flutes", [(1070.0, 2), (840.0, 2), (1400.0, 4)])
-def test_the_earlier_record_is_read_after_the_shorter_warm_up(monkeypatch, rpm, flutes):
+@pytest.mark.parametrize("rpm, flutes", [(1070.0, 2), (840.0, 2), (1400.0, 4), (18_000.0, 3), (24_000.0, 2)])
+def test_the_earlier_record_is_read_after_a_fraction_of_the_warm_up(monkeypatch, rpm, flutes):
     _clock_simulation(monkeypatch)
     f = simulated.simulate_task(_task(rpm, flutes))
     record = SAMPLES / FS
     tooth = 60.0 / (rpm * flutes)
-    assert len(f.earlier) == len(EARLY_WARMUP_TEETH) == 1
+    warmup = max(WARMUP_S, WARMUP_TEETH * tooth)  # at high speeds the 0.15 s floor
+    assert len(f.earlier) == len(EARLY_WARMUP) == 1
     early = f.earlier[0]
-    start = max(WARMUP_S, EARLY_WARMUP_TEETH[0] * tooth)
     # a whole number of revolutions at the end of each record: its middle within one revolution
     rev = 60.0 / rpm
-    assert abs(early.mean_force[0] - (start + record / 2)) < rev
+    assert abs(early.mean_force[0] - (EARLY_WARMUP[0] * warmup + record / 2)) < rev
     last_start = f.mean_force[0] - record / 2
-    assert last_start >= max(WARMUP_S, WARMUP_TEETH * tooth) - rev
-    assert last_start - start > 10 * tooth  # two different times of the cut
+    assert warmup - rev <= last_start < warmup + 2 * rev  # the last record after the whole warm-up
     assert early.earlier == ()
-
-
-def test_a_fast_cut_has_one_record_where_every_warm_up_is_the_floor(monkeypatch):
-    _clock_simulation(monkeypatch)
-    f = simulated.simulate_task(_task(18_000.0, 3))  # 40 tooth periods: 0.044 s < 0.15 s
-    assert f.earlier == ()
-    assert window(f, 0) is f and window(f, len(EARLY_WARMUP_TEETH)) is f and window(None, 0) is None
+    assert window(f, 0) is early and window(f, len(EARLY_WARMUP)) is f and window(None, 0) is None
 
 
 def _features(ratio: float, earlier=()) -> CutFeatures:
