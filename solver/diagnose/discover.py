@@ -15,13 +15,13 @@ from ..io.campaign import CampaignData
 from . import hypotheses as H
 from .simulated import (
     BIC_EVIDENCE,
-    INCONCLUSIVE_BIC,
-    Simulator,
-    calibrate,
     EARLY_WARMUP,
+    INCONCLUSIVE_BIC,
     WARMUP_S,
     WARMUP_TEETH,
+    Simulator,
     best_window,
+    calibrate,
     force_scatter,
     frequency_residual,
     harmonic_chi2,

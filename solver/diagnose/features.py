@@ -52,9 +52,9 @@ class CutFeatures:
     revolutions : int
         Revolutions in the window.
     earlier : tuple of CutFeatures
-        A simulated cut's features of the records that start after shorter warm-ups
-        (:data:`solver.diagnose.simulated.EARLY_WARMUP`), shortest first; empty for a
-        recording, or where those records are this one.
+        A simulated cut's features of the records that start after fractions of its warm-up
+        (:data:`solver.diagnose.simulated.EARLY_WARMUP`), in that order (where the cut is too
+        short for one, this record's features); empty for a recording.
     """
 
     ratio: float

@@ -43,10 +43,10 @@ from .simulated import (
     Simulator,
     State,
     _set_cutting,
+    best_window,
     fit_forces,
     profile_coefficients,
     stable_force_cuts,
-    best_window,
     window,
     window_logliks,
 )
@@ -102,8 +102,8 @@ class Context:
     #: the baseline's log-likelihood of every cut at every warm-up (:func:`.simulated.window_logliks`)
     ll0_windows: np.ndarray | None = None
 
-    #: the warm-up of the last evaluation (an index of :func:`.simulated.window`); the baseline's
-    #: before any
+    #: the warm-up of the last evaluation (an index of :func:`.simulated.window`), at first the
+    #: baseline's
     window: int = -1
 
     def __post_init__(self):

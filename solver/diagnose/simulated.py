@@ -58,9 +58,9 @@ WARMUP_S = 0.15
 WARMUP_TEETH = 40
 #: how long a recorded cut had run before its record is not in the campaign: the records after
 #: these fractions of the warm-up (of max(WARMUP_S, WARMUP_TEETH tooth periods)) are taken from
-#: the same simulation, and the campaign's likelihood is profiled over the warm-up, one for all its cuts,
-#: under every model compared (a cut near its limit grows or decays slowly: its label is that of
-#: the time it is read)
+#: the same simulation, and the campaign's likelihood is profiled over the warm-up, one for all
+#: its cuts, under every model compared (a cut near its limit grows or decays slowly: its label
+#: is that of the time it is read)
 EARLY_WARMUP = (0.5,)
 #: anti-alias low-pass of the simulated chain, as a fraction of the sample rate (a 20 kHz filter at 50 kHz)
 ANTI_ALIAS = 0.4
@@ -253,16 +253,10 @@ def simulate_task(task: Task) -> CutFeatures | None:
         return cut_features(f[stop - n: stop] + noise, task.sample_rate, task.rpm / 60.0, task.flutes,
                             task.orders, task.spindle_forced)
 
-    earlier = []
-    for fraction in EARLY_WARMUP:
-        start = round(fraction * warmup * task.sample_rate)
-        if start + n < f.shape[0] - n // 20:
-            earlier.append(features(start + n))
-        else:  # the same record as the last one
-            earlier.append(None)
     last = features(f.shape[0])
-    earlier = tuple(e if e is not None else last for e in earlier)
-    return dataclasses.replace(last, earlier=earlier) if any(e is not last for e in earlier) else last
+    stops = [round(fraction * warmup * task.sample_rate) + n for fraction in EARLY_WARMUP]
+    # a record that would end within the last one's final 5 % is the last one
+    return dataclasses.replace(last, earlier=tuple(features(s) if s < f.shape[0] - n // 20 else last for s in stops))
 
 
 def _init_worker() -> None:
