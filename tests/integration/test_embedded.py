@@ -128,8 +128,9 @@ def _two_workers(cluster):
 
 
 def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cluster, small_campaign):
-    """SIGKILL to the worker running one of the job's batches: the job's unit runs that batch
-    again once its lease expires, and the report is the serial run's."""
+    """SIGKILL to the worker running one of the job's batches: once its lease expires the batch
+    is run again, by the job's unit or by the worker started in the victim's place (whichever
+    claims it first), and the report is the serial run's."""
     import os
     import signal
 
@@ -147,8 +148,9 @@ def test_a_helper_killed_while_it_holds_a_batch_the_diagnosis_still_completes(cl
         report = client.get(loc + "/result").json()
     assert without_provenance(report) == want
     runs = [e for e in log_events(server.log, "batch.run") if e["job_id"] == job_id and e["batch"] == held]
-    # run to its end once, by the job's own unit (the victim died before it stored anything)
-    assert [e["worker"] for e in runs] == [parent], runs
+    # run to its end once, by a live worker (the victim died before it stored anything)
+    assert len(runs) == 1 and runs[0]["worker"] != victim, runs
+    assert runs[0]["worker"] == parent or runs[0]["worker"] not in pids, runs
     assert any(e["worker"] == victim for e in log_events(server.log, "worker.died"))
     store.close()
 
